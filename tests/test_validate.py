@@ -1,0 +1,64 @@
+"""Every published validation case passes; the CLI prints the table and the JSON."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from autopilot.vehicle import load_vehicle
+from sitl.validate import CaseResult, run_cases
+
+EXPECTED = {
+    "steady_surge",
+    "rudder_turn_yaw_rate",
+    "rudder_turn_surge",
+    "roll_equilibrium",
+    "roll_period",
+    "stern_plane_step_up",
+    "stern_plane_step_down",
+}
+
+
+@pytest.fixture(scope="module")
+def results() -> dict[str, CaseResult]:
+    return {r.name: r for r in run_cases(load_vehicle())}
+
+
+def test_all_cases_present(results: dict[str, CaseResult]) -> None:
+    assert set(results) == EXPECTED
+
+
+@pytest.mark.parametrize("name", sorted(EXPECTED))
+def test_case_passes(results: dict[str, CaseResult], name: str) -> None:
+    r = results[name]
+    assert r.passed, r
+    assert abs(r.measured - r.expected) <= r.tolerance
+
+
+def test_turn_sign_follows_convention(results: dict[str, CaseResult]) -> None:
+    assert results["rudder_turn_yaw_rate"].measured < 0.0  # +rudder turns to port
+
+
+def test_cli_json() -> None:
+    out = subprocess.run(
+        [sys.executable, "-m", "sitl.cli", "validate", "--json"], capture_output=True, text=True, timeout=120
+    )
+    assert out.returncode == 0, out.stderr
+    rows = json.loads(out.stdout)
+    assert {r["name"] for r in rows} == EXPECTED
+    for r in rows:
+        assert set(r) == {"name", "expected", "measured", "tolerance", "unit", "passed"}
+
+
+def test_cli_bad_vehicle_file(tmp_path: Path) -> None:
+    bad = tmp_path / "v.toml"
+    bad.write_text("[mass]\n")
+    out = subprocess.run(
+        [sys.executable, "-m", "sitl.cli", "validate", "--vehicle", str(bad)], capture_output=True, text=True
+    )
+    assert out.returncode == 2
+    assert "mass.weight_n" in out.stderr
