@@ -1,0 +1,239 @@
+"""Quasi-LPV form of the REMUS 100 plant (paper Sec. 3.1), derived from :mod:`autopilot.dynamics`.
+
+For x = [u v w p q r phi theta psi] and U = [delta_s delta_r X_prop] (the plant's order):
+
+    x_dot = A(x) x + B(x) U,   A = [[M^-1 A1(x)], [0  J2(phi, theta)  0]],   B = [[M^-1 B1(u)], [0]]   (eqs. 13-14)
+
+equals the plant's derivative to rounding error wherever |u| >= U_SCHED_MIN (property-tested against
+``dynamics.derivative``). Every bilinear term of the force sums is assigned to the column of one of its
+velocity factors; terms with no velocity in them (hydrostatics: functions of phi and theta only) go into the
+u column divided by u, as the paper does. Why u: it is the one state that stays away from zero in operation
+(the fins lose all authority as u -> 0, so the MPC only runs above an engage speed), whereas v, w, p, q, r and
+the angles cross zero routinely and would put a pole in A. Below U_SCHED_MIN the divisor is clamped, so A stays
+finite (and the factorisation is then only approximate) in predictions that dip there.
+
+The paper's printed A11..A22 and B1 are NOT used: B1's columns are in [delta_r, delta_s] order against its own
+eq. 16, and several entries disagree with eq. 9 and with the thesis. This file is derived term by term from
+``dynamics.forces``; the comments name the force row.
+
+The kernels are numba-compiled: the MPC evaluates them N times per 10 ms tick.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numba import njit
+from numpy.typing import NDArray
+
+from autopilot.dynamics import mass_matrix_inv
+from autopilot.vehicle import Vehicle
+
+Array = NDArray[np.float64]
+
+U_SCHED_MIN = 0.2  # m/s: the factorisation is exact for |u| >= this
+
+# Layout of the packed parameter vector used by the kernels.
+_NAMES = (
+    "m Ixx Iyy Izz xg yg zg W B xb yb zb kq "
+    "X_uu X_wq X_qq X_vr X_rr Y_vv Y_rr Y_ur Y_wp Y_pq Y_uv Z_ww Z_qq Z_uq Z_vp Z_rp Z_uw K_pp "
+    "M_ww M_qq M_uq M_vp M_rp M_uw N_vv N_rr N_ur N_wp N_pq N_uv Y_uudr Z_uuds M_uuds N_uudr"
+).split()
+
+
+def pack_params(vehicle: Vehicle) -> Array:
+    """Vehicle parameters as a flat float64 vector in the kernels' order."""
+    ms, c, h = vehicle.mass, vehicle.centres, vehicle.hydro
+    scalar = {
+        "m": ms.mass_kg,
+        "Ixx": ms.ixx_kg_m2,
+        "Iyy": ms.iyy_kg_m2,
+        "Izz": ms.izz_kg_m2,
+        "xg": c.xg_m,
+        "yg": c.yg_m,
+        "zg": c.zg_m,
+        "W": ms.weight_n,
+        "B": ms.buoyancy_n,
+        "xb": c.xb_m,
+        "yb": c.yb_m,
+        "zb": c.zb_m,
+        "kq": vehicle.propeller.torque_per_thrust_m,
+    }
+    return np.array([scalar[n] if n in scalar else getattr(h, n) for n in _NAMES], dtype=np.float64)
+
+
+@njit(cache=True)
+def _a1_b1(x: Array, k: Array, A1: Array, B1: Array) -> None:  # pragma: no cover - compiled
+    """Fill A1 (6x9) and B1 (6x3) so that A1 x + B1 U = forces(x, U) (no current). See the module docstring."""
+    u, v, w, p, q, r, phi, theta = x[0], x[1], x[2], x[3], x[4], x[5], x[6], x[7]
+    (m, Ixx, Iyy, Izz, xg, yg, zg, W, B, xb, yb, zb, kq) = (
+        k[0],
+        k[1],
+        k[2],
+        k[3],
+        k[4],
+        k[5],
+        k[6],
+        k[7],
+        k[8],
+        k[9],
+        k[10],
+        k[11],
+        k[12],
+    )
+    X_uu, X_wq, X_qq, X_vr, X_rr = k[13], k[14], k[15], k[16], k[17]
+    Y_vv, Y_rr, Y_ur, Y_wp, Y_pq, Y_uv = k[18], k[19], k[20], k[21], k[22], k[23]
+    Z_ww, Z_qq, Z_uq, Z_vp, Z_rp, Z_uw = k[24], k[25], k[26], k[27], k[28], k[29]
+    K_pp = k[30]
+    M_ww, M_qq, M_uq, M_vp, M_rp, M_uw = k[31], k[32], k[33], k[34], k[35], k[36]
+    N_vv, N_rr, N_ur, N_wp, N_pq, N_uv = k[37], k[38], k[39], k[40], k[41], k[42]
+    Y_uudr, Z_uuds, M_uuds, N_uudr = k[43], k[44], k[45], k[46]
+
+    cf, sf, ct, st = np.cos(phi), np.sin(phi), np.cos(theta), np.sin(theta)
+    # Hydrostatics (dynamics.hydrostatics), divided by u into the u column.
+    us = u if abs(u) >= 0.2 else (0.2 if u >= 0.0 else -0.2)
+    XHS = -(W - B) * st
+    YHS = (W - B) * ct * sf
+    ZHS = (W - B) * ct * cf
+    KHS = -(yg * W - yb * B) * ct * cf - (zg * W - zb * B) * ct * sf
+    MHS = -(zg * W - zb * B) * st - (xg * W - xb * B) * ct * cf
+    NHS = -(-xg * W + xb * B) * ct * sf - (yg * W - yb * B) * st
+
+    A1[:, :] = 0.0
+    # X row: m(vr - wq + xg(q^2+r^2) - yg pq - zg pr) + X_uu u|u| + X_wq wq + X_qq q^2 + X_vr vr + X_rr r^2 + XHS
+    A1[0, 0] = X_uu * abs(u) + XHS / us
+    A1[0, 1] = (m + X_vr) * r
+    A1[0, 2] = (X_wq - m) * q
+    A1[0, 3] = -m * yg * q - m * zg * r
+    A1[0, 4] = (m * xg + X_qq) * q
+    A1[0, 5] = (m * xg + X_rr) * r
+    # Y row: -m(ur - wp) + m yg(r^2+p^2) - m zg qr - m xg qp + Y_vv v|v| + Y_rr r|r| + Y_ur ur + Y_wp wp
+    #        + Y_pq pq + Y_uv uv + YHS
+    A1[1, 0] = (Y_ur - m) * r + Y_uv * v + YHS / us
+    A1[1, 1] = Y_vv * abs(v)
+    A1[1, 2] = (m + Y_wp) * p
+    A1[1, 3] = m * yg * p + (Y_pq - m * xg) * q
+    A1[1, 4] = -m * zg * r
+    A1[1, 5] = Y_rr * abs(r) + m * yg * r
+    # Z row: -m(vp - uq) + m zg(p^2+q^2) - m xg rp - m yg rq + Z_ww w|w| + Z_qq q|q| + Z_uq uq + Z_vp vp
+    #        + Z_rp rp + Z_uw uw + ZHS
+    A1[2, 0] = (m + Z_uq) * q + Z_uw * w + ZHS / us
+    A1[2, 1] = (Z_vp - m) * p
+    A1[2, 2] = Z_ww * abs(w)
+    A1[2, 3] = m * zg * p + (Z_rp - m * xg) * r
+    A1[2, 4] = Z_qq * abs(q) + m * zg * q - m * yg * r
+    # K row: -(Izz-Iyy) qr - m(yg(vp - uq) - zg(ur - wp)) + K_pp p|p| + KHS
+    A1[3, 0] = m * yg * q + m * zg * r + KHS / us
+    A1[3, 1] = -m * yg * p
+    A1[3, 2] = -m * zg * p
+    A1[3, 3] = K_pp * abs(p)
+    A1[3, 4] = -(Izz - Iyy) * r
+    # M row: -(Ixx-Izz) rp - m(zg(wq - vr) - xg(vp - uq)) + M_ww w|w| + M_qq q|q| + M_uq uq + M_vp vp
+    #        + M_rp rp + M_uw uw + MHS
+    A1[4, 0] = (M_uq - m * xg) * q + M_uw * w + MHS / us
+    A1[4, 1] = (M_vp + m * xg) * p + m * zg * r
+    A1[4, 2] = M_ww * abs(w) - m * zg * q
+    A1[4, 3] = (M_rp - (Ixx - Izz)) * r
+    A1[4, 4] = M_qq * abs(q)
+    # N row: -(Iyy-Ixx) pq - m(xg(ur - wp) - yg(wq - vr)) + N_vv v|v| + N_rr r|r| + N_ur ur + N_wp wp
+    #        + N_pq pq + N_uv uv + NHS
+    A1[5, 0] = (N_ur - m * xg) * r + N_uv * v + NHS / us
+    A1[5, 1] = N_vv * abs(v) - m * yg * r
+    A1[5, 2] = (N_wp + m * xg) * p + m * yg * q
+    A1[5, 3] = (N_pq - (Iyy - Ixx)) * q
+    A1[5, 5] = N_rr * abs(r)
+
+    # g(u) U with U = [delta_s, delta_r, X_prop] (fin lift ~ u^2 delta; propeller thrust and roll torque).
+    uu = u * u
+    B1[:, :] = 0.0
+    B1[0, 2] = 1.0
+    B1[1, 1] = Y_uudr * uu
+    B1[2, 0] = Z_uuds * uu
+    B1[3, 2] = kq
+    B1[4, 0] = M_uuds * uu
+    B1[5, 1] = N_uudr * uu
+
+
+@njit(cache=True)
+def _continuous(x: Array, k: Array, Minv: Array, A1: Array, B1: Array, A: Array, B: Array) -> None:  # pragma: no cover
+    _a1_b1(x, k, A1, B1)
+    A[:, :] = 0.0
+    B[:, :] = 0.0
+    A[0:6, :] = Minv @ A1
+    B[0:6, :] = Minv @ B1
+    phi, theta = x[6], x[7]
+    cf, sf, ct = np.cos(phi), np.sin(phi), np.cos(theta)
+    tt = np.tan(theta)
+    # Euler-angle kinematics J2 (dynamics.J2) acting on [p q r].
+    A[6, 3], A[6, 4], A[6, 5] = 1.0, sf * tt, cf * tt
+    A[7, 4], A[7, 5] = cf, -sf
+    A[8, 4], A[8, 5] = sf / ct, cf / ct
+
+
+@njit(cache=True)
+def _schedule(
+    x0: Array,
+    u_prev: Array,
+    du_plan: Array,
+    dt: float,
+    k: Array,
+    Minv: Array,
+    A1: Array,
+    B1: Array,
+    A: Array,
+    B: Array,
+    Ad: Array,
+    Bd: Array,
+) -> None:  # pragma: no cover - compiled
+    n_h = Ad.shape[0]
+    x = x0.copy()
+    u = u_prev.copy()
+    for i in range(n_h):
+        _continuous(x, k, Minv, A1, B1, A, B)
+        u += du_plan[i]
+        # Forward Euler (eqs. 17-18): Ad = I + A dt, Bd = B dt.
+        for a in range(9):
+            for b in range(9):
+                Ad[i, a, b] = A[a, b] * dt
+            Ad[i, a, a] += 1.0
+            for b in range(3):
+                Bd[i, a, b] = B[a, b] * dt
+        x = Ad[i] @ x + Bd[i] @ u
+
+
+class RemusLpv:
+    """The REMUS 100 quasi-LPV model for the MPC (implements ``autopilot.mpc.LpvModel``)."""
+
+    nx = 9
+    nu = 3
+
+    def __init__(self, vehicle: Vehicle) -> None:
+        self.vehicle = vehicle
+        self._k = pack_params(vehicle)
+        self._Minv = np.ascontiguousarray(mass_matrix_inv(vehicle), dtype=np.float64)
+        self._A1 = np.zeros((6, 9))
+        self._B1 = np.zeros((6, 3))
+        self._A = np.zeros((9, 9))
+        self._B = np.zeros((9, 3))
+
+    def matrices(self, x: Array) -> tuple[Array, Array]:
+        """Continuous-time A(x) (9x9), B(x) (9x3), new arrays."""
+        A, B = np.zeros((9, 9)), np.zeros((9, 3))
+        _continuous(np.ascontiguousarray(x[:9], dtype=np.float64), self._k, self._Minv, self._A1, self._B1, A, B)
+        return A, B
+
+    def schedule(self, x0: Array, u_prev: Array, du_plan: Array, dt: float, Ad: Array, Bd: Array) -> None:
+        """Fill Ad (N,9,9), Bd (N,9,3) along the trajectory predicted with u_prev + cumsum(du_plan)."""
+        _schedule(
+            np.ascontiguousarray(x0[:9], dtype=np.float64),
+            np.ascontiguousarray(u_prev, dtype=np.float64),
+            np.ascontiguousarray(du_plan, dtype=np.float64),
+            float(dt),
+            self._k,
+            self._Minv,
+            self._A1,
+            self._B1,
+            self._A,
+            self._B,
+            Ad,
+            Bd,
+        )
