@@ -1,0 +1,106 @@
+"""PID baseline (the paper's comparison): three independent loops with anti-windup and the MPC's limits.
+
+    thrust  <- PID(e_u),   e_u = u_ref - u
+    stern   <- -PID(e_q),  e_q = q_ref - q   (+stern pitches the nose down, so the sign is inverted)
+    rudder  <- -PID(e_r),  e_r = r_ref - r   (+rudder turns to port)
+
+Derivative on the measurement through a first-order filter (no derivative kick on reference steps);
+anti-windup by conditional integration (the integrator freezes while the output is held by an absolute or
+rate limit in the direction the error pushes). The default gains come from scripts/tune_pid.py, which
+minimises the MPC's own cost (eq. 21 weights) on the `tuning` scenario, not on the paper scenario.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from autopilot.control import Array, Limits, Mode, Tick
+from autopilot.state import Q, R, U
+
+_MEAS = (U, Q, R)
+_SIGN = np.array([-1.0, -1.0, 1.0])  # output sign per loop, in plant input order [stern, rudder, thrust]
+_LOOP_OF_INPUT = (1, 2, 0)  # stern <- q loop, rudder <- r loop, thrust <- u loop
+
+
+@dataclass(frozen=True)
+class PidGains:
+    """Gains of one loop: output = kp e + ki integral(e) dt - kd d(y)/dt (SI: N or rad per unit error)."""
+
+    kp: float
+    ki: float
+    kd: float = 0.0
+
+
+@dataclass(frozen=True)
+class PidSettings:
+    """Defaults: result of scripts/tune_pid.py (see its header for the method and the scenario)."""
+
+    u: PidGains = PidGains(kp=14.0, ki=3.0)
+    """speed loop: thrust N per m/s of speed error"""
+    q: PidGains = PidGains(kp=3.0, ki=2.0, kd=0.2)
+    """pitch-rate loop: stern-plane rad per rad/s of pitch-rate error"""
+    r: PidGains = PidGains(kp=3.0, ki=2.0, kd=0.2)
+    """yaw-rate loop: rudder rad per rad/s of yaw-rate error"""
+    dt_s: float = 0.01
+    """tick period"""
+    derivative_tau_s: float = 0.05
+    """time constant of the derivative filter"""
+    fins_enabled: bool = True
+    """False: hold the fins neutral (the start-up speed loop)"""
+
+    def __post_init__(self) -> None:
+        if self.dt_s <= 0:
+            raise ValueError("dt_s must be > 0")
+        if self.derivative_tau_s < 0:
+            raise ValueError("derivative_tau_s must be >= 0")
+        for name in ("u", "q", "r"):
+            g: PidGains = getattr(self, name)
+            if min(g.kp, g.ki, g.kd) < 0 or not all(np.isfinite([g.kp, g.ki, g.kd])):
+                raise ValueError(f"{name}: PID gains must be finite and >= 0")
+
+
+class Pid:
+    """The three-loop PID behind the :class:`~autopilot.control.Controller` interface."""
+
+    def __init__(self, settings: PidSettings, limits: Limits, mode: Mode = Mode.PID) -> None:
+        self.settings, self.limits, self.mode = settings, limits, mode
+        g = [settings.u, settings.q, settings.r]
+        # Gains in plant input order [stern, rudder, thrust].
+        self._kp = np.array([g[i].kp for i in _LOOP_OF_INPUT])
+        self._ki = np.array([g[i].ki for i in _LOOP_OF_INPUT])
+        self._kd = np.array([g[i].kd for i in _LOOP_OF_INPUT])
+        self._integ = np.zeros(3)
+        self._dfilt = np.zeros(3)
+        self._y_last = np.zeros(3)
+        self._u_last = np.zeros(3)
+        self._fresh = True
+
+    def reset(self, u_prev: Array) -> None:
+        self._u_last = np.array(u_prev, dtype=float)
+        self._fresh = True
+
+    def step(self, x: Array, ref: Array) -> Tick:
+        s = self.settings
+        y = np.array([x[_MEAS[i]] for i in _LOOP_OF_INPUT])
+        r = np.array([ref[i] for i in _LOOP_OF_INPUT])
+        e = r - y
+        if self._fresh:
+            # Bumpless: start the integrators where the last applied command already is.
+            self._y_last, self._dfilt = y.copy(), np.zeros(3)
+            with np.errstate(divide="ignore", invalid="ignore"):
+                self._integ = np.where(self._ki > 0, (self._u_last * _SIGN - self._kp * e) / self._ki, 0.0)
+            self._fresh = False
+        a = s.dt_s / (s.derivative_tau_s + s.dt_s)
+        self._dfilt += a * ((y - self._y_last) / s.dt_s - self._dfilt)
+        self._y_last = y
+        raw = _SIGN * (self._kp * e + self._ki * self._integ - self._kd * self._dfilt)
+        if not s.fins_enabled:
+            raw[0:2] = 0.0
+        u = self.limits.clip(raw, self._u_last)
+        # Conditional integration: integrate unless the limited output is pinned in the error's direction.
+        pinned = (u != raw) & (np.sign(raw - u) == np.sign(_SIGN * e))
+        self._integ += np.where(pinned, 0.0, e * s.dt_s)
+        self._u_last = u
+        return Tick(u=u, mode=self.mode)

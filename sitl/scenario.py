@@ -1,0 +1,230 @@
+"""Experiment scenarios: reference profiles for u, q, r, initial state, duration, current, seed, overrides.
+
+A scenario is a TOML file (format in README "Scenarios"); built-in ones live in ``sitl/scenarios/``. Every
+field is checked: an unknown, missing or mistyped field raises :class:`ScenarioError` naming the file and the
+field path (``reference.q_deg_s.doublets[0].width_s``).
+"""
+
+from __future__ import annotations
+
+import math
+import tomllib
+from dataclasses import dataclass, field
+from importlib import resources
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from autopilot.state import NX, PHI, PSI, THETA, P, Q, R, U, V, W, Z
+
+Array = NDArray[np.float64]
+
+
+class ScenarioError(ValueError):
+    def __init__(self, path: str, field_name: str | None, message: str) -> None:
+        super().__init__(f"{path}: {field_name}: {message}" if field_name else f"{path}: {message}")
+        self.path = path
+        self.field_name = field_name
+
+
+@dataclass(frozen=True)
+class Profile:
+    """One reference channel as a sum of primitives, in the channel's unit (m/s or rad/s after loading)."""
+
+    offset: float = 0.0
+    steps: tuple[tuple[float, float], ...] = ()  # (t_s, amplitude)
+    ramps: tuple[tuple[float, float, float], ...] = ()  # (t0_s, t1_s, amplitude): 0 -> amplitude over [t0, t1]
+    sines: tuple[tuple[float, float, float, float], ...] = ()  # (t0_s, t1_s, amplitude, period_s)
+    doublets: tuple[tuple[float, float, float], ...] = ()  # (t_s, width_s, amplitude): +a then -a
+    table: tuple[tuple[float, float], ...] = ()  # (t_s, value) linear interpolation, held at the ends
+
+    def evaluate(self, t: Array) -> Array:
+        y = np.full_like(t, self.offset)
+        for ts, a in self.steps:
+            y += np.where(t >= ts, a, 0.0)
+        for t0, t1, a in self.ramps:
+            y += a * np.clip((t - t0) / (t1 - t0), 0.0, 1.0)
+        for t0, t1, a, period in self.sines:
+            y += np.where((t >= t0) & (t < t1), a * np.sin(2.0 * math.pi * (t - t0) / period), 0.0)
+        for ts, width, a in self.doublets:
+            y += np.where((t >= ts) & (t < ts + width), a, 0.0) - np.where(
+                (t >= ts + width) & (t < ts + 2 * width), a, 0.0
+            )
+        if self.table:
+            tt, vv = zip(*self.table, strict=True)
+            y += np.interp(t, np.array(tt), np.array(vv))
+        return y
+
+    def scaled(self, k: float) -> Profile:
+        return Profile(
+            self.offset * k,
+            tuple((t, a * k) for t, a in self.steps),
+            tuple((t0, t1, a * k) for t0, t1, a in self.ramps),
+            tuple((t0, t1, a * k, p) for t0, t1, a, p in self.sines),
+            tuple((t, w, a * k) for t, w, a in self.doublets),
+            tuple((t, v * k) for t, v in self.table),
+        )
+
+
+@dataclass(frozen=True)
+class Scenario:
+    name: str
+    description: str
+    duration_s: float
+    seed: int
+    u_ref: Profile  # m/s
+    q_ref: Profile  # rad/s
+    r_ref: Profile  # rad/s
+    x0: tuple[float, ...]  # 12-state initial condition (SI, rad)
+    current_ned_m_s: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    ballast_n: float | None = None  # W - B override; None keeps the vehicle file's
+    vehicle_file: str | None = None
+    controller: dict[str, Any] = field(default_factory=dict)  # MPC/PID settings overrides
+    source: str = "<built-in>"
+
+    def references(self, t: Array) -> Array:
+        """(n, 3) references [u m/s, q rad/s, r rad/s] at times t."""
+        return np.stack([self.u_ref.evaluate(t), self.q_ref.evaluate(t), self.r_ref.evaluate(t)], axis=1)
+
+
+_PRIMS: dict[str, tuple[str, ...]] = {
+    "steps": ("t_s", "amplitude"),
+    "ramps": ("t0_s", "t1_s", "amplitude"),
+    "sines": ("t0_s", "t1_s", "amplitude", "period_s"),
+    "doublets": ("t_s", "width_s", "amplitude"),
+    "table": ("t_s", "value"),
+}
+_INITIAL = {
+    "u_m_s": U,
+    "v_m_s": V,
+    "w_m_s": W,
+    "p_deg_s": P,
+    "q_deg_s": Q,
+    "r_deg_s": R,
+    "phi_deg": PHI,
+    "theta_deg": THETA,
+    "psi_deg": PSI,
+    "depth_m": Z,
+}
+
+
+def _num(path: str, where: str, v: object) -> float:
+    if isinstance(v, bool) or not isinstance(v, int | float) or not math.isfinite(v):
+        raise ScenarioError(path, where, f"must be a finite number, got {v!r}")
+    return float(v)
+
+
+def _table(path: str, where: str, v: object, allowed: set[str]) -> dict[str, Any]:
+    if not isinstance(v, dict):
+        raise ScenarioError(path, where, "must be a table")
+    extra = sorted(set(v) - allowed)
+    if extra:
+        raise ScenarioError(path, f"{where}.{extra[0]}" if where else extra[0], "unknown field")
+    return v
+
+
+def _profile(path: str, where: str, v: object) -> Profile:
+    t = _table(path, where, v, {"offset", *_PRIMS})
+    parts: dict[str, Any] = {"offset": _num(path, f"{where}.offset", t.get("offset", 0.0))}
+    for kind, keys in _PRIMS.items():
+        items = t.get(kind, [])
+        if not isinstance(items, list):
+            raise ScenarioError(path, f"{where}.{kind}", "must be a list of tables")
+        rows = []
+        for i, item in enumerate(items):
+            w = f"{where}.{kind}[{i}]"
+            it = _table(path, w, item, set(keys))
+            for k in keys:
+                if k not in it:
+                    raise ScenarioError(path, f"{w}.{k}", "missing field")
+            rows.append(tuple(_num(path, f"{w}.{k}", it[k]) for k in keys))
+            if kind in ("ramps", "sines") and rows[-1][1] <= rows[-1][0]:
+                raise ScenarioError(path, f"{w}.t1_s", "must be after t0_s")
+            if (kind == "sines" and rows[-1][3] <= 0) or (kind == "doublets" and rows[-1][1] <= 0):
+                raise ScenarioError(path, f"{w}.{keys[-1] if kind == 'sines' else 'width_s'}", "must be > 0")
+        parts[kind] = tuple(rows)
+    return Profile(**parts)
+
+
+def parse_scenario(text: str, path: str = "<string>") -> Scenario:
+    try:
+        doc = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise ScenarioError(path, None, f"not valid TOML: {exc}") from exc
+    top = _table(
+        path,
+        "",
+        doc,
+        {"name", "description", "duration_s", "seed", "reference", "initial", "current", "vehicle", "controller"},
+    )
+    for key in ("name", "duration_s", "reference"):
+        if key not in top:
+            raise ScenarioError(path, key, "missing field")
+    if not isinstance(top["name"], str) or not top["name"]:
+        raise ScenarioError(path, "name", "must be a non-empty string")
+    duration = _num(path, "duration_s", top["duration_s"])
+    if duration <= 0:
+        raise ScenarioError(path, "duration_s", "must be > 0")
+    seed = top.get("seed", 0)
+    if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
+        raise ScenarioError(path, "seed", "must be a non-negative integer")
+    ref = _table(path, "reference", top["reference"], {"u_m_s", "q_deg_s", "r_deg_s"})
+    u_ref = _profile(path, "reference.u_m_s", ref.get("u_m_s", {}))
+    q_ref = _profile(path, "reference.q_deg_s", ref.get("q_deg_s", {})).scaled(math.pi / 180.0)
+    r_ref = _profile(path, "reference.r_deg_s", ref.get("r_deg_s", {})).scaled(math.pi / 180.0)
+    x0 = np.zeros(NX)
+    for key, val in _table(path, "initial", top.get("initial", {}), set(_INITIAL)).items():
+        x = _num(path, f"initial.{key}", val)
+        x0[_INITIAL[key]] = math.radians(x) if key.endswith("_deg") or key.endswith("_deg_s") else x
+    cur = _table(path, "current", top.get("current", {}), {"north_m_s", "east_m_s", "down_m_s"})
+    current = tuple(_num(path, f"current.{k}", cur.get(k, 0.0)) for k in ("north_m_s", "east_m_s", "down_m_s"))
+    veh = _table(path, "vehicle", top.get("vehicle", {}), {"file", "ballast_n"})
+    ballast = None if "ballast_n" not in veh else _num(path, "vehicle.ballast_n", veh["ballast_n"])
+    vfile = veh.get("file")
+    if vfile is not None and not isinstance(vfile, str):
+        raise ScenarioError(path, "vehicle.file", "must be a string path")
+    ctrl = top.get("controller", {})
+    if not isinstance(ctrl, dict):
+        raise ScenarioError(path, "controller", "must be a table")
+    return Scenario(
+        name=top["name"],
+        description=str(top.get("description", "")),
+        duration_s=duration,
+        seed=seed,
+        u_ref=u_ref,
+        q_ref=q_ref,
+        r_ref=r_ref,
+        x0=tuple(float(v) for v in x0),
+        current_ned_m_s=(current[0], current[1], current[2]),
+        ballast_n=ballast,
+        vehicle_file=vfile,
+        controller=dict(ctrl),
+        source=path,
+    )
+
+
+def builtin_names() -> list[str]:
+    return sorted(
+        p.name.removesuffix(".toml")
+        for p in resources.files("sitl").joinpath("scenarios").iterdir()
+        if p.name.endswith(".toml")
+    )
+
+
+def load_scenario(name_or_path: str) -> Scenario:
+    """A built-in scenario by name (``paper``, ``tuning``, ...) or a TOML file path."""
+    if name_or_path in builtin_names():
+        text = resources.files("sitl").joinpath(f"scenarios/{name_or_path}.toml").read_text(encoding="utf-8")
+        return parse_scenario(text, f"built-in {name_or_path}.toml")
+    p = Path(name_or_path)
+    if not p.exists():
+        raise ScenarioError(
+            name_or_path, None, f"no such file or built-in scenario (built-ins: {', '.join(builtin_names())})"
+        )
+    try:
+        text = p.read_text(encoding="utf-8")
+    except OSError as exc:
+        raise ScenarioError(str(p), None, f"cannot read: {exc.strerror}") from exc
+    return parse_scenario(text, str(p))

@@ -1,0 +1,198 @@
+"""Vehicle-link transports: loopback pair, and real zenoh peers on 127.0.0.1 (in-process and child process)."""
+
+import signal
+import socket
+import subprocess
+import sys
+import time
+from collections.abc import Callable, Iterator
+from pathlib import Path
+
+import pytest
+
+from autopilot.transport import (
+    Channel,
+    LinkFaults,
+    LoopbackTransport,
+    Transport,
+    ZenohTransport,
+)
+
+CHILD = Path(__file__).with_name("zenoh_peer_child.py")
+
+
+def free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+def collect(t: Transport, n: int, timeout_s: float = 5.0) -> list[tuple[Channel, bytes]]:
+    """Receive until `n` frames arrived or `timeout_s` passed."""
+    frames: list[tuple[Channel, bytes]] = []
+    deadline = time.monotonic() + timeout_s
+    while len(frames) < n and time.monotonic() < deadline:
+        frames += t.recv(0.05)
+    return frames
+
+
+def wait_until(cond: Callable[[], bool], timeout_s: float) -> bool:
+    deadline = time.monotonic() + timeout_s
+    while not cond():
+        if time.monotonic() > deadline:
+            return False
+        time.sleep(0.01)
+    return True
+
+
+# ---------------------------------------------------------------------------------------------------- loopback
+
+
+def test_loopback_round_trips_in_order_per_channel() -> None:
+    a, b = LoopbackTransport.pair()
+    assert a.recv(0) == [] and a.peer_alive()
+    sent: list[tuple[Channel, bytes]] = [(ch, bytes([i])) for i in range(50) for ch in ("sensor", "truth")]
+    for ch, frame in sent:
+        a.send(ch, frame)
+    b.send("actuator", b"u")
+    assert b.recv(0.1) == sent
+    assert a.recv(0.1) == [("actuator", b"u")]
+    assert a.stats.frames_sent == 100 and b.stats.frames_received == 100
+    with pytest.raises(ValueError, match="unknown channel"):
+        a.send("nope", b"")  # type: ignore[arg-type]
+
+
+def test_loopback_close_is_idempotent_and_counts_sends_on_a_down_link() -> None:
+    a, b = LoopbackTransport.pair()
+    b.close()
+    b.close()
+    assert not a.peer_alive() and not b.peer_alive()
+    a.send("sensor", b"x")
+    assert a.stats.send_errors == 1 and a.stats.frames_sent == 0
+
+
+def faulty_run(seed: int) -> list[tuple[Channel, bytes]]:
+    a, b = LoopbackTransport.pair(LinkFaults(drop_p=0.1, duplicate_p=0.1, reorder_p=0.1, seed=seed))
+    for i in range(500):
+        a.send("sensor", i.to_bytes(2, "big"))
+    return b.recv(0)
+
+
+def test_loopback_faults_are_reproducible_by_seed() -> None:
+    run = faulty_run(7)
+    assert run == faulty_run(7) and run != faulty_run(8)
+    seqs = [int.from_bytes(f, "big") for _, f in run]
+    assert len(set(seqs)) < 500  # some dropped
+    assert len(seqs) > len(set(seqs))  # some duplicated
+    assert seqs != sorted(seqs)  # some reordered
+    with pytest.raises(ValueError, match="drop_p"):
+        LinkFaults(drop_p=1.5)
+
+
+# ---------------------------------------------------------------------------------------------------- zenoh
+
+
+@pytest.fixture(params=["sitl_listens", "autopilot_listens"])
+def zenoh_pair(request: pytest.FixtureRequest) -> Iterator[tuple[ZenohTransport, ZenohTransport]]:
+    endpoint = f"tcp/127.0.0.1:{free_port()}"
+    sitl_listens = request.param == "sitl_listens"
+    opened: list[ZenohTransport] = []
+    try:
+        # The listener opens first, so the connecting side links at once instead of on its retry timer.
+        if sitl_listens:
+            opened.append(ZenohTransport("remus1", "sitl", [endpoint], []))
+            opened.append(ZenohTransport("remus1", "autopilot", [], [endpoint]))
+        else:
+            opened.append(ZenohTransport("remus1", "autopilot", [endpoint], []))
+            opened.append(ZenohTransport("remus1", "sitl", [], [endpoint]))
+        sitl, autopilot = sorted(opened, key=lambda t: t.role != "sitl")
+        yield sitl, autopilot
+    finally:
+        for t in opened:
+            t.close()
+
+
+def test_zenoh_peers_deliver_every_frame_in_order_both_ways(
+    zenoh_pair: tuple[ZenohTransport, ZenohTransport],
+) -> None:
+    sitl, autopilot = zenoh_pair
+    assert sitl.wait_for_peer(5.0) and autopilot.wait_for_peer(5.0)
+    n = 1000
+    for i in range(n):
+        sitl.send("sensor" if i % 2 else "control", i.to_bytes(4, "big"))
+        autopilot.send("actuator" if i % 2 else "control", i.to_bytes(4, "big"))
+    for receiver, channel in ((autopilot, "sensor"), (sitl, "actuator")):
+        frames = collect(receiver, n)
+        assert frames == [("control" if i % 2 == 0 else channel, i.to_bytes(4, "big")) for i in range(n)]
+    assert sitl.stats.frames_sent == n and autopilot.stats.frames_received == n
+    assert sitl.stats.send_errors == 0
+    with pytest.raises(ValueError, match="does not publish"):
+        sitl.send("actuator", b"")
+
+
+def test_zenoh_peer_alive_follows_the_other_session(
+    zenoh_pair: tuple[ZenohTransport, ZenohTransport],
+) -> None:
+    sitl, autopilot = zenoh_pair
+    assert autopilot.wait_for_peer(5.0)
+    sitl.close()
+    sitl.close()
+    assert wait_until(lambda: not autopilot.peer_alive(), 3.0)
+    autopilot.send("actuator", b"lost")
+    assert autopilot.stats.send_errors == 1
+    assert not autopilot.wait_for_peer(0.05)
+
+
+def test_zenoh_peer_in_child_process_exchanges_frames_and_exits_on_sigterm() -> None:
+    endpoint = f"tcp/127.0.0.1:{free_port()}"
+    with ZenohTransport("remus2", "autopilot", [endpoint], []) as autopilot:
+        child = subprocess.Popen(
+            [sys.executable, str(CHILD), "remus2", "sitl", "", endpoint],
+            stdout=subprocess.PIPE,
+            stderr=subprocess.PIPE,
+        )
+        try:
+            assert autopilot.wait_for_peer(10.0)
+            for i in range(100):
+                autopilot.send("actuator", bytes([i]))
+            assert collect(autopilot, 100) == [("sensor", bytes([i])) for i in range(100)]
+            child.send_signal(signal.SIGTERM)
+            assert wait_until(lambda: not autopilot.peer_alive(), 5.0)
+            _, err = child.communicate(timeout=10.0)
+            assert child.returncode == 0, err.decode()
+        finally:
+            if child.poll() is None:
+                child.kill()
+                child.communicate()
+
+
+def test_process_that_forgets_close_still_exits() -> None:
+    code = (
+        "from autopilot.transport import ZenohTransport\n"
+        f"t = ZenohTransport('remus3', 'sitl', ['tcp/127.0.0.1:{free_port()}'], [])\n"
+    )
+    proc = subprocess.Popen([sys.executable, "-c", code], stderr=subprocess.PIPE)
+    try:
+        _, err = proc.communicate(timeout=10.0)
+        assert proc.returncode == 0, err.decode()
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.communicate()
+
+
+@pytest.mark.parametrize("vehicle_id", ["", "a/b", "remus*", "r 1", "**"])
+def test_bad_vehicle_id_is_rejected(vehicle_id: str) -> None:
+    with pytest.raises(ValueError, match="vehicle_id"):
+        ZenohTransport(vehicle_id, "sitl", ["tcp/127.0.0.1:7447"], [])
+
+
+@pytest.mark.parametrize(
+    "endpoint", ["127.0.0.1:7447", "tcp/127.0.0.1", "tcp/127.0.0.1:99999", "tcp/:7447", "bogus/x:1"]
+)
+def test_bad_endpoint_is_rejected(endpoint: str) -> None:
+    with pytest.raises(ValueError, match="endpoint") as info:
+        ZenohTransport("remus1", "autopilot", [], [endpoint])
+    assert repr(endpoint) in str(info.value)
+    with pytest.raises(ValueError, match="at least one"):
+        ZenohTransport("remus1", "autopilot", [], [])
