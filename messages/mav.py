@@ -1,0 +1,384 @@
+"""The one module that touches pymavlink: message construction, a MAVLink 2 codec and a connection.
+
+Everything uses the generated REMUS dialect (messages/generated/remus.py: common.xml plus the REMUS_* messages)
+and its `MAVLink` class directly, so no `MAVLINK20`/`MAVLINK_DIALECT` environment variable and no
+`mavutil.set_dialect` global is involved. `pymavlink.mavutil` is imported lazily, only by `Connection`, and only
+for its transports (connection strings, sockets, serial, tcp reconnect); framing, signing and counters are always
+this module's `Codec`. The wire protocol is specified in messages/README.md.
+"""
+
+from __future__ import annotations
+
+import functools
+import os
+import struct
+import time
+from collections.abc import Callable, Sequence
+from pathlib import Path
+from types import TracebackType
+from typing import IO, Any, Final, Protocol
+
+from messages.generated import remus as _remus
+
+# Type alias of the generated module: pymavlink is untyped, so keep the Any in one place.
+_r: Any = _remus
+
+
+class Message(Protocol):
+    """A MAVLink message (a pymavlink `MAVLink_message`): fields are attributes in the units of the XML;
+    char[] fields read back as `str`."""
+
+    def get_type(self) -> str: ...
+    def get_msgId(self) -> int: ...
+    def get_srcSystem(self) -> int: ...
+    def get_srcComponent(self) -> int: ...
+    def get_fieldnames(self) -> list[str]: ...
+    def get_msgbuf(self) -> bytearray: ...
+    def __getattr__(self, name: str) -> Any: ...
+
+
+FieldValue = int | float | str | bytes | Sequence[float]
+
+# --- constants: re-exported from the generated dialect (values never duplicated by hand) -------------------
+MAV_TYPE_SUBMARINE: Final[int] = _r.MAV_TYPE_SUBMARINE
+MAV_TYPE_GCS: Final[int] = _r.MAV_TYPE_GCS
+MAV_AUTOPILOT_GENERIC: Final[int] = _r.MAV_AUTOPILOT_GENERIC
+MAV_AUTOPILOT_INVALID: Final[int] = _r.MAV_AUTOPILOT_INVALID
+MAV_COMP_ID_AUTOPILOT1: Final[int] = _r.MAV_COMP_ID_AUTOPILOT1
+MAV_FRAME_LOCAL_NED: Final[int] = _r.MAV_FRAME_LOCAL_NED
+MAV_FRAME_BODY_FRD: Final[int] = _r.MAV_FRAME_BODY_FRD
+
+MAV_MODE_FLAG_SAFETY_ARMED: Final[int] = _r.MAV_MODE_FLAG_SAFETY_ARMED
+MAV_MODE_FLAG_MANUAL_INPUT_ENABLED: Final[int] = _r.MAV_MODE_FLAG_MANUAL_INPUT_ENABLED
+MAV_MODE_FLAG_HIL_ENABLED: Final[int] = _r.MAV_MODE_FLAG_HIL_ENABLED
+MAV_MODE_FLAG_STABILIZE_ENABLED: Final[int] = _r.MAV_MODE_FLAG_STABILIZE_ENABLED
+MAV_MODE_FLAG_GUIDED_ENABLED: Final[int] = _r.MAV_MODE_FLAG_GUIDED_ENABLED
+MAV_MODE_FLAG_AUTO_ENABLED: Final[int] = _r.MAV_MODE_FLAG_AUTO_ENABLED
+MAV_MODE_FLAG_CUSTOM_MODE_ENABLED: Final[int] = _r.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
+
+MAV_STATE_UNINIT: Final[int] = _r.MAV_STATE_UNINIT
+MAV_STATE_BOOT: Final[int] = _r.MAV_STATE_BOOT
+MAV_STATE_CALIBRATING: Final[int] = _r.MAV_STATE_CALIBRATING
+MAV_STATE_STANDBY: Final[int] = _r.MAV_STATE_STANDBY
+MAV_STATE_ACTIVE: Final[int] = _r.MAV_STATE_ACTIVE
+MAV_STATE_CRITICAL: Final[int] = _r.MAV_STATE_CRITICAL
+MAV_STATE_EMERGENCY: Final[int] = _r.MAV_STATE_EMERGENCY
+MAV_STATE_POWEROFF: Final[int] = _r.MAV_STATE_POWEROFF
+MAV_STATE_FLIGHT_TERMINATION: Final[int] = _r.MAV_STATE_FLIGHT_TERMINATION
+
+MAV_RESULT_ACCEPTED: Final[int] = _r.MAV_RESULT_ACCEPTED
+MAV_RESULT_TEMPORARILY_REJECTED: Final[int] = _r.MAV_RESULT_TEMPORARILY_REJECTED
+MAV_RESULT_DENIED: Final[int] = _r.MAV_RESULT_DENIED
+MAV_RESULT_UNSUPPORTED: Final[int] = _r.MAV_RESULT_UNSUPPORTED
+MAV_RESULT_FAILED: Final[int] = _r.MAV_RESULT_FAILED
+MAV_RESULT_IN_PROGRESS: Final[int] = _r.MAV_RESULT_IN_PROGRESS
+
+MAV_CMD_COMPONENT_ARM_DISARM: Final[int] = _r.MAV_CMD_COMPONENT_ARM_DISARM
+MAV_CMD_DO_SET_MODE: Final[int] = _r.MAV_CMD_DO_SET_MODE
+MAV_CMD_DO_CHANGE_SPEED: Final[int] = _r.MAV_CMD_DO_CHANGE_SPEED
+MAV_CMD_SET_MESSAGE_INTERVAL: Final[int] = _r.MAV_CMD_SET_MESSAGE_INTERVAL
+MAV_CMD_REQUEST_MESSAGE: Final[int] = _r.MAV_CMD_REQUEST_MESSAGE
+
+MAV_PARAM_TYPE_REAL32: Final[int] = _r.MAV_PARAM_TYPE_REAL32
+
+MAV_SEVERITY_EMERGENCY: Final[int] = _r.MAV_SEVERITY_EMERGENCY
+MAV_SEVERITY_ALERT: Final[int] = _r.MAV_SEVERITY_ALERT
+MAV_SEVERITY_CRITICAL: Final[int] = _r.MAV_SEVERITY_CRITICAL
+MAV_SEVERITY_ERROR: Final[int] = _r.MAV_SEVERITY_ERROR
+MAV_SEVERITY_WARNING: Final[int] = _r.MAV_SEVERITY_WARNING
+MAV_SEVERITY_NOTICE: Final[int] = _r.MAV_SEVERITY_NOTICE
+MAV_SEVERITY_INFO: Final[int] = _r.MAV_SEVERITY_INFO
+MAV_SEVERITY_DEBUG: Final[int] = _r.MAV_SEVERITY_DEBUG
+
+ATTITUDE_TARGET_TYPEMASK_BODY_ROLL_RATE_IGNORE: Final[int] = _r.ATTITUDE_TARGET_TYPEMASK_BODY_ROLL_RATE_IGNORE
+ATTITUDE_TARGET_TYPEMASK_BODY_PITCH_RATE_IGNORE: Final[int] = _r.ATTITUDE_TARGET_TYPEMASK_BODY_PITCH_RATE_IGNORE
+ATTITUDE_TARGET_TYPEMASK_BODY_YAW_RATE_IGNORE: Final[int] = _r.ATTITUDE_TARGET_TYPEMASK_BODY_YAW_RATE_IGNORE
+ATTITUDE_TARGET_TYPEMASK_THROTTLE_IGNORE: Final[int] = _r.ATTITUDE_TARGET_TYPEMASK_THROTTLE_IGNORE
+ATTITUDE_TARGET_TYPEMASK_ATTITUDE_IGNORE: Final[int] = _r.ATTITUDE_TARGET_TYPEMASK_ATTITUDE_IGNORE
+
+REMUS_SOLVER_STATUS_OK: Final[int] = _r.REMUS_SOLVER_STATUS_OK
+REMUS_SOLVER_STATUS_INACCURATE: Final[int] = _r.REMUS_SOLVER_STATUS_INACCURATE
+REMUS_SOLVER_STATUS_FAILED: Final[int] = _r.REMUS_SOLVER_STATUS_FAILED
+REMUS_SOLVER_STATUS_DEADLINE_OVERRUN: Final[int] = _r.REMUS_SOLVER_STATUS_DEADLINE_OVERRUN
+REMUS_SOLVER_STATUS_NOT_RUN: Final[int] = _r.REMUS_SOLVER_STATUS_NOT_RUN
+REMUS_CONTROLLER_NONE: Final[int] = _r.REMUS_CONTROLLER_NONE
+REMUS_CONTROLLER_LPV_MPC: Final[int] = _r.REMUS_CONTROLLER_LPV_MPC
+REMUS_CONTROLLER_PID: Final[int] = _r.REMUS_CONTROLLER_PID
+REMUS_CONTROLLER_STARTUP: Final[int] = _r.REMUS_CONTROLLER_STARTUP
+REMUS_SIM_COMMAND_HELLO: Final[int] = _r.REMUS_SIM_COMMAND_HELLO
+REMUS_SIM_COMMAND_HELLO_ACK: Final[int] = _r.REMUS_SIM_COMMAND_HELLO_ACK
+REMUS_SIM_COMMAND_RESET: Final[int] = _r.REMUS_SIM_COMMAND_RESET
+REMUS_SIM_COMMAND_STOP: Final[int] = _r.REMUS_SIM_COMMAND_STOP
+
+_SIGNING_EPOCH_S: Final = 1420070400  # MAVLink 2 signing timestamps count 10 us units since 2015-01-01 UTC
+_MAX_READ: Final = 65535
+
+
+# --- messages ----------------------------------------------------------------------------------------------
+def _message_class(name: str) -> Any:
+    cls = getattr(_r, f"MAVLink_{name.lower()}_message", None)
+    if cls is None or getattr(cls, "msgname", None) != name:
+        raise ValueError(f"unknown MAVLink message {name!r} (not in the remus dialect)")
+    return cls
+
+
+def message(name: str, **fields: FieldValue) -> Message:
+    """Build message `name` (e.g. "HEARTBEAT", "REMUS_ACTUATOR") from its fields by keyword.
+
+    All non-extension fields are required; char[] fields take `str` (encoded as ASCII, '?' for anything else).
+    Raises ValueError for an unknown message name, TypeError for unknown or missing fields.
+    """
+    cls = _message_class(name)
+    char_fields = {n for n, t in zip(cls.fieldnames, cls.fieldtypes, strict=True) if t == "char"}
+    args = {
+        k: v.encode("ascii", errors="replace") if k in char_fields and isinstance(v, str) else v
+        for k, v in fields.items()
+    }
+    msg: Message = cls(**args)
+    return msg
+
+
+def msg_type(m: Message) -> str:
+    """Message name, e.g. "HEARTBEAT"."""
+    return m.get_type()
+
+
+def msg_id(name: str) -> int:
+    """Numeric id of message `name` (e.g. for MAV_CMD_SET_MESSAGE_INTERVAL); ValueError if unknown."""
+    return int(_message_class(name).id)
+
+
+def msg_name(message_id: int) -> str | None:
+    """Name of the message with this id in the remus dialect, None if the dialect has no such message."""
+    cls = _r.mavlink_map.get(message_id)
+    return None if cls is None else str(cls.msgname)
+
+
+def source(m: Message) -> tuple[int, int]:
+    """(system id, component id) of the sender."""
+    return m.get_srcSystem(), m.get_srcComponent()
+
+
+def to_dict(m: Message) -> dict[str, Any]:
+    """Field name -> value (no 'mavpackettype' key); arrays are lists, char[] are str."""
+    return {name: getattr(m, name) for name in m.get_fieldnames()}
+
+
+# --- codec -------------------------------------------------------------------------------------------------
+class Codec:
+    """MAVLink 2 encoder/decoder for one (source_system, source_component), with optional signing.
+
+    `decode` never raises. Datagram mode (default) treats each `decode` call as whole frames, as on UDP and
+    Zenoh, where one payload is one or more complete frames: a trailing partial frame is counted bad and
+    dropped. Stream mode (TCP, serial) keeps a partial frame for the next call.
+    Counters: `good_frames` delivered; `bad_frames` rejected chunks (garbage, bad CRC or length, truncated,
+    unknown message id: unknown ids cannot be CRC- or signature-checked); with signing on also
+    `good_signatures`, `bad_signatures` (signed, wrong key or replayed timestamp, rejected),
+    `unsigned_rejected`, `unsigned_accepted` (let through by `allow_unsigned`, including badly signed frames
+    of an allowed id: pymavlink's rule).
+    """
+
+    def __init__(self, source_system: int, source_component: int, *, stream: bool = False) -> None:
+        self._mav: Any = _r.MAVLink(None, srcSystem=source_system, srcComponent=source_component)
+        self._mav.robust_parsing = True  # bad data comes back as BAD_DATA instead of MAVError
+        self._stream = stream
+        self._allow_unsigned: Callable[[int], bool] | None = None
+        self.good_frames = 0
+        self.bad_frames = 0
+        self.good_signatures = 0
+        self.bad_signatures = 0
+        self.unsigned_accepted = 0
+        self.unsigned_rejected = 0
+
+    @property
+    def signing(self) -> bool:
+        """True when signing is enabled (outgoing frames signed, incoming frames checked)."""
+        return self._mav.signing.secret_key is not None
+
+    def encode(self, msg: Message) -> bytes:
+        """One MAVLink 2 frame (signed if signing is enabled). ValueError if a field is out of range."""
+        try:
+            frame: bytes = msg.pack(self._mav)
+        except struct.error as exc:
+            raise ValueError(f"cannot encode {msg.get_type()}: {exc}") from exc
+        self._mav.seq = (self._mav.seq + 1) % 256
+        return frame
+
+    def decode(self, data: bytes) -> list[Message]:
+        """Every valid message in `data`, in order; invalid frames are skipped and counted, never raised."""
+        out: list[Message] = []
+        chunk = data
+        while True:
+            try:
+                m = self._mav.parse_char(chunk)
+            except Exception:  # robust parsing should make this unreachable; a bad frame must never escape
+                self.bad_frames += 1
+                self._reset()
+                break
+            chunk = b""
+            if m is None:
+                break
+            if self._accept(m):
+                out.append(m)
+        if not self._stream and self._mav.buf_len() > 0:
+            self.bad_frames += 1  # truncated frame at the end of a datagram
+            self._reset()
+        return out
+
+    def enable_signing(self, key: bytes, link_id: int, allow_unsigned: Callable[[int], bool] | None = None) -> None:
+        """Sign outgoing frames with the 32-byte `key` on `link_id` (0..255) and reject incoming frames not
+        signed with it, except message ids for which `allow_unsigned(msg_id)` is True. The signing clock
+        starts at wall-clock time (as MAVProxy's), so peers accept the new stream."""
+        if len(key) != 32:
+            raise ValueError(f"signing key must be 32 bytes, got {len(key)}")
+        if not 0 <= link_id <= 255:
+            raise ValueError(f"link_id must be 0..255, got {link_id}")
+        signing = self._mav.signing
+        signing.secret_key = bytes(key)
+        signing.sign_outgoing = True
+        signing.link_id = link_id
+        signing.timestamp = max(signing.timestamp, int((time.time() - _SIGNING_EPOCH_S) * 100_000))
+        self._allow_unsigned = allow_unsigned
+        signing.allow_unsigned_callback = self._allow if allow_unsigned is not None else None
+
+    def disable_signing(self) -> None:
+        """Stop signing and accept unsigned frames again."""
+        signing = self._mav.signing
+        signing.secret_key = None
+        signing.sign_outgoing = False
+        signing.allow_unsigned_callback = None
+        self._allow_unsigned = None
+
+    def _allow(self, _mav: Any, message_id: int) -> bool:
+        return self._allow_unsigned is not None and self._allow_unsigned(message_id)
+
+    def _accept(self, m: Any) -> bool:
+        kind: str = m.get_type()
+        if kind == "BAD_DATA":
+            if m.reason != "Invalid signature":
+                self.bad_frames += 1
+            elif len(m.data) > 2 and m.data[2] & _r.MAVLINK_IFLAG_SIGNED:
+                self.bad_signatures += 1
+            else:
+                self.unsigned_rejected += 1
+            return False
+        if kind.startswith("UNKNOWN_"):
+            self.bad_frames += 1
+            return False
+        self.good_frames += 1
+        if self.signing:
+            if m.get_signed():
+                self.good_signatures += 1
+            else:
+                self.unsigned_accepted += 1
+        return True
+
+    def _reset(self) -> None:
+        self._mav.buf = bytearray()
+        self._mav.buf_index = 0
+        self._mav.expected_length = _r.HEADER_LEN_V1 + 2
+
+
+# --- connection --------------------------------------------------------------------------------------------
+@functools.cache
+def _mavutil() -> Any:
+    """pymavlink.mavutil, imported without leaving its environment edits (MAVLINK_DIALECT) behind."""
+    saved = {k: os.environ.get(k) for k in ("MAVLINK_DIALECT", "MAVLINK20")}
+    from pymavlink import mavutil
+
+    for k, v in saved.items():
+        if v is None:
+            os.environ.pop(k, None)
+        else:
+            os.environ[k] = v
+    return mavutil
+
+
+class Connection:
+    """A MAVLink 2 link over any pymavlink connection string, speaking the remus dialect.
+
+    Connection strings (pymavlink `mavlink_connection`):
+    - `udpin:HOST:PORT` binds and listens; replies go to every peer it has heard from, so it is mute until the
+      peer sends first. `udp:HOST:PORT` is the same as `udpin:` (pymavlink's legacy default, input=True).
+    - `udpout:HOST:PORT` sends to HOST:PORT from an ephemeral port; replies come back to that port.
+      A vehicle pushing telemetry to a GCS listening on 14550 uses `udpout:127.0.0.1:14550`.
+    - `tcp:HOST:PORT` (client), `tcpin:HOST:PORT` (server), or a serial device path (with `baud`).
+    Only the transport is pymavlink's: frames go through `self.codec` (counters, signing). With `tlog_path`,
+    every sent and received message is logged in pymavlink's tlog format (8-byte big-endian wall-clock
+    microseconds + frame), readable by `mavlogdump.py`.
+    """
+
+    def __init__(
+        self,
+        conn_str: str,
+        source_system: int,
+        source_component: int,
+        *,
+        baud: int = 115200,
+        tlog_path: str | Path | None = None,
+    ) -> None:
+        mavutil = _mavutil()
+        self._conn: Any = mavutil.mavlink_connection(
+            conn_str, baud=baud, source_system=source_system, source_component=source_component
+        )
+        datagram = isinstance(self._conn, mavutil.mavudp | mavutil.mavmcast)
+        self.codec = Codec(source_system, source_component, stream=not datagram)
+        self._tlog: IO[bytes] | None = None
+        if tlog_path is not None:
+            try:
+                self._tlog = open(tlog_path, "wb")  # noqa: SIM115 (lives as long as the connection)
+            except OSError:
+                self._conn.close()
+                raise
+
+    def send(self, msg: Message) -> None:
+        """Encode and send one message (socket errors are swallowed by pymavlink, as on a lossy radio)."""
+        frame = self.codec.encode(msg)
+        self._conn.write(frame)
+        self._log(frame)
+
+    def poll(self, timeout_s: float = 0.0) -> list[Message]:
+        """Every message received so far, none discarded; waits up to `timeout_s` if none is there yet
+        (returns immediately when 0)."""
+        out = self._drain()
+        if not out and timeout_s > 0 and self._conn.select(timeout_s):
+            out = self._drain()
+        return out
+
+    def enable_signing(self, key: bytes, link_id: int, allow_unsigned: Callable[[int], bool] | None = None) -> None:
+        """See `Codec.enable_signing`."""
+        self.codec.enable_signing(key, link_id, allow_unsigned)
+
+    def close(self) -> None:
+        """Close the transport and the tlog. Idempotent."""
+        self._conn.close()
+        if self._tlog is not None:
+            self._tlog.close()
+            self._tlog = None
+
+    def __enter__(self) -> Connection:
+        return self
+
+    def __exit__(
+        self, exc_type: type[BaseException] | None, exc: BaseException | None, tb: TracebackType | None
+    ) -> None:
+        self.close()
+
+    def _drain(self) -> list[Message]:
+        out: list[Message] = []
+        while True:
+            try:
+                data = self._conn.recv(_MAX_READ)
+            except OSError:  # link reset (tcp): pymavlink reconnects on the next read/write
+                break
+            if not data:
+                break
+            msgs = self.codec.decode(bytes(data))
+            for m in msgs:
+                self._log(m.get_msgbuf())
+            out.extend(msgs)
+        return out
+
+    def _log(self, frame: bytes | bytearray) -> None:
+        if self._tlog is not None:
+            self._tlog.write(struct.pack(">Q", int(time.time() * 1e6)) + bytes(frame))

@@ -1,0 +1,95 @@
+<?xml version="1.0"?>
+<!-- REMUS 100 autopilot dialect: common.xml plus four messages. Wire spec: messages/README.md.
+     Regenerate the Python module with: python scripts/gen_messages.py -->
+<mavlink>
+  <include>common.xml</include>
+  <version>3</version>
+  <enums>
+    <enum name="REMUS_SOLVER_STATUS">
+      <description>Outcome of one MPC quadratic-program solve.</description>
+      <entry value="0" name="REMUS_SOLVER_STATUS_OK">
+        <description>Solved to the requested tolerance.</description>
+      </entry>
+      <entry value="1" name="REMUS_SOLVER_STATUS_INACCURATE">
+        <description>Solver stopped early (iteration limit); the solution was used but is not optimal.</description>
+      </entry>
+      <entry value="2" name="REMUS_SOLVER_STATUS_FAILED">
+        <description>No usable solution (infeasible or numerical failure); the fallback controller acted.</description>
+      </entry>
+      <entry value="3" name="REMUS_SOLVER_STATUS_DEADLINE_OVERRUN">
+        <description>The solve exceeded its time budget; the fallback controller acted.</description>
+      </entry>
+      <entry value="4" name="REMUS_SOLVER_STATUS_NOT_RUN">
+        <description>The MPC did not run this step (disarmed, start-up, or another controller active).</description>
+      </entry>
+    </enum>
+    <enum name="REMUS_CONTROLLER">
+      <description>Controller whose output is currently applied to the actuators.</description>
+      <entry value="0" name="REMUS_CONTROLLER_NONE">
+        <description>No controller: actuators held at neutral (disarmed).</description>
+      </entry>
+      <entry value="1" name="REMUS_CONTROLLER_LPV_MPC">
+        <description>Quasi-LPV model predictive controller.</description>
+      </entry>
+      <entry value="2" name="REMUS_CONTROLLER_PID">
+        <description>PID baseline (selected, or fallback after MPC failures).</description>
+      </entry>
+      <entry value="3" name="REMUS_CONTROLLER_STARTUP">
+        <description>Start-up sequence (estimator converging, open-loop thrust ramp).</description>
+      </entry>
+    </enum>
+    <enum name="REMUS_SIM_COMMAND">
+      <description>Commands of the autopilot/vehicle link control channel (REMUS_SIM_CONTROL).</description>
+      <entry value="0" name="REMUS_SIM_COMMAND_HELLO">
+        <description>Autopilot to vehicle: autopilot is up; start (or keep) sending sensor frames.</description>
+      </entry>
+      <entry value="1" name="REMUS_SIM_COMMAND_HELLO_ACK">
+        <description>Vehicle to autopilot: HELLO received; sensor frames of the current step follow.</description>
+      </entry>
+      <entry value="2" name="REMUS_SIM_COMMAND_RESET">
+        <description>Sender has restarted (or reset its scenario); receiver discards its lockstep state.</description>
+      </entry>
+      <entry value="3" name="REMUS_SIM_COMMAND_STOP">
+        <description>Sender is shutting down cleanly; receiver stops waiting for it.</description>
+      </entry>
+    </enum>
+  </enums>
+  <messages>
+    <message id="42000" name="REMUS_MPC_STATUS">
+      <description>Autopilot to GCS: health of the model predictive controller, one per control step (decimated to the stream rate). No standard message reports QP solve time, iterations, solver outcome or the active controller.</description>
+      <field type="uint64_t" name="time_usec" units="us">Vehicle time of the control step (the lockstep clock in simulation).</field>
+      <field type="uint32_t" name="solve_time_us" units="us">Wall-clock duration of the QP solve.</field>
+      <field type="uint16_t" name="qp_iterations">Solver iterations used.</field>
+      <field type="uint8_t" name="solver_status" enum="REMUS_SOLVER_STATUS">Outcome of the solve.</field>
+      <field type="float" name="cost">Optimal cost of the QP (dimensionless; NaN if not solved).</field>
+      <field type="uint16_t" name="active_constraints">Number of inequality constraints active at the solution.</field>
+      <field type="uint32_t" name="fallback_count">Control steps since boot on which the fallback controller acted.</field>
+      <field type="uint8_t" name="controller" enum="REMUS_CONTROLLER">Controller currently driving the actuators.</field>
+    </message>
+    <message id="42001" name="REMUS_DVL">
+      <description>Vehicle to autopilot: Doppler velocity log measurement. No standard message carries a body-frame DVL velocity together with a validity flag and figure of merit.</description>
+      <field type="uint64_t" name="time_usec" units="us">Vehicle (simulation) time of the measurement.</field>
+      <field type="float" name="vx" units="m/s">Velocity over ground (bottom lock), body FRD x (forward).</field>
+      <field type="float" name="vy" units="m/s">Velocity over ground (bottom lock), body FRD y (starboard).</field>
+      <field type="float" name="vz" units="m/s">Velocity over ground (bottom lock), body FRD z (down).</field>
+      <field type="float" name="fom" units="m/s">Figure of merit: 1-sigma velocity uncertainty per axis.</field>
+      <field type="uint8_t" name="valid">1 if the velocity is valid, 0 on dropout (velocity fields then undefined).</field>
+    </message>
+    <message id="42002" name="REMUS_ACTUATOR">
+      <description>Autopilot to vehicle: actuator command in SI units answering one sensor frame. HIL_ACTUATOR_CONTROLS is normalised to -1..1 and has no step counter for lockstep correlation.</description>
+      <field type="uint64_t" name="time_usec" units="us">time_usec of the sensor frame (HIL_SENSOR) this command answers: the lockstep correlation.</field>
+      <field type="uint32_t" name="step">Simulation step index answered.</field>
+      <field type="float" name="stern_rad" units="rad">Stern plane deflection; positive = trailing edge down (nose pitches down), Prestero convention.</field>
+      <field type="float" name="rudder_rad" units="rad">Rudder deflection; positive = trailing edge to port (vehicle turns to port), Prestero convention.</field>
+      <field type="float" name="thrust_n" units="N">Propeller thrust along body x.</field>
+      <field type="uint8_t" name="armed">1 if armed; 0 means the vehicle must apply neutral actuators.</field>
+    </message>
+    <message id="42003" name="REMUS_SIM_CONTROL">
+      <description>Both directions on the autopilot/vehicle link: start-up handshake and restart announcements. No standard message expresses a lockstep handshake.</description>
+      <field type="uint64_t" name="time_usec" units="us">Sender's vehicle (simulation) time.</field>
+      <field type="uint32_t" name="step">Sender's current step index.</field>
+      <field type="uint8_t" name="command" enum="REMUS_SIM_COMMAND">Control command.</field>
+      <field type="uint32_t" name="seq">Sender's sequence number of this control message, incremented per message.</field>
+    </message>
+  </messages>
+</mavlink>
