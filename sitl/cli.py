@@ -4,10 +4,15 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import sys
+import time
 from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
 
 from autopilot.vehicle import VehicleFileError, load_vehicle
+from sitl.scenario import ScenarioError
 
 
 def _cmd_validate(args: argparse.Namespace) -> int:
@@ -25,6 +30,63 @@ def _cmd_validate(args: argparse.Namespace) -> int:
     return 0 if all(r.passed for r in results) else 1
 
 
+def _out_dir(path: str | None, scenario: str, force: bool) -> Path:
+    out = Path(path) if path else Path("runs") / f"{scenario}-{time.strftime('%Y%m%d-%H%M%S')}"
+    if out.exists() and any(out.iterdir()) and not force:
+        raise FileExistsError(f"output directory {out} exists and is not empty (use --force to overwrite)")
+    out.mkdir(parents=True, exist_ok=True)
+    return out
+
+
+def _cmd_run(args: argparse.Namespace) -> int:
+    from autopilot.controllers import Kind
+    from sitl.metrics import compute_metrics
+    from sitl.plots import write_figures
+    from sitl.runner import run_in_process
+    from sitl.scenario import load_scenario
+
+    scenario = load_scenario(args.scenario)
+    kinds = [Kind.LPV_MPC, Kind.PID] if args.controller == "both" else [Kind(args.controller)]
+    out = _out_dir(args.out, scenario.name, args.force)
+    logs = {}
+    table = []
+    for kind in kinds:
+        result = run_in_process(scenario, kind, progress=not args.quiet)
+        sub = out / kind.value if len(kinds) > 1 else out
+        sub.mkdir(parents=True, exist_ok=True)
+        result.log.write_csv(sub / "log.csv")
+        metrics = compute_metrics(result.log, result.limits, kind.value, scenario.name)
+        (sub / "metrics.json").write_text(json.dumps(metrics, indent=2) + "\n")
+        write_figures({kind.value: result.log}, sub)
+        logs[kind.value] = result.log
+        table.append(metrics)
+    if len(kinds) > 1:
+        write_figures(logs, out)
+        (out / "comparison.json").write_text(json.dumps(table, indent=2) + "\n")
+    print(f"scenario {scenario.name}: {scenario.description}")
+    print(format_metrics_table(table))
+    print(f"\noutputs in {out}/")
+    return 0
+
+
+def format_metrics_table(rows: list[dict[str, Any]]) -> str:
+    head = (
+        f"{'controller':<10} {'rmse u m/s':>10} {'rmse q deg/s':>12} {'rmse r deg/s':>12} "
+        f"{'sum|du| ds,dr deg':>18} {'sum|dX| N':>9} {'viol':>4} {'fail':>4} {'p50 us':>7} {'p99 us':>7}"
+    )
+    lines = [head, "-" * len(head)]
+    for m in rows:
+        ch, ef, so = m["channels"], m["effort"], m["solver"]
+        du = ef["sum_abs_du"]
+        lines.append(
+            f"{m['controller']:<10} {ch['u']['rmse']:>10.4f} {math.degrees(ch['q']['rmse']):>12.4f} "
+            f"{math.degrees(ch['r']['rmse']):>12.4f} {math.degrees(du[0]):>8.1f},{math.degrees(du[1]):>8.1f} "
+            f"{du[2]:>10.1f} {m['constraints']['violations']:>4d} {so['failures']:>4d} {so['p50_us']:>7.0f} "
+            f"{so['p99_us']:>7.0f}"
+        )
+    return "\n".join(lines)
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="sitl", description=__doc__)
     sub = p.add_subparsers(dest="command", required=True, metavar="COMMAND")
@@ -38,6 +100,26 @@ def build_parser() -> argparse.ArgumentParser:
     v.add_argument("--json", action="store_true", help="print a JSON list instead of the table")
     v.add_argument("--vehicle", metavar="FILE", help="vehicle description TOML (default: built-in REMUS 100)")
     v.set_defaults(func=_cmd_validate)
+
+    r = sub.add_parser(
+        "run",
+        help="run a closed-loop experiment (default: the paper scenario, LPV-MPC and PID)",
+        description="Run a closed-loop experiment and write DIR/log.csv, DIR/metrics.json and the paper's "
+        "Figs. 2-6 as PNG. With --controller both (the default) each controller gets DIR/<controller>/ and the "
+        "comparison figures and comparison.json go to DIR. An existing non-empty DIR is never overwritten "
+        "unless --force is given.",
+    )
+    r.add_argument("--in-process", action="store_true", help="plant and controller in this process (the fast path)")
+    r.add_argument(
+        "--scenario", default="paper", metavar="NAME|FILE", help="built-in name or TOML file (default: paper)"
+    )
+    r.add_argument(
+        "--controller", default="both", choices=["lpv-mpc", "pid", "both"], help="controller(s) to run (default: both)"
+    )
+    r.add_argument("--out", metavar="DIR", help="output directory (default: runs/<scenario>-<timestamp>)")
+    r.add_argument("--force", action="store_true", help="allow writing into an existing non-empty DIR")
+    r.add_argument("--quiet", action="store_true", help="no progress bar")
+    r.set_defaults(func=_cmd_run)
     return p
 
 
@@ -45,7 +127,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     try:
         rc: int = args.func(args)
-    except VehicleFileError as exc:
+    except (VehicleFileError, ScenarioError, FileExistsError) as exc:
         print(f"sitl: error: {exc}", file=sys.stderr)
         return 2
     return rc

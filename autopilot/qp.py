@@ -1,0 +1,227 @@
+"""Quadratic-programme backends for the condensed LPV-MPC problem (paper eqs. 30-32).
+
+Every backend solves the same dense, strictly convex QP in the stacked input increments ΔU (Nm,):
+
+    minimise   ½ ΔUᵀ H ΔU + fᵀ ΔU
+    subject to lb_box ≤ ΔU ≤ ub_box          (|Δu_{k+i}| ≤ Δu_max)
+               lb_cum ≤ T ΔU ≤ ub_cum         (u_min ≤ u_{k-1} + Σ_{j≤i} Δu_{k+j} ≤ u_max)
+
+with the constant block lower-triangular summation matrix T = tril(1_N) ⊗ I_m. Backends keep their own
+preallocated workspaces; H, f and the bounds are read, never modified.
+"""
+
+from __future__ import annotations
+
+import enum
+from dataclasses import dataclass
+from typing import Protocol
+
+import daqp
+import numpy as np
+import osqp
+import scipy.linalg
+import scipy.sparse as sp
+from numpy.typing import NDArray
+
+Array = NDArray[np.float64]
+
+# A row counts as active when its constraint value lies within this distance of a bound (or beyond it).
+_ACTIVE_TOL = 1e-6
+
+
+class SolveStatus(enum.Enum):
+    """Outcome of one QP solve, as far as the controller cares."""
+
+    OK = "ok"
+    INACCURATE = "inaccurate"
+    FAILED = "failed"
+
+
+@dataclass
+class QpResult:
+    """One QP solution.
+
+    ``x`` is the solver's own array (the caller may keep it); ``cost`` is ½ xᵀHx + fᵀx, the QP objective
+    without the constant term; ``active_constraints`` counts box and cumulative rows at (or beyond) a bound.
+    """
+
+    x: Array
+    status: SolveStatus
+    iterations: int
+    cost: float
+    active_constraints: int
+
+
+class QpSolver(Protocol):
+    """A QP backend. ``warm`` is a primal guess (e.g. the previous plan shifted by one stage) or None."""
+
+    def solve(
+        self,
+        H: Array,
+        f: Array,
+        lb_box: Array,
+        ub_box: Array,
+        lb_cum: Array,
+        ub_cum: Array,
+        warm: Array | None,
+    ) -> QpResult: ...
+
+
+def cumulative_matrix(nu: int, horizon: int) -> Array:
+    """T = tril(1_N) ⊗ I_m, so that (T ΔU)_i = Σ_{j≤i} Δu_{k+j} (the absolute-limit rows of eq. 32)."""
+    return np.kron(np.tril(np.ones((horizon, horizon))), np.eye(nu)).astype(np.float64)
+
+
+def count_active(x: Array, T: Array, lb_box: Array, ub_box: Array, lb_cum: Array, ub_cum: Array) -> int:
+    """Number of box and cumulative rows of eq. 32 within _ACTIVE_TOL of a bound, or violated."""
+    cum = T @ x
+    box_active = (x <= lb_box + _ACTIVE_TOL) | (x >= ub_box - _ACTIVE_TOL)
+    cum_active = (cum <= lb_cum + _ACTIVE_TOL) | (cum >= ub_cum - _ACTIVE_TOL)
+    return int(np.count_nonzero(box_active) + np.count_nonzero(cum_active))
+
+
+class OsqpSolver:
+    """OSQP 1.x with A = [I; T] and a dense upper-triangular P whose sparsity never changes.
+
+    Set up once; each solve only pushes the new P values (upper triangle of H, CSC order), q and the bounds,
+    and warm-starts from the caller's guess. ADMM is slow on heavily saturated problems (hundreds of iterations
+    with 20 of 40 rows active); max_iter bounds that and the controller then falls back.
+    """
+
+    def __init__(
+        self,
+        nu: int,
+        horizon: int,
+        *,
+        eps_abs: float = 1e-5,
+        eps_rel: float = 1e-5,
+        max_iter: int = 200,
+        check_termination: int = 5,
+    ) -> None:
+        n = nu * horizon
+        self._T = cumulative_matrix(nu, horizon)
+        P = sp.triu(np.ones((n, n)), format="csc")
+        # Flat row-major indices of H that produce P's data array in CSC (column-major, upper) order.
+        rows, cols = np.triu_indices(n)
+        order = np.lexsort((rows, cols))
+        self._P_idx = (rows[order] * n + cols[order]).astype(np.intp)
+        self._Px = np.zeros(self._P_idx.size)
+        self._l = np.zeros(2 * n)
+        self._u = np.zeros(2 * n)
+        self._solver = osqp.OSQP()
+        self._solver.setup(
+            P,
+            np.zeros(n),
+            sp.csc_matrix(np.vstack([np.eye(n), self._T])),
+            -np.ones(2 * n),
+            np.ones(2 * n),
+            eps_abs=eps_abs,
+            eps_rel=eps_rel,
+            max_iter=max_iter,
+            check_termination=check_termination,
+            polishing=False,
+            verbose=False,
+            warm_starting=True,
+        )
+
+    def solve(
+        self,
+        H: Array,
+        f: Array,
+        lb_box: Array,
+        ub_box: Array,
+        lb_cum: Array,
+        ub_cum: Array,
+        warm: Array | None,
+    ) -> QpResult:
+        n = f.size
+        np.take(H, self._P_idx, out=self._Px)
+        self._l[:n], self._l[n:] = lb_box, lb_cum
+        self._u[:n], self._u[n:] = ub_box, ub_cum
+        self._solver.update(Px=self._Px, q=f, l=self._l, u=self._u)
+        if warm is not None:
+            # Primal only: the duals kept from the last solve warm-start better than shifted ones (measured).
+            self._solver.warm_start(x=warm)
+        res = self._solver.solve(raise_error=False)
+        status = _OSQP_STATUS.get(res.info.status_val, SolveStatus.FAILED)
+        x = res.x
+        active = count_active(x, self._T, lb_box, ub_box, lb_cum, ub_cum) if np.all(np.isfinite(x)) else 0
+        return QpResult(x, status, int(res.info.iter), float(res.info.obj_val), active)
+
+
+_OSQP_STATUS = {
+    osqp.SolverStatus.OSQP_SOLVED: SolveStatus.OK,
+    osqp.SolverStatus.OSQP_SOLVED_INACCURATE: SolveStatus.INACCURATE,
+}
+
+
+class DaqpSolver:
+    """DAQP (dense dual active-set): simple bounds on ΔU plus the general rows T ΔU."""
+
+    def __init__(self, nu: int, horizon: int, *, primal_tol: float = 1e-6, iter_limit: int = 1000) -> None:
+        n = nu * horizon
+        self._T = cumulative_matrix(nu, horizon)
+        self._bu = np.zeros(2 * n)  # DAQP convention: the first n entries are simple bounds on x
+        self._bl = np.zeros(2 * n)
+        self._sense = np.zeros(2 * n, dtype=np.int32)
+        self._primal_tol = primal_tol
+        self._iter_limit = iter_limit
+
+    def solve(
+        self,
+        H: Array,
+        f: Array,
+        lb_box: Array,
+        ub_box: Array,
+        lb_cum: Array,
+        ub_cum: Array,
+        warm: Array | None,
+    ) -> QpResult:
+        n = f.size
+        self._bl[:n], self._bl[n:] = lb_box, lb_cum
+        self._bu[:n], self._bu[n:] = ub_box, ub_cum
+        x, fval, exitflag, info = daqp.solve(
+            H,
+            f,
+            self._T,
+            self._bu,
+            self._bl,
+            self._sense,
+            primal_start=warm,
+            primal_tol=self._primal_tol,
+            iter_limit=self._iter_limit,
+        )
+        # exitflag 1: optimal; 2: optimal with soft constraints relaxed (none are soft here); < 0: failure.
+        status = SolveStatus.OK if exitflag == 1 else SolveStatus.INACCURATE if exitflag == 2 else SolveStatus.FAILED
+        x = np.asarray(x, dtype=np.float64)
+        active = int(np.count_nonzero(info["lam"])) if status is SolveStatus.OK else 0
+        return QpResult(x, status, int(info["iterations"]), float(fval), active)
+
+
+class AnalyticSolver:
+    """The unconstrained optimum ΔU = −H⁻¹ f (paper eq. 31) by Cholesky; the bounds are ignored here.
+
+    ``active_constraints`` counts the rows the unconstrained optimum reaches or violates, i.e. the ones the
+    controller's final clip will enforce.
+    """
+
+    def __init__(self, nu: int, horizon: int) -> None:
+        self._T = cumulative_matrix(nu, horizon)
+
+    def solve(
+        self,
+        H: Array,
+        f: Array,
+        lb_box: Array,
+        ub_box: Array,
+        lb_cum: Array,
+        ub_cum: Array,
+        warm: Array | None,
+    ) -> QpResult:
+        try:
+            x = -scipy.linalg.cho_solve(scipy.linalg.cho_factor(H, check_finite=False), f, check_finite=False)
+        except np.linalg.LinAlgError:
+            return QpResult(np.full(f.size, np.nan), SolveStatus.FAILED, 0, float("nan"), 0)
+        cost = 0.5 * float(f @ x)  # at the optimum ½xᵀHx = −½fᵀx
+        active = count_active(x, self._T, lb_box, ub_box, lb_cum, ub_cum)
+        return QpResult(x, SolveStatus.OK, 1, cost, active)

@@ -1,0 +1,57 @@
+"""Closed-loop metrics with the stable metrics.json schema (README "metrics.json")."""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+
+from autopilot.control import Limits, Status
+from sitl.log import RunLog
+
+_CONSTRAINT_TOL = 1e-9
+
+
+def compute_metrics(log: RunLog, limits: Limits, controller: str, scenario: str) -> dict[str, Any]:
+    t, dt = log.t, log.dt_s
+    y = log.states[:, [0, 4, 5]]
+    e = log.refs - y
+    channels = {
+        name: {
+            "rmse": float(np.sqrt(np.mean(e[:, i] ** 2))),
+            "iae": float(np.sum(np.abs(e[:, i])) * dt),
+            "max_abs": float(np.max(np.abs(e[:, i]))),
+        }
+        for i, name in enumerate(("u", "q", "r"))
+    }
+    u = log.inputs
+    du = np.diff(np.vstack([log.u_initial[None, :], u]), axis=0)
+    lo, hi, dmax = np.array(limits.u_min), np.array(limits.u_max), np.array(limits.du_max)
+    sat = (u <= lo + 1e-9) | (u >= hi - 1e-9)
+    bad = (
+        np.any(np.abs(du) > dmax * (1 + 1e-9) + _CONSTRAINT_TOL, axis=1)
+        | np.any(u < lo - _CONSTRAINT_TOL, axis=1)
+        | np.any(u > hi + _CONSTRAINT_TOL, axis=1)
+        | ~np.all(np.isfinite(u), axis=1)
+    )
+    tick_us = log.tick_us
+    status = log.status
+    return {
+        "controller": controller,
+        "scenario": scenario,
+        "duration_s": float(t[-1] - t[0] + dt) if len(t) else 0.0,
+        "channels": channels,
+        "effort": {
+            "sum_abs_du": [float(v) for v in np.sum(np.abs(du), axis=0)],
+            "sum_sq_u": [float(v) for v in np.sum(u**2, axis=0)],
+            "saturated_fraction": [float(v) for v in np.mean(sat, axis=0)],
+        },
+        "constraints": {"violations": int(np.sum(bad))},
+        "solver": {
+            "p50_us": float(np.percentile(tick_us, 50)),
+            "p99_us": float(np.percentile(tick_us, 99)),
+            "max_us": float(np.max(tick_us)),
+            "failures": int(np.sum((status == Status.FAILED) | (status == Status.INACCURATE))),
+            "fallbacks": int(np.sum(log.fallback)),
+        },
+    }

@@ -1,0 +1,102 @@
+"""In-process closed loop: plant + controller in one process, no links (the fast path, `sitl run --in-process`)."""
+
+from __future__ import annotations
+
+import sys
+import time
+from dataclasses import dataclass
+
+import numpy as np
+
+from autopilot.control import Array, Limits, Supervisor
+from autopilot.controllers import Kind, build_controller, limits_of
+from autopilot.dynamics import derivative, saturate
+from autopilot.integrate import rk4_step
+from autopilot.vehicle import Vehicle, load_vehicle
+from sitl.log import RunLog
+from sitl.scenario import Scenario
+
+DT_S = 0.01
+
+
+@dataclass
+class RunResult:
+    controller: str
+    scenario: Scenario
+    vehicle: Vehicle
+    limits: Limits
+    log: RunLog
+
+
+def scenario_vehicle(scenario: Scenario, vehicle: Vehicle | None = None) -> Vehicle:
+    v = vehicle if vehicle is not None else load_vehicle(scenario.vehicle_file)
+    return v.with_ballast(scenario.ballast_n) if scenario.ballast_n is not None else v
+
+
+class Progress:
+    """A one-line progress bar on stderr (only on a terminal, only for runs longer than a few seconds)."""
+
+    def __init__(self, label: str, total: int, enabled: bool) -> None:
+        self.label, self.total = label, total
+        self.enabled = enabled and sys.stderr.isatty()
+        self._last = -1
+
+    def update(self, k: int) -> None:
+        if not self.enabled:
+            return
+        pct = (100 * k) // self.total
+        if pct != self._last:
+            self._last = pct
+            bar = "#" * (pct // 4)
+            sys.stderr.write(f"\r{self.label:<10} [{bar:<25}] {pct:3d}%")
+            sys.stderr.flush()
+
+    def close(self) -> None:
+        if self.enabled:
+            sys.stderr.write("\n")
+
+
+def run_in_process(
+    scenario: Scenario,
+    kind: Kind,
+    vehicle: Vehicle | None = None,
+    controller: Supervisor | None = None,
+    progress: bool = True,
+) -> RunResult:
+    """Simulate the scenario with the noise-free true state fed to the controller."""
+    plant_vehicle = scenario_vehicle(scenario, vehicle)
+    # The controller's internal model is the nominal vehicle file (model mismatch is a plant-side change).
+    model_vehicle = load_vehicle(scenario.vehicle_file) if vehicle is None else vehicle
+    if scenario.ballast_n is not None:
+        model_vehicle = model_vehicle.with_ballast(scenario.ballast_n)
+    ctrl = controller if controller is not None else build_controller(kind, model_vehicle, scenario.controller)
+    n = round(scenario.duration_s / DT_S)
+    t_grid: Array = np.arange(n, dtype=np.float64) * DT_S
+    refs = scenario.references(t_grid)
+    current = np.array(scenario.current_ned_m_s)
+    cur = current if np.any(current != 0.0) else None
+    x = np.array(scenario.x0, dtype=float)
+    u_prev = np.array([0.0, 0.0, _trim_thrust(plant_vehicle, float(x[0]))])
+    ctrl.reset(u_prev)
+    log = RunLog(n, DT_S, u_initial=u_prev.copy())
+    bar = Progress(kind.value, n, progress and scenario.duration_s > 5.0)
+    for k in range(n):
+        t0 = time.perf_counter_ns()
+        tick = ctrl.step(x, refs[k])
+        tick_us = (time.perf_counter_ns() - t0) / 1e3
+        log.record(float(t_grid[k]), x, refs[k], tick, tick_us)
+        Uk = saturate(tick.u, plant_vehicle)
+
+        def f(s: Array, Uk: Array = Uk) -> Array:
+            return derivative(s, Uk, plant_vehicle, cur)
+
+        x = rk4_step(f, x, DT_S)
+        if k % 50 == 0:
+            bar.update(k)
+    bar.close()
+    return RunResult(kind.value, scenario, plant_vehicle, limits_of(model_vehicle), log)
+
+
+def _trim_thrust(vehicle: Vehicle, u: float) -> float:
+    """Thrust that holds forward speed u in a straight run (N): the command in force at t = 0."""
+    return min(max(-vehicle.hydro.X_uu * u * abs(u), vehicle.limits.thrust_min_n), vehicle.limits.thrust_max_n)
