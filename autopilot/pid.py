@@ -6,7 +6,7 @@
 
 Derivative on the measurement through a first-order filter (no derivative kick on reference steps);
 anti-windup by conditional integration (the integrator freezes while the output is held by an absolute or
-rate limit in the direction the error pushes). The default gains come from scripts/tune_pid.py, which
+rate limit in the direction the error pushes) and by keeping the integral term within the actuator range. The default gains come from scripts/tune_pid.py, which
 minimises the MPC's own cost (eq. 21 weights) on the `tuning` scenario, not on the paper scenario.
 """
 
@@ -37,11 +37,11 @@ class PidGains:
 class PidSettings:
     """Defaults: result of scripts/tune_pid.py (see its header for the method and the scenario)."""
 
-    u: PidGains = PidGains(kp=14.0, ki=3.0)
+    u: PidGains = PidGains(kp=119.8, ki=0.2415)
     """speed loop: thrust N per m/s of speed error"""
-    q: PidGains = PidGains(kp=3.0, ki=2.0, kd=0.2)
+    q: PidGains = PidGains(kp=65.72, ki=0.9875, kd=0.34)
     """pitch-rate loop: stern-plane rad per rad/s of pitch-rate error"""
-    r: PidGains = PidGains(kp=3.0, ki=2.0, kd=0.2)
+    r: PidGains = PidGains(kp=2.713, ki=3.405, kd=0.344)
     """yaw-rate loop: rudder rad per rad/s of yaw-rate error"""
     dt_s: float = 0.01
     """tick period"""
@@ -72,6 +72,10 @@ class Pid:
         self._ki = np.array([g[i].ki for i in _LOOP_OF_INPUT])
         self._kd = np.array([g[i].kd for i in _LOOP_OF_INPUT])
         self._integ = np.zeros(3)
+        # The integral term ki*I is kept within the actuator range (in each loop's own sign), so that a
+        # bumpless start with a large proportional term cannot leave the integrator far outside it.
+        lo, hi = np.asarray(limits.u_min) * _SIGN, np.asarray(limits.u_max) * _SIGN
+        self._i_lo, self._i_hi = np.minimum(lo, hi), np.maximum(lo, hi)
         self._dfilt = np.zeros(3)
         self._y_last = np.zeros(3)
         self._u_last = np.zeros(3)
@@ -91,6 +95,7 @@ class Pid:
             self._y_last, self._dfilt = y.copy(), np.zeros(3)
             with np.errstate(divide="ignore", invalid="ignore"):
                 self._integ = np.where(self._ki > 0, (self._u_last * _SIGN - self._kp * e) / self._ki, 0.0)
+            self._clamp_integral()
             self._fresh = False
         a = s.dt_s / (s.derivative_tau_s + s.dt_s)
         self._dfilt += a * ((y - self._y_last) / s.dt_s - self._dfilt)
@@ -102,5 +107,10 @@ class Pid:
         # Conditional integration: integrate unless the limited output is pinned in the error's direction.
         pinned = (u != raw) & (np.sign(raw - u) == np.sign(_SIGN * e))
         self._integ += np.where(pinned, 0.0, e * s.dt_s)
+        self._clamp_integral()
         self._u_last = u
         return Tick(u=u, mode=self.mode)
+
+    def _clamp_integral(self) -> None:
+        ki = np.where(self._ki > 0, self._ki, 1.0)
+        self._integ = np.where(self._ki > 0, np.clip(self._integ * ki, self._i_lo, self._i_hi) / ki, 0.0)

@@ -4,7 +4,8 @@ Method: Nelder-Mead (scipy) over the logarithms of the eight gains (u: kp, ki; q
 starting from hand-set gains, on the in-process closed loop of the `tuning` scenario (which is NOT the paper
 scenario: other times, amplitudes and speeds). The objective is the paper's eq. 21 running cost with Table 1
 weights, summed over the run: sum_k e_k^T Q e_k + du_k^T R du_k, Q = diag(0.1, 2, 0.2), R = diag(0.1)*I,
-plus 1e3 per constraint violation (there should be none: the PID clips). Deterministic: no noise, fixed start.
+plus 1e3 per constraint violation (there should be none: the PID clips). The fed-back u, q, r carry the SITL's
+default sensor noise (seeded, so the run is deterministic): a real PID sees a noisy gyro.
 
     .venv/bin/python scripts/tune_pid.py [--iters 150]
 
@@ -27,6 +28,9 @@ from sitl.scenario import load_scenario
 
 Q = np.array([0.1, 2.0, 0.2])
 R = np.array([0.1, 0.1, 0.1])
+# Sensor noise on the fed-back u, q, r (the SITL's default DVL and gyro noise): without it the optimiser drives
+# the gains to the rate limits (bang-bang), which a real PID on a noisy gyro cannot afford.
+FEEDBACK_NOISE = (0.01, 0.02, 0.02)
 
 
 def gains_from(z: np.ndarray) -> dict[str, PidGains]:
@@ -40,7 +44,7 @@ def cost(z: np.ndarray) -> float:
     g = gains_from(z)
     pid = {k: {"kp": v.kp, "ki": v.ki, "kd": v.kd} for k, v in g.items()}
     ctrl = build_controller(Kind.PID, vehicle, {"pid": pid})
-    res = run_in_process(scenario, Kind.PID, controller=ctrl, progress=False)
+    res = run_in_process(scenario, Kind.PID, controller=ctrl, progress=False, feedback_noise=FEEDBACK_NOISE)
     log = res.log
     e = log.refs - log.states[:, [0, 4, 5]]
     du = np.diff(np.vstack([log.u_initial[None, :], log.inputs]), axis=0)
@@ -53,7 +57,7 @@ def main() -> None:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--iters", type=int, default=150)
     args = p.parse_args()
-    z0 = np.log([14.0, 3.0, 3.0, 2.0, 0.2, 3.0, 2.0, 0.2])
+    z0 = np.log([14.0, 3.0, 3.0, 2.0, 0.2, 3.0, 2.0, 0.2])  # hand-set start
     print(f"start cost {cost(z0):.4f}")
     sol = optimize.minimize(
         cost, z0, method="Nelder-Mead", options={"maxiter": args.iters, "xatol": 1e-3, "fatol": 1e-5}

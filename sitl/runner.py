@@ -62,8 +62,13 @@ def run_in_process(
     vehicle: Vehicle | None = None,
     controller: Supervisor | None = None,
     progress: bool = True,
+    feedback_noise: tuple[float, float, float] | None = None,
 ) -> RunResult:
-    """Simulate the scenario with the noise-free true state fed to the controller."""
+    """Simulate the scenario, feeding the true state to the controller.
+
+    ``feedback_noise``: optional white-noise sigmas added to the fed-back u (m/s), q and r (rad/s), seeded by
+    the scenario seed (used by the PID tuning, so that high gains pay for amplifying sensor noise).
+    """
     plant_vehicle = scenario_vehicle(scenario, vehicle)
     # The controller's internal model is the nominal vehicle file (model mismatch is a plant-side change).
     model_vehicle = load_vehicle(scenario.vehicle_file) if vehicle is None else vehicle
@@ -80,9 +85,13 @@ def run_in_process(
     ctrl.reset(u_prev)
     log = RunLog(n, DT_S, u_initial=u_prev.copy())
     bar = Progress(kind.value, n, progress and scenario.duration_s > 5.0)
+    rng = np.random.default_rng(scenario.seed)
+    noise = np.zeros((n, 12))
+    if feedback_noise is not None:
+        noise[:, [0, 4, 5]] = rng.normal(0.0, 1.0, (n, 3)) * np.asarray(feedback_noise)
     for k in range(n):
         t0 = time.perf_counter_ns()
-        tick = ctrl.step(x, refs[k])
+        tick = ctrl.step(x + noise[k], refs[k])
         tick_us = (time.perf_counter_ns() - t0) / 1e3
         log.record(float(t_grid[k]), x, refs[k], tick, tick_us)
         Uk = saturate(tick.u, plant_vehicle)
