@@ -28,7 +28,7 @@ import scipy.linalg
 from numba import njit
 from numpy.typing import NDArray
 
-from autopilot.qp import AnalyticSolver, DaqpSolver, OsqpSolver, QpResult, QpSolver, SolveStatus
+from autopilot.qp import AnalyticSolver, DaqpSolver, OsqpSolver, QpSolver, SolveStatus
 
 Array = NDArray[np.float64]
 IntArray = NDArray[np.int64]
@@ -423,7 +423,8 @@ class LpvMpc:
         self._ub_cum = np.zeros(N * nu)
         self._plan = np.zeros((N, nu))  # ΔU of the last tick
         self._shifted = np.zeros((N, nu))  # that plan one stage on: the schedule, warm start and fallback
-        self._guess = np.zeros((N, nu))
+        self._guess = np.zeros((N, nu))  # the plan the model is scheduled along
+        self._guess_flat = self._guess.reshape(-1)
         self._has_plan = False
         self.fallbacks = 0
         self.failures = 0
@@ -447,22 +448,16 @@ class LpvMpc:
 
     def step(self, x: Array, ref: Array, *, with_plan: bool = False) -> MpcOutput:
         """One tick from the state x (nx,) towards ref: (p,) held over the horizon or (N, p) r_{k+1..k+N}."""
-        s = self.settings
+        s, qp, guess = self.settings, self._qp, self._guess
         self._x[:] = x
         self._r[:] = ref
-        shifted, guess = self._shifted, self._guess
-        shifted[:-1] = self._plan[1:]
-        shifted[-1] = 0.0
-        guess[:] = shifted
-        warm = guess.reshape(-1) if self._has_plan else None
-        N, nu = s.horizon, self._nu
-        np.subtract(self._u_min, self._u_prev, out=self._lb_cum.reshape(N, nu))
-        np.subtract(self._u_max, self._u_prev, out=self._ub_cum.reshape(N, nu))
-        qp = self._qp
+        _prepare_tick(
+            self._plan, self._shifted, guess, self._u_prev, self._u_min, self._u_max, self._lb_cum, self._ub_cum
+        )
+        warm = self._guess_flat if self._has_plan else None
         build_ns = solve_ns = 0
-        solved = False
+        solved = failed = False
         c0 = math.nan
-        result: QpResult | None = None
         for _ in range(s.schedule_iterations):
             t0 = time.perf_counter_ns()
             self._model.schedule(self._x, self._u_prev, guess, s.dt_s, self._Ad, self._Bd)
@@ -472,38 +467,33 @@ class LpvMpc:
             t2 = time.perf_counter_ns()
             build_ns += t1 - t0
             solve_ns += t2 - t1
-            if result.status is not SolveStatus.OK or not np.all(np.isfinite(result.x)):
+            failed = result.status is not SolveStatus.OK or not _all_finite(result.x)
+            if failed:
                 break
-            guess[:] = result.x.reshape(N, nu)
-            warm = guess.reshape(-1)
+            self._guess_flat[:] = result.x  # re-schedule along this plan on the next pass
+            warm = self._guess_flat
             solved = True
-        assert result is not None
-        failed = result.status is not SolveStatus.OK or not np.all(np.isfinite(result.x))
         overrun = s.deadline_us is not None and solve_ns > 1e3 * s.deadline_us
         fallback = overrun or not solved
-        self.failures += failed
-        self.overruns += overrun
-        self.fallbacks += fallback
         if not fallback:
             self._plan[:] = guess
             self._has_plan = True
-        elif self._has_plan and self._admissible(shifted[0]):
-            self._plan[:] = shifted  # keep following the previous plan
         else:
-            self._plan[:] = 0.0  # hold the last command
-            self._has_plan = False
-        du = self._plan[0]
-        u_want = self._u_prev + du
-        u = np.clip(self._u_prev + np.clip(du, -self._du_max, self._du_max), self._u_min, self._u_max)
-        if np.any(np.abs(u - u_want) > _CLIP_FRACTION * self._du_max):
+            self.fallbacks += 1
+            self.failures += failed
+            self.overruns += overrun
+            if self._has_plan and self._admissible(self._shifted[0]):
+                self._plan[:] = self._shifted  # keep following the previous plan
+            else:
+                self._plan[:] = 0.0  # hold the last command
+                self._has_plan = False
+        u, du = np.empty(self._nu), np.empty(self._nu)
+        if _apply_increment(self._plan[0], self._u_prev, self._u_min, self._u_max, self._du_max, u, du):
             self.clipped += 1
-        du = u - self._u_prev
-        self._u_prev[:] = u
-        status = SolveStatus.FAILED if failed and result.status is SolveStatus.OK else result.status
         return MpcOutput(
             u=u,
             du=du,
-            status=status,
+            status=SolveStatus.FAILED if failed and result.status is SolveStatus.OK else result.status,
             fallback=fallback,
             overrun=overrun,
             iterations=result.iterations,
@@ -523,3 +513,49 @@ class LpvMpc:
             and np.all(u >= self._u_min - tol)
             and np.all(u <= self._u_max + tol)
         )
+
+
+@njit(cache=True)
+def _prepare_tick(
+    plan: Array,
+    shifted: Array,
+    guess: Array,
+    u_prev: Array,
+    u_min: Array,
+    u_max: Array,
+    lb_cum: Array,
+    ub_cum: Array,
+) -> None:
+    """shifted = guess = the last plan one stage on (last stage Δu = 0); the cumulative bounds of eq. 32."""
+    N, nu = plan.shape
+    for i in range(N):
+        for b in range(nu):
+            v = plan[i + 1, b] if i + 1 < N else 0.0
+            shifted[i, b] = v
+            guess[i, b] = v
+            lb_cum[i * nu + b] = u_min[b] - u_prev[b]
+            ub_cum[i * nu + b] = u_max[b] - u_prev[b]
+
+
+@njit(cache=True)
+def _all_finite(x: Array) -> bool:
+    """No NaN or ±inf in x (a sum of finite entries can only overflow beyond ~1e308, also rejected)."""
+    return bool(np.isfinite(np.sum(x)))
+
+
+@njit(cache=True)
+def _apply_increment(
+    du: Array, u_prev: Array, u_min: Array, u_max: Array, du_max: Array, u: Array, du_out: Array
+) -> bool:
+    """The last line of defence, eq. 24 with clips: u = clip(u_{k-1} + clip(Δu, ±Δu_max), u_min, u_max),
+    du_out = u − u_{k-1}, then u_{k-1} ← u. True when a clip moved the command by more than
+    _CLIP_FRACTION·Δu_max (a constraint violation by the solution)."""
+    violated = False
+    for b in range(u.size):
+        want = u_prev[b] + du[b]
+        v = min(max(u_prev[b] + min(max(du[b], -du_max[b]), du_max[b]), u_min[b]), u_max[b])
+        violated |= abs(v - want) > _CLIP_FRACTION * du_max[b]
+        u[b] = v
+        du_out[b] = v - u_prev[b]
+        u_prev[b] = v
+    return violated

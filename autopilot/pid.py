@@ -6,8 +6,9 @@
 
 Derivative on the measurement through a first-order filter (no derivative kick on reference steps);
 anti-windup by conditional integration (the integrator freezes while the output is held by an absolute or
-rate limit in the direction the error pushes) and by keeping the integral term within the actuator range. The default gains come from scripts/tune_pid.py, which
-minimises the MPC's own cost (eq. 21 weights) on the `tuning` scenario, not on the paper scenario.
+rate limit in the direction the error pushes) and by keeping the integral term within the actuator range.
+The default gains come from scripts/tune_pid.py, which minimises the MPC's own cost (eq. 21 weights) on the
+`tuning` scenario with sensor noise on the feedback, not on the paper scenario.
 """
 
 from __future__ import annotations

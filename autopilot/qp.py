@@ -13,15 +13,16 @@ preallocated workspaces; H, f and the bounds are read, never modified.
 from __future__ import annotations
 
 import enum
+import math
 from dataclasses import dataclass
 from typing import Protocol
 
 import daqp
 import numpy as np
 import osqp
-import scipy.linalg
 import scipy.sparse as sp
 from numpy.typing import NDArray
+from scipy.linalg.lapack import dposv
 
 Array = NDArray[np.float64]
 
@@ -156,16 +157,20 @@ _OSQP_STATUS = {
 
 
 class DaqpSolver:
-    """DAQP (dense dual active-set): simple bounds on ΔU plus the general rows T ΔU."""
+    """DAQP (dense dual active-set) on a persistent workspace: simple bounds on ΔU plus the rows T ΔU.
+
+    Set up on the first solve; later solves only update H, f and the bounds, and hot-start from the previous
+    active set (DAQP keeps it across updates), so ``warm`` is not used. After a failure the workspace is
+    set up afresh.
+    """
 
     def __init__(self, nu: int, horizon: int, *, primal_tol: float = 1e-6, iter_limit: int = 1000) -> None:
         n = nu * horizon
         self._T = cumulative_matrix(nu, horizon)
         self._bu = np.zeros(2 * n)  # DAQP convention: the first n entries are simple bounds on x
         self._bl = np.zeros(2 * n)
-        self._sense = np.zeros(2 * n, dtype=np.int32)
-        self._primal_tol = primal_tol
-        self._iter_limit = iter_limit
+        self._settings = {"primal_tol": primal_tol, "iter_limit": iter_limit}
+        self._model: daqp.Model | None = None
 
     def solve(
         self,
@@ -180,26 +185,26 @@ class DaqpSolver:
         n = f.size
         self._bl[:n], self._bl[n:] = lb_box, lb_cum
         self._bu[:n], self._bu[n:] = ub_box, ub_cum
-        x, fval, exitflag, info = daqp.solve(
-            H,
-            f,
-            self._T,
-            self._bu,
-            self._bl,
-            self._sense,
-            primal_start=warm,
-            primal_tol=self._primal_tol,
-            iter_limit=self._iter_limit,
-        )
+        if self._model is None:
+            self._model = daqp.Model()
+            self._model.settings = self._settings
+            flag, _ = self._model.setup(H, f, self._T, self._bu, self._bl, np.zeros(2 * n, dtype=np.int32))
+        else:
+            flag = self._model.update(H=H, f=f, bupper=self._bu, blower=self._bl)
+        if flag < 0:
+            self._model = None
+            return QpResult(np.full(n, np.nan), SolveStatus.FAILED, 0, math.nan, 0)
+        x, fval, exitflag, info = self._model.solve()
         # exitflag 1: optimal; 2: optimal with soft constraints relaxed (none are soft here); < 0: failure.
         status = SolveStatus.OK if exitflag == 1 else SolveStatus.INACCURATE if exitflag == 2 else SolveStatus.FAILED
-        x = np.asarray(x, dtype=np.float64)
+        if status is not SolveStatus.OK:
+            self._model = None
         active = int(np.count_nonzero(info["lam"])) if status is SolveStatus.OK else 0
-        return QpResult(x, status, int(info["iterations"]), float(fval), active)
+        return QpResult(np.asarray(x, dtype=np.float64), status, int(info["iterations"]), float(fval), active)
 
 
 class AnalyticSolver:
-    """The unconstrained optimum ΔU = −H⁻¹ f (paper eq. 31) by Cholesky; the bounds are ignored here.
+    """The unconstrained optimum ΔU = −H⁻¹ f (paper eq. 31) by Cholesky (LAPACK dposv); bounds ignored here.
 
     ``active_constraints`` counts the rows the unconstrained optimum reaches or violates, i.e. the ones the
     controller's final clip will enforce.
@@ -218,10 +223,10 @@ class AnalyticSolver:
         ub_cum: Array,
         warm: Array | None,
     ) -> QpResult:
-        try:
-            x = -scipy.linalg.cho_solve(scipy.linalg.cho_factor(H, check_finite=False), f, check_finite=False)
-        except np.linalg.LinAlgError:
-            return QpResult(np.full(f.size, np.nan), SolveStatus.FAILED, 0, float("nan"), 0)
+        _, x, info = dposv(H, f)
+        if info != 0:  # H not positive definite (or not finite)
+            return QpResult(np.full(f.size, np.nan), SolveStatus.FAILED, 0, math.nan, 0)
+        x = -x
         cost = 0.5 * float(f @ x)  # at the optimum ½xᵀHx = −½fᵀx
         active = count_active(x, self._T, lb_box, ub_box, lb_cum, ub_cum)
         return QpResult(x, SolveStatus.OK, 1, cost, active)
