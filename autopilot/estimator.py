@@ -1,0 +1,338 @@
+"""Extended Kalman filter over the full 12-state plant, on filterpy's ExtendedKalmanFilter.
+
+State x = [u v w p q r phi theta psi x y z] (body FRD m/s and rad/s, ZYX Euler rad, NED m; see autopilot.state).
+Process model: the vehicle model itself (JitPlant, still water) driven by the applied inputs U, one RK4 step per
+predict, with transition Jacobian F = I + (df/dx) dt and additive white process noise Q = diag(q) dt.
+Measurements, each with its own R and a chi-square innovation gate:
+
+    gyro -> [p q r],  AHRS -> [phi theta psi] (wrapped residual),  DVL -> [u v w],  depth -> z.
+
+A measurement whose normalised innovation squared (NIS = y^T S^-1 y) exceeds the gate, or that is not finite,
+is rejected and counted, and leaves state and covariance untouched. Yaw is kept in (-pi, pi].
+Pure: no clocks, no I/O; the caller passes dt and calls the update of each sensor that has a sample.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import enum
+import math
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+from filterpy.kalman import ExtendedKalmanFilter
+from numpy.typing import NDArray
+from scipy.stats import chi2
+
+from autopilot.plant_jit import JitPlant, rk4_linearised_into
+from autopilot.state import NU_IN, NX, PHI, PSI, THETA, P, U, X, Y, Z
+from autopilot.vehicle import Vehicle
+
+Array = NDArray[np.float64]
+
+
+@dataclass(frozen=True)
+class EkfSettings:
+    """Noise model, initial uncertainty and fault thresholds of the EKF. Standard deviations are 1 sigma."""
+
+    # Measurement noise: the same figures as sitl.sensors.SensorSettings' defaults, duplicated on purpose because
+    # the autopilot never imports the simulator. The gyro's constant bias (0.001 rad/s) is 0.25 % of its white
+    # noise variance and is not modelled.
+    gyro_std_rad_s: float = 0.02
+    """Gyro white noise per axis (rad/s)."""
+    roll_pitch_std_rad: float = 0.005
+    """AHRS roll and pitch noise (rad)."""
+    yaw_std_rad: float = 0.01
+    """AHRS yaw noise (rad)."""
+    dvl_std_m_s: float = 0.01
+    """DVL body-velocity noise per component (m/s)."""
+    depth_std_m: float = 0.02
+    """Depth noise (m)."""
+
+    # Process noise: power spectral densities of white noise driving each state's derivative; Q = diag(q) dt.
+    # The process model is the plant itself, so Q stands for what it cannot know: an unknown ocean current (the
+    # model assumes still water), coefficient errors, fin-servo lag under a rate-limited command.
+    # - Rates: the 1-D steady state of a random walk seen every dt with noise R has posterior sigma
+    #   ~ (q dt R)^(1/4) = (5e-4 * 0.01 * 4e-4)^(1/4) = 6.7e-3 rad/s, a third of the raw gyro noise (the AHRS
+    #   brings the measured figure to ~0.25); the rates may still wander sqrt(5e-4) = 0.022 rad/s in 1 s from
+    #   the model.
+    # - Velocities: a 0.1 m/s cross-current is a ~0.1-0.3 m/s^2 persistent acceleration error of the still-water
+    #   model. With q = 1e-2 the prediction over one 0.2 s DVL period is 0.045 m/s uncertain, so DVL pings stay
+    #   inside the gate (measured: no DVL rejections in a 0.1 m/s current; with q = 2e-4 the filter rejected
+    #   every ping after the first and declared itself diverged). The DVL (0.01 m/s) then sets the velocity.
+    # - Angles and positions are exact integrals of the rates and velocities: small PSDs.
+    q_velocity_m2_s3: float = 1e-2
+    """PSD of the noise on du/dt, dv/dt, dw/dt (m^2/s^3)."""
+    q_rate_rad2_s3: float = 5e-4
+    """PSD of the noise on dp/dt, dq/dt, dr/dt (rad^2/s^3)."""
+    q_angle_rad2_s: float = 1e-6
+    """PSD of the noise on the Euler-angle rates (rad^2/s)."""
+    q_position_m2_s: float = 1e-4
+    """PSD of the noise on the NED position rates (m^2/s)."""
+
+    # Initial uncertainty (used by the constructor and reset).
+    std0_velocity_m_s: float = 0.5
+    """Initial std of u, v, w (m/s)."""
+    std0_rate_rad_s: float = 0.1
+    """Initial std of p, q, r (rad/s)."""
+    std0_roll_pitch_rad: float = 0.1
+    """Initial std of phi, theta (rad)."""
+    std0_yaw_rad: float = math.pi
+    """Initial std of psi (rad): unknown until the first AHRS sample."""
+    std0_position_m: float = 10.0
+    """Initial std of the NED x, y (m)."""
+    std0_depth_m: float = 1.0
+    """Initial std of z (m)."""
+
+    # Gating and health.
+    gate_probability: float = 1.0 - 1e-4
+    """Chi-square probability of the NIS gate: a consistent filter rejects 1 in 10^4 good measurements."""
+    reject_streak_max: int = 25
+    """Consecutive gated-out measurements of one sensor after which the filter is declared diverged."""
+    max_cov_trace: float = 100.0
+    """Bound on the trace of P without the unobserved x, y (mixed SI units); above it the filter has diverged."""
+
+    def __post_init__(self) -> None:
+        for f in dataclasses.fields(self):
+            value = getattr(self, f.name)
+            if not (math.isfinite(value) and value > 0.0):
+                raise ValueError(f"EkfSettings.{f.name} must be finite and > 0, got {value}")
+        if not self.gate_probability < 1.0:
+            raise ValueError(f"gate_probability must be < 1, got {self.gate_probability}")
+
+    def process_psd(self) -> Array:
+        """Diagonal of the continuous process-noise PSD (12,), in state order."""
+        q = (self.q_velocity_m2_s3, self.q_rate_rad2_s3, self.q_angle_rad2_s, self.q_position_m2_s)
+        return np.repeat(np.array(q), 3)
+
+    def std0(self) -> Array:
+        """Initial standard deviations (12,), in state order."""
+        v, r, a = self.std0_velocity_m_s, self.std0_rate_rad_s, self.std0_roll_pitch_rad
+        pos = self.std0_position_m
+        return np.array([v, v, v, r, r, r, a, a, self.std0_yaw_rad, pos, pos, self.std0_depth_m])
+
+
+class Sensor(enum.Enum):
+    """The measurement channels of the EKF."""
+
+    GYRO = "gyro"
+    ATTITUDE = "attitude"
+    DVL = "dvl"
+    DEPTH = "depth"
+
+
+@dataclass
+class UpdateStats:
+    """Counters of one measurement channel since the last reset."""
+
+    accepted: int = 0
+    """Measurements applied."""
+    outliers: int = 0
+    """Measurements rejected by the NIS gate."""
+    nonfinite: int = 0
+    """Measurements rejected for NaN or infinite values."""
+    streak: int = 0
+    """Current run of consecutive gate rejections."""
+    last_nis: float = math.nan
+    """NIS of the last finite measurement, accepted or not (dimensionless)."""
+
+
+def wrap_pi(angle_rad: float) -> float:
+    """Angle wrapped to (-pi, pi]."""
+    a = math.remainder(angle_rad, 2.0 * math.pi)
+    return math.pi if a == -math.pi else a
+
+
+def _angle_residual(z: Array, hx: Array) -> Array:
+    """z - h(x) with every component wrapped to [-pi, pi] (filterpy ``residual``)."""
+    d = z - hx
+    return np.asarray((d + np.pi) % (2.0 * np.pi) - np.pi, dtype=np.float64)
+
+
+@dataclass(frozen=True)
+class _Channel:
+    """A measurement that selects the contiguous state slice [first, first + dim): H is constant."""
+
+    sensor: Sensor
+    first: int
+    R: Array
+    gate: float
+    residual: Callable[[Array, Array], Array]
+    H_const: Array = dataclasses.field(init=False)
+
+    def __post_init__(self) -> None:
+        H = np.zeros((self.dim, NX))
+        H[:, self.first : self.first + self.dim] = np.eye(self.dim)
+        H.setflags(write=False)
+        object.__setattr__(self, "H_const", H)
+
+    @property
+    def dim(self) -> int:
+        return int(self.R.shape[0])
+
+    def H(self, x: Array) -> Array:
+        """filterpy's HJacobian: constant."""
+        return self.H_const
+
+    def hx(self, x: Array) -> Array:
+        """filterpy's Hx: the selected state slice."""
+        return x[self.first : self.first + self.dim]
+
+
+class _PlantEkf(ExtendedKalmanFilter):  # type: ignore[misc]  # filterpy is untyped
+    """filterpy's EKF whose state prediction is the plant's RK4 step, computed beforehand by Estimator.predict."""
+
+    x_next: Array
+
+    def predict_x(self, u: object = 0) -> None:
+        self.x = self.x_next
+
+
+class Estimator:
+    """EKF for the 12-state plant of one vehicle. Every method takes explicit inputs; nothing reads a clock."""
+
+    def __init__(self, vehicle: Vehicle, settings: EkfSettings | None = None, x0: Array | None = None) -> None:
+        self.settings = s = settings if settings is not None else EkfSettings()
+        self._plant = JitPlant(vehicle)
+        self._psd = s.process_psd()
+        self._Q_dt = math.nan
+        self._Q = np.zeros((NX, NX))
+        self._still = np.zeros(3)
+
+        def channel(
+            sensor: Sensor, first: int, std: list[float], residual: Callable[[Array, Array], Array]
+        ) -> _Channel:
+            R = np.diag(np.square(std))
+            return _Channel(sensor, first, R, float(chi2.ppf(s.gate_probability, len(std))), residual)
+
+        rp, g, d = s.roll_pitch_std_rad, s.gyro_std_rad_s, s.dvl_std_m_s
+        self._gyro = channel(Sensor.GYRO, P, [g, g, g], np.subtract)
+        self._attitude = channel(Sensor.ATTITUDE, PHI, [rp, rp, s.yaw_std_rad], _angle_residual)
+        self._dvl = channel(Sensor.DVL, U, [d, d, d], np.subtract)
+        self._depth = channel(Sensor.DEPTH, Z, [s.depth_std_m], np.subtract)
+        self._ekf = _PlantEkf(dim_x=NX, dim_z=3)
+        self._stats: dict[Sensor, UpdateStats] = {}
+        self._fault: str | None = None
+        self.reset(x0)
+
+    def reset(self, x0: Array | None = None) -> None:
+        """Restart from x0 (12,; zeros = at rest at the surface when None) with the initial covariance."""
+        x = np.zeros(NX) if x0 is None else np.array(x0, dtype=np.float64)
+        if x.shape != (NX,) or not np.all(np.isfinite(x)):
+            raise ValueError(f"x0 must be a finite (12,) vector, got shape {x.shape}")
+        x[PSI] = wrap_pi(float(x[PSI]))
+        self._ekf.x = x
+        self._ekf.P = np.diag(np.square(self.settings.std0()))
+        self._stats = {sensor: UpdateStats() for sensor in Sensor}
+        self._fault = None
+
+    def predict(self, U_applied: Array, dt: float, current_ned: Array | None = None) -> None:
+        """Propagate state and covariance over dt (s) with the inputs U_applied = [delta_s, delta_r, X_prop] held.
+
+        ``current_ned``: a known ocean current (3,) m/s NED to use in the model; None assumes still water.
+        Raises ValueError (state unchanged) for non-finite inputs or dt <= 0. At the Euler singularity the state
+        is left unchanged and the filter reports itself unhealthy until reset.
+        """
+        Ua = np.array(U_applied, dtype=np.float64)
+        if Ua.shape != (NU_IN,) or not np.isfinite(Ua).all():
+            raise ValueError(f"U must be a finite (3,) vector, got {U_applied!r}")
+        c = self._still if current_ned is None else np.array(current_ned, dtype=np.float64)
+        if c.shape != (3,) or not np.isfinite(c).all():
+            raise ValueError(f"current_ned must be a finite (3,) vector, got {current_ned!r}")
+        if not (math.isfinite(dt) and dt > 0.0):
+            raise ValueError(f"dt must be finite and > 0, got {dt}")
+        ekf = self._ekf
+        x_next, Phi = np.empty(NX), np.empty((NX, NX))
+        if not rk4_linearised_into(ekf.x, Ua, self._plant.params, self._plant.Minv, c, dt, x_next, Phi):
+            self._fault = f"pitch {math.degrees(float(ekf.x[THETA])):.2f} deg reached the Euler singularity"
+            return
+        x_next[PSI] = wrap_pi(float(x_next[PSI]))
+        if dt != self._Q_dt:
+            self._Q_dt = dt
+            self._Q = np.diag(self._psd * dt)
+        ekf.x_next, ekf.F, ekf.Q = x_next, Phi, self._Q
+        ekf.predict()
+        ekf.P = 0.5 * (ekf.P + ekf.P.T)  # keep P symmetric against rounding drift
+
+    def update_gyro(self, z: Array) -> bool:
+        """Apply body rates [p q r] (rad/s). True when applied, False when rejected (non-finite or gated out)."""
+        return self._update(self._gyro, z)
+
+    def update_attitude(self, z: Array) -> bool:
+        """Apply AHRS Euler angles [phi theta psi] (rad; any yaw branch). True when applied."""
+        return self._update(self._attitude, z)
+
+    def update_dvl(self, z: Array) -> bool:
+        """Apply DVL body velocity over ground [u v w] (m/s). True when applied."""
+        return self._update(self._dvl, z)
+
+    def update_depth(self, z: float | Array) -> bool:
+        """Apply depth z (m, positive down). True when applied."""
+        return self._update(self._depth, z)
+
+    def _update(self, ch: _Channel, z: float | Array) -> bool:
+        za = np.array(z, dtype=np.float64).reshape(-1)
+        if za.shape != (ch.dim,):
+            raise ValueError(f"{ch.sensor.value} measurement must have {ch.dim} values, got {za.shape}")
+        stats = self._stats[ch.sensor]
+        if not np.isfinite(za).all():
+            stats.nonfinite += 1
+            return False
+        ekf = self._ekf
+        # Update, then gate on filterpy's own y and S^-1 and roll back if rejected: the common (accepted) path
+        # then computes S and its inverse once.
+        x_prior, P_prior = ekf.x.copy(), ekf.P.copy()
+        ekf.update(za, ch.H, ch.hx, R=ch.R, residual=ch.residual)
+        nis = float(ekf.y @ ekf.SI @ ekf.y)
+        stats.last_nis = nis
+        if not nis <= ch.gate:  # also rejects NaN
+            ekf.x, ekf.P = x_prior, P_prior
+            stats.outliers += 1
+            stats.streak += 1
+            return False
+        ekf.x[PSI] = wrap_pi(float(ekf.x[PSI]))
+        stats.accepted += 1
+        stats.streak = 0
+        return True
+
+    @property
+    def x(self) -> Array:
+        """State estimate (12,), a copy."""
+        return np.array(self._ekf.x, dtype=np.float64)
+
+    @property
+    def P(self) -> Array:
+        """State covariance (12x12), a copy."""
+        return np.array(self._ekf.P, dtype=np.float64)
+
+    def std(self) -> Array:
+        """Standard deviations sqrt(diag P) (12,), in state units."""
+        return np.asarray(np.sqrt(np.clip(np.diag(self._ekf.P), 0.0, None)), dtype=np.float64)
+
+    def stats(self, sensor: Sensor) -> UpdateStats:
+        """Counters of one measurement channel since the last reset (a copy)."""
+        return dataclasses.replace(self._stats[sensor])
+
+    @property
+    def reason(self) -> str | None:
+        """Why the filter is unhealthy, or None when it is healthy."""
+        if self._fault is not None:
+            return self._fault
+        x, Pm = self._ekf.x, self._ekf.P
+        if not np.all(np.isfinite(x)):
+            return "state is not finite"
+        if not np.all(np.isfinite(Pm)):
+            return "covariance is not finite"
+        trace = float(np.trace(Pm) - Pm[X, X] - Pm[Y, Y])  # x, y are dead-reckoned: their variance grows freely
+        if trace > self.settings.max_cov_trace:
+            return f"covariance trace {trace:.3g} above {self.settings.max_cov_trace:.3g}"
+        for sensor, stats in self._stats.items():
+            if stats.streak >= self.settings.reject_streak_max:
+                return f"{sensor.value}: {stats.streak} consecutive measurements above the NIS gate"
+        return None
+
+    @property
+    def healthy(self) -> bool:
+        """False once the filter has diverged (see :attr:`reason`)."""
+        return self.reason is None

@@ -1,0 +1,191 @@
+"""EKF on a simulated open-loop run: rate accuracy, DVL outage, gating, non-finite input, divergence."""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from functools import lru_cache
+
+import numpy as np
+import pytest
+
+from autopilot.estimator import EkfSettings, Estimator, Sensor
+from autopilot.plant_jit import JitPlant
+from autopilot.state import NX, PSI, THETA, Q, R, U, W, Z
+from autopilot.vehicle import load_vehicle
+from sitl.sensors import SensorSettings, SensorSuite
+
+VEH = load_vehicle()
+DT = 0.01
+GYRO_SIGMA = 0.02  # rad/s, the default gyro white noise of the SITL
+X0 = np.array([1.5, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 5.0])
+
+
+def _inputs(t: float) -> np.ndarray:
+    """Stern plane and rudder sweeps (rad) at the thrust that holds ~1.5 m/s (N)."""
+    return np.array([0.1 * math.sin(0.5 * t), 0.12 * math.sin(0.3 * t + 1.0), 3.86])
+
+
+@lru_cache(maxsize=4)
+def _truth(duration_s: float) -> tuple[np.ndarray, np.ndarray]:
+    """True states (n, 12) and the inputs applied after each (n, 3), RK4 at DT."""
+    plant = JitPlant(VEH)
+    n = round(duration_s / DT)
+    xs, us = np.empty((n, NX)), np.empty((n, 3))
+    x = X0.copy()
+    for i in range(n):
+        xs[i], us[i] = x, _inputs(i * DT)
+        x = plant.rk4_step(x, us[i], DT)
+    return xs, us
+
+
+@dataclasses.dataclass
+class Run:
+    est: Estimator
+    truth: np.ndarray
+    error: np.ndarray  # estimate - truth after each tick's updates (n, 12), yaw wrapped
+    std: np.ndarray  # (n, 12)
+
+
+def _run(seed: int, sensors: SensorSettings | None = None, duration_s: float = 20.0) -> Run:
+    truth, inputs = _truth(duration_s)
+    suite = SensorSuite(sensors, seed)
+    est = Estimator(VEH, x0=X0 + np.array([0.05, 0, 0, 0.01, 0.01, -0.01, 0.02, -0.02, 0.05, 0, 0, 0.2]))
+    err, std = np.empty_like(truth), np.empty_like(truth)
+    for i, x in enumerate(truth):
+        if i > 0:
+            est.predict(inputs[i - 1], DT)
+        f = suite.sample(i * DT, x)
+        if f.gyro_rad_s is not None:
+            est.update_gyro(f.gyro_rad_s)
+        if f.attitude_rad is not None:
+            est.update_attitude(f.attitude_rad)
+        if f.dvl_m_s is not None:
+            est.update_dvl(f.dvl_m_s)  # invalid pings are NaN: the EKF must reject them itself
+        if f.depth_m is not None:
+            est.update_depth(f.depth_m)
+        err[i] = est.x - x
+        std[i] = est.std()
+    err[:, PSI] = np.remainder(err[:, PSI] + math.pi, 2 * math.pi) - math.pi
+    return Run(est, truth, err, std)
+
+
+def _rms(a: np.ndarray) -> np.ndarray:
+    return np.asarray(np.sqrt(np.mean(np.square(a), axis=0)))
+
+
+@pytest.mark.parametrize("seed", range(5))
+def test_rate_error_is_below_half_the_gyro_noise(seed: int) -> None:
+    run = _run(seed)
+    rms = _rms(run.error[100:])  # after the first second
+    assert rms[Q] <= 0.5 * GYRO_SIGMA and rms[R] <= 0.5 * GYRO_SIGMA, rms[Q : R + 1]
+    assert run.est.healthy, run.est.reason
+    # Consistent enough: the errors are of the size the filter claims.
+    assert np.all(np.mean(np.abs(run.error[100:]) / run.std[100:], axis=0)[[Q, R, THETA, PSI, Z]] < 1.5)
+
+
+def test_dvl_outage_grows_velocity_std_and_recovers() -> None:
+    # DVL pings every 0.2 s; the outage covers [5, 15) s. Index 480 is just after the last ping before it.
+    run = _run(1, SensorSettings(dvl_outages_s=((5.0, 15.0),)), duration_s=25.0)
+    std, err = run.std[:, U : W + 1], run.error[:, U : W + 1]
+    assert np.all(std[1495] > 3.0 * std[480])  # the filter knows it is coasting on the model
+    assert std[1000:1500, 0].min() > std[480:500, 0].max()  # beyond the growth between two pings
+    assert np.all(np.abs(err[500:1500]) < 4.0 * std[500:1500])  # kept predicting, and consistently
+    assert np.all(std[1500:1600].min(axis=0) < 0.4 * std[1495])  # the pings after the outage are taken
+    rms_out, rms_after = _rms(err[500:1500]), _rms(err[1700:])
+    assert rms_after[0] < rms_out[0] and np.all(rms_after < 0.015), (rms_out, rms_after)  # converged back
+    stats = run.est.stats(Sensor.DVL)
+    assert stats.nonfinite >= 50 and stats.outliers == 0 and run.est.healthy
+
+
+def _converged() -> Estimator:
+    """A fresh filter after 3 s of the run."""
+    return _run(0, duration_s=3.0).est
+
+
+def test_wild_measurements_are_rejected_and_counted() -> None:
+    est = _converged()
+    x, P, before = est.x, est.P, {s: est.stats(s) for s in Sensor}
+    assert not est.update_gyro(np.array([2.0, -2.0, 2.0]))
+    assert not est.update_depth(x[Z] + 5.0)
+    assert not est.update_dvl(np.array([0.0, 0.0, 0.0]))
+    assert not est.update_attitude(x[6:9] + np.array([0.0, 0.5, 0.0]))
+    assert np.array_equal(est.x, x) and np.array_equal(est.P, P)
+    for sensor in Sensor:
+        s, s0 = est.stats(sensor), before[sensor]
+        assert s.outliers == s0.outliers + 1 and s.accepted == s0.accepted and s.last_nis > 100.0
+    assert est.healthy
+    assert est.update_gyro(x[3:6])  # a good one is still taken
+
+
+def test_non_finite_input_is_rejected_without_touching_the_state() -> None:
+    est = _converged()
+    x, P, before = est.x, est.P, {s: est.stats(s).nonfinite for s in Sensor}
+    assert not est.update_gyro(np.array([np.nan, 0.0, 0.0]))
+    assert not est.update_attitude(np.array([0.0, np.inf, 0.0]))
+    assert not est.update_depth(math.nan)
+    assert not est.update_dvl(np.full(3, np.nan))
+    for bad_u, bad_dt in ((np.array([0.0, np.nan, 3.0]), DT), (np.zeros(3), 0.0), (np.zeros(3), math.inf)):
+        with pytest.raises(ValueError):
+            est.predict(bad_u, bad_dt)
+    with pytest.raises(ValueError):
+        est.update_gyro(np.zeros(2))
+    assert np.array_equal(est.x, x) and np.array_equal(est.P, P)
+    assert all(est.stats(s).nonfinite == before[s] + 1 for s in Sensor) and est.healthy
+
+
+def test_yaw_stays_wrapped_across_pi() -> None:
+    x0 = X0.copy()
+    x0[PSI], x0[R] = math.pi - 0.01, 0.2
+    est = Estimator(VEH, x0=x0)
+    for _ in range(20):
+        est.predict(np.array([0.0, 0.0, 3.86]), DT)
+    assert -math.pi < est.x[PSI] < 0.0
+    assert est.update_attitude(np.array([0.0, 0.0, -math.pi + 0.03]))  # the residual is wrapped, not 2 pi
+    assert -math.pi < est.x[PSI] <= math.pi
+
+
+def test_non_finite_state_is_unhealthy_until_reset() -> None:
+    est = Estimator(VEH, x0=X0)
+    est.predict(np.array([0.0, 0.0, 1e308]), 1.0)  # finite but absurd thrust overflows the state
+    assert not est.healthy and est.reason is not None and "not finite" in est.reason
+    est.reset(X0)
+    assert est.healthy and est.reason is None
+
+
+def test_exploding_covariance_is_unhealthy() -> None:
+    est = Estimator(VEH, EkfSettings(q_rate_rad2_s3=1e5), x0=X0)
+    assert est.healthy
+    est.predict(np.array([0.0, 0.0, 3.86]), DT)
+    assert not est.healthy and est.reason is not None and "trace" in est.reason
+
+
+def test_persistent_gate_rejections_are_unhealthy() -> None:
+    est = _converged()
+    for _ in range(est.settings.reject_streak_max):
+        assert est.healthy
+        est.update_gyro(np.array([3.0, 3.0, 3.0]))
+    assert not est.healthy and est.reason is not None and est.reason.startswith("gyro")
+    est.reset(X0)
+    assert est.healthy and est.stats(Sensor.GYRO).outliers == 0
+
+
+def test_gimbal_lock_is_unhealthy_not_an_exception() -> None:
+    x0 = X0.copy()
+    x0[THETA] = math.pi / 2
+    est = Estimator(VEH, x0=x0)
+    est.predict(np.zeros(3), DT)
+    assert not est.healthy and est.reason is not None and "singularity" in est.reason
+    assert np.array_equal(est.x, x0)
+
+
+def test_copies_and_bad_x0() -> None:
+    est = Estimator(VEH, x0=X0)
+    est.x[0] = 99.0
+    est.P[0, 0] = 99.0
+    assert est.x[0] == X0[0] and est.P[0, 0] == 0.25
+    assert np.allclose(est.std(), EkfSettings().std0())
+    with pytest.raises(ValueError):
+        Estimator(VEH, x0=np.full(NX, np.nan))
+    with pytest.raises(ValueError):
+        EkfSettings(q_rate_rad2_s3=-1.0)
