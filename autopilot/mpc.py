@@ -109,10 +109,10 @@ class MpcSettings:
     re-schedule along the plan just solved before accepting it."""
     deadline_us: float | None = None
     """Solve wall-time budget (µs); a slower solve is treated as an overrun and the fallback is applied."""
-    qp_eps: float = 1e-5
+    osqp_eps: float = 1e-5
     """OSQP absolute and relative tolerance."""
-    qp_max_iter: int = 200
-    """Iteration cap of the iterative QP backends."""
+    osqp_max_iter: int = 200
+    """OSQP iteration cap (ADMM needs hundreds on heavily saturated problems; then the fallback applies)."""
 
     def __post_init__(self) -> None:
         if self.dt_s <= 0.0 or not math.isfinite(self.dt_s):
@@ -123,8 +123,8 @@ class MpcSettings:
             raise ValueError(f"schedule_iterations must be at least 1, got {self.schedule_iterations}")
         if self.deadline_us is not None and not self.deadline_us > 0.0:
             raise ValueError(f"deadline_us must be positive or None, got {self.deadline_us}")
-        if not self.qp_eps > 0.0 or self.qp_max_iter < 1:
-            raise ValueError(f"qp_eps and qp_max_iter must be positive, got {self.qp_eps}, {self.qp_max_iter}")
+        if not self.osqp_eps > 0.0 or self.osqp_max_iter < 1:
+            raise ValueError(f"osqp_eps and osqp_max_iter must be positive, got {self.osqp_eps}, {self.osqp_max_iter}")
         nu = len(self.u_min)
         for name in ("u_min", "u_max", "du_max"):
             values = tuple(float(v) for v in getattr(self, name))
@@ -372,9 +372,9 @@ def make_solver(settings: MpcSettings, nu: int) -> QpSolver:
     """The QP backend named by settings.backend, sized for nu inputs over the horizon."""
     N = settings.horizon
     if settings.backend is Backend.OSQP:
-        return OsqpSolver(nu, N, eps_abs=settings.qp_eps, eps_rel=settings.qp_eps, max_iter=settings.qp_max_iter)
+        return OsqpSolver(nu, N, eps_abs=settings.osqp_eps, eps_rel=settings.osqp_eps, max_iter=settings.osqp_max_iter)
     if settings.backend is Backend.DAQP:
-        return DaqpSolver(nu, N, iter_limit=settings.qp_max_iter)
+        return DaqpSolver(nu, N)
     return AnalyticSolver(nu, N)
 
 
@@ -475,13 +475,13 @@ class LpvMpc:
             solved = True
         overrun = s.deadline_us is not None and solve_ns > 1e3 * s.deadline_us
         fallback = overrun or not solved
+        self.failures += failed
+        self.overruns += overrun
         if not fallback:
             self._plan[:] = guess
             self._has_plan = True
         else:
             self.fallbacks += 1
-            self.failures += failed
-            self.overruns += overrun
             if self._has_plan and self._admissible(self._shifted[0]):
                 self._plan[:] = self._shifted  # keep following the previous plan
             else:

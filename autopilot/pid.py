@@ -38,11 +38,11 @@ class PidGains:
 class PidSettings:
     """Defaults: result of scripts/tune_pid.py (see its header for the method and the scenario)."""
 
-    u: PidGains = PidGains(kp=119.8, ki=0.2415)
+    u: PidGains = PidGains(kp=1.738, ki=42.12)
     """speed loop: thrust N per m/s of speed error"""
-    q: PidGains = PidGains(kp=65.72, ki=0.9875, kd=0.34)
+    q: PidGains = PidGains(kp=4.383, ki=1.751, kd=0.1185)
     """pitch-rate loop: stern-plane rad per rad/s of pitch-rate error"""
-    r: PidGains = PidGains(kp=2.713, ki=3.405, kd=0.344)
+    r: PidGains = PidGains(kp=2.137, ki=1.928, kd=2.079)
     """yaw-rate loop: rudder rad per rad/s of yaw-rate error"""
     dt_s: float = 0.01
     """tick period"""

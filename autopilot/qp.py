@@ -21,6 +21,7 @@ import daqp
 import numpy as np
 import osqp
 import scipy.sparse as sp
+from numba import njit
 from numpy.typing import NDArray
 from scipy.linalg.lapack import dposv
 
@@ -73,12 +74,17 @@ def cumulative_matrix(nu: int, horizon: int) -> Array:
     return np.kron(np.tril(np.ones((horizon, horizon))), np.eye(nu)).astype(np.float64)
 
 
-def count_active(x: Array, T: Array, lb_box: Array, ub_box: Array, lb_cum: Array, ub_cum: Array) -> int:
-    """Number of box and cumulative rows of eq. 32 within _ACTIVE_TOL of a bound, or violated."""
-    cum = T @ x
-    box_active = (x <= lb_box + _ACTIVE_TOL) | (x >= ub_box - _ACTIVE_TOL)
-    cum_active = (cum <= lb_cum + _ACTIVE_TOL) | (cum >= ub_cum - _ACTIVE_TOL)
-    return int(np.count_nonzero(box_active) + np.count_nonzero(cum_active))
+@njit(cache=True)
+def count_active(x: Array, nu: int, lb_box: Array, ub_box: Array, lb_cum: Array, ub_cum: Array) -> int:
+    """Number of box and cumulative rows of eq. 32 within _ACTIVE_TOL of a bound, or violated (nu inputs)."""
+    active = 0
+    for b in range(nu):
+        cum = 0.0
+        for q in range(b, x.size, nu):
+            cum += x[q]  # (T x)_q
+            active += (x[q] <= lb_box[q] + _ACTIVE_TOL) or (x[q] >= ub_box[q] - _ACTIVE_TOL)
+            active += (cum <= lb_cum[q] + _ACTIVE_TOL) or (cum >= ub_cum[q] - _ACTIVE_TOL)
+    return active
 
 
 class OsqpSolver:
@@ -100,7 +106,7 @@ class OsqpSolver:
         check_termination: int = 5,
     ) -> None:
         n = nu * horizon
-        self._T = cumulative_matrix(nu, horizon)
+        self._nu = nu
         P = sp.triu(np.ones((n, n)), format="csc")
         # Flat row-major indices of H that produce P's data array in CSC (column-major, upper) order.
         rows, cols = np.triu_indices(n)
@@ -113,7 +119,7 @@ class OsqpSolver:
         self._solver.setup(
             P,
             np.zeros(n),
-            sp.csc_matrix(np.vstack([np.eye(n), self._T])),
+            sp.csc_matrix(np.vstack([np.eye(n), cumulative_matrix(nu, horizon)])),
             -np.ones(2 * n),
             np.ones(2 * n),
             eps_abs=eps_abs,
@@ -146,7 +152,7 @@ class OsqpSolver:
         res = self._solver.solve(raise_error=False)
         status = _OSQP_STATUS.get(res.info.status_val, SolveStatus.FAILED)
         x = res.x
-        active = count_active(x, self._T, lb_box, ub_box, lb_cum, ub_cum) if np.all(np.isfinite(x)) else 0
+        active = count_active(x, self._nu, lb_box, ub_box, lb_cum, ub_cum)
         return QpResult(x, status, int(res.info.iter), float(res.info.obj_val), active)
 
 
@@ -211,7 +217,7 @@ class AnalyticSolver:
     """
 
     def __init__(self, nu: int, horizon: int) -> None:
-        self._T = cumulative_matrix(nu, horizon)
+        self._nu = nu
 
     def solve(
         self,
@@ -228,5 +234,5 @@ class AnalyticSolver:
             return QpResult(np.full(f.size, np.nan), SolveStatus.FAILED, 0, math.nan, 0)
         x = -x
         cost = 0.5 * float(f @ x)  # at the optimum ½xᵀHx = −½fᵀx
-        active = count_active(x, self._T, lb_box, ub_box, lb_cum, ub_cum)
+        active = count_active(x, self._nu, lb_box, ub_box, lb_cum, ub_cum)
         return QpResult(x, SolveStatus.OK, 1, cost, active)

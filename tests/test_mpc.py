@@ -19,7 +19,7 @@ from autopilot.mpc import (
     augmented,
     condense_reference,
 )
-from autopilot.qp import QpResult, SolveStatus, cumulative_matrix
+from autopilot.qp import QpResult, SolveStatus, count_active, cumulative_matrix
 
 Array = np.ndarray[Any, np.dtype[np.float64]]
 
@@ -197,6 +197,15 @@ def test_cumulative_matrix_sums_increments() -> None:
     np.testing.assert_array_equal(cumulative_matrix(2, 3) @ dU, [0.0, 1.0, 2.0, 4.0, 6.0, 9.0])
 
 
+@given(st.lists(st.floats(-1.0, 1.0), min_size=6, max_size=6))
+def test_count_active_matches_dense_rows(x: list[float]) -> None:
+    dU, T = np.array(x), cumulative_matrix(2, 3)
+    lb_box, ub_box, lb_cum, ub_cum = -0.5 * np.ones(6), 0.5 * np.ones(6), -np.ones(6), np.full(6, 0.8)
+    rows, lo, hi = np.concatenate([dU, T @ dU]), np.r_[lb_box, lb_cum], np.r_[ub_box, ub_cum]
+    expected = np.count_nonzero((rows <= lo + 1e-6) | (rows >= hi - 1e-6))
+    assert count_active(dU, 2, lb_box, ub_box, lb_cum, ub_cum) == expected
+
+
 # -- backends ------------------------------------------------------------------------------------------------
 
 
@@ -207,7 +216,7 @@ def test_qp_backends_match_analytic_when_unconstrained(backend: Backend) -> None
     plans = {}
     for b in (backend, Backend.ANALYTIC):
         # OSQP's default 1e-5 tolerance leaves ~1e-5 differences; tighten it to compare the formulations.
-        mpc = LpvMpc(ToyModel(), toy_settings(backend=b, qp_eps=1e-8, qp_max_iter=4000), TOY_TRACKED)
+        mpc = LpvMpc(ToyModel(), toy_settings(backend=b, osqp_eps=1e-8, osqp_max_iter=4000), TOY_TRACKED)
         mpc.reset(np.array([0.2, 0.0]))
         for _ in range(3):
             out = mpc.step(x0, ref, with_plan=True)
@@ -245,7 +254,7 @@ def test_limits_never_violated(backend: Backend, u0: tuple[float, float], refs: 
             assert out.status is SolveStatus.OK and not out.fallback
             assert_plan_feasible(out.plan, u_prev, s, tol=1e-6)
         elif backend is Backend.OSQP and not out.fallback:  # ADMM: feasible to eps_abs + eps_rel·‖z‖∞
-            assert_plan_feasible(out.plan, u_prev, s, tol=s.qp_eps * (1.0 + 2.0))
+            assert_plan_feasible(out.plan, u_prev, s, tol=s.osqp_eps * (1.0 + 2.0))
         x = toy_plant_step(x, out.u, s.dt_s)
     if backend is not Backend.ANALYTIC:
         assert mpc.clipped == 0
