@@ -1,0 +1,265 @@
+"""A closed loop through real processes: the SITL vehicle and the autopilot as subprocesses, this process the GCS.
+
+`run_processes` picks free loopback ports, starts `python -m sitl.vehicle_sim` and `python -m autopilot.cli`,
+arms the autopilot over MAVLink and plays the scenario's references as setpoints (DO_CHANGE_SPEED for speed,
+SET_ATTITUDE_TARGET for the rates) in vehicle time, read from the autopilot's ATTITUDE.time_boot_ms. In lockstep
+the SITL holds at step 0 until the autopilot is armed (--wait-armed) and the autopilot paces its 10 Hz telemetry
+in vehicle time, so one setpoint goes out per 0.1 s of vehicle time whatever the speed-up. It returns the SITL
+truth log as a RunLog (states, scenario references, the autopilot's commands; solver timing forward-filled from
+REMUS_MPC_STATUS at 10 Hz). Both processes are always stopped (SIGTERM, then SIGKILL after 5 s).
+"""
+
+from __future__ import annotations
+
+import csv
+import math
+import socket
+import subprocess
+import sys
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import IO, Literal
+
+import numpy as np
+
+from autopilot.controllers import Kind, limits_of
+from messages import mav
+from messages.mav import Message
+from sitl.log import RunLog
+from sitl.runner import RunResult, scenario_vehicle
+from sitl.scenario import Scenario
+from sitl.vehicle_sim import CMD_COLUMNS, DT_S, STATE_COLUMNS
+
+SETPOINT_PERIOD_S = 0.1
+SETPOINT_LEAD_S = 0.05
+"""Setpoints carry the reference half a period ahead, which centres the zero-order hold on the profile."""
+GCS_SYSID, GCS_COMPID = 255, 190
+STOP_GRACE_S = 5.0
+_RATE_MASK = 0x81 | 0x40  # BODY_ROLL_RATE_IGNORE | ATTITUDE_IGNORE | THROTTLE_IGNORE
+
+
+def free_port(kind: int = socket.SOCK_DGRAM) -> int:
+    """A port the OS just handed out on 127.0.0.1 (UDP by default, SOCK_STREAM for TCP)."""
+    with socket.socket(socket.AF_INET, kind) as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+@dataclass
+class ProcRunResult(RunResult):
+    """RunResult of a run through processes, plus what the GCS saw."""
+
+    wall_s: float = 0.0
+    """Wall time from arming to the SITL's exit (s)."""
+    statustexts: list[str] = field(default_factory=list)
+    returncodes: dict[str, int | None] = field(default_factory=dict)
+    truth_csv: Path | None = None
+
+
+def setpoint(q_rad_s: float, r_rad_s: float, time_boot_ms: int = 0) -> Message:
+    """SET_ATTITUDE_TARGET with body pitch/yaw rates only (type_mask 0xC1), to system 1 component 1."""
+    return mav.message(
+        "SET_ATTITUDE_TARGET",
+        time_boot_ms=time_boot_ms,
+        target_system=1,
+        target_component=1,
+        type_mask=_RATE_MASK,
+        q=[1.0, 0.0, 0.0, 0.0],
+        body_roll_rate=0.0,
+        body_pitch_rate=q_rad_s,
+        body_yaw_rate=r_rad_s,
+        thrust=0.0,
+    )
+
+
+def command(cmd: int, *params: float, target_component: int = 1) -> Message:
+    p = [*params, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0][:7]
+    return mav.message(
+        "COMMAND_LONG",
+        target_system=1,
+        target_component=target_component,
+        command=cmd,
+        confirmation=0,
+        param1=p[0],
+        param2=p[1],
+        param3=p[2],
+        param4=p[3],
+        param5=p[4],
+        param6=p[5],
+        param7=p[6],
+    )
+
+
+def stop_process(proc: subprocess.Popen[bytes], grace_s: float = STOP_GRACE_S) -> int | None:
+    """SIGTERM, wait up to grace_s, then SIGKILL. Returns the return code."""
+    if proc.poll() is None:
+        proc.terminate()
+        try:
+            proc.wait(grace_s)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            proc.wait()
+    return proc.returncode
+
+
+def _scenario_arg(scenario: Scenario) -> str:
+    return scenario.name if scenario.source.startswith("built-in") else scenario.source
+
+
+def run_processes(
+    scenario: Scenario,
+    kind: Kind,
+    out_dir: Path,
+    vehicle_link: Literal["mavlink", "zenoh"] = "mavlink",
+    realtime: bool = False,
+    *,
+    duration_s: float | None = None,
+    seed: int | None = None,
+    noise_scale: float = 1.0,
+    timeout_s: float | None = None,
+) -> ProcRunResult:
+    """Run `scenario` through the SITL and autopilot processes; files land in out_dir (truth CSV, tlog, logs)."""
+    out_dir.mkdir(parents=True, exist_ok=True)
+    duration = duration_s if duration_s is not None else scenario.duration_s
+    n = round(duration / DT_S)
+    truth = out_dir / "sitl_truth.csv"
+    gcs_port = free_port()
+    if vehicle_link == "zenoh":
+        endpoint = f"tcp/127.0.0.1:{free_port(socket.SOCK_STREAM)}"
+        sitl_link, ap_link = f"zenoh:{endpoint}", f"zenoh:{endpoint}"
+    else:
+        port = free_port()
+        sitl_link, ap_link = f"udpin:127.0.0.1:{port}", f"udpout:127.0.0.1:{port}"
+    sitl_cmd = [sys.executable, "-m", "sitl.vehicle_sim", "--link", sitl_link, "--scenario", _scenario_arg(scenario)]
+    sitl_cmd += ["--duration", f"{duration}", "--noise-scale", f"{noise_scale}", "--log", str(truth)]
+    sitl_cmd += ["--seed", str(seed if seed is not None else scenario.seed)]
+    sitl_cmd += ["--realtime"] if realtime else ["--wait-armed"]
+    ap_cmd = [sys.executable, "-m", "autopilot.cli", "--mavlink", f"udpout:127.0.0.1:{gcs_port}"]
+    ap_cmd += ["--vehicle", ap_link, "--controller", kind.value]
+    ap_cmd += ["--telemetry-clock", "wall" if realtime else "vehicle"]
+    ap_cmd += ["--realtime"] if realtime else []
+    if scenario.ballast_n is not None:
+        ap_cmd += ["--ballast-n", f"{scenario.ballast_n}"]
+    if scenario.vehicle_file is not None:
+        ap_cmd += ["--vehicle-file", scenario.vehicle_file]
+    limit = timeout_s if timeout_s is not None else 60.0 + 3.0 * duration
+    procs: dict[str, subprocess.Popen[bytes]] = {}
+    files: list[IO[bytes]] = []
+    gcs = mav.Connection(f"udpin:127.0.0.1:{gcs_port}", GCS_SYSID, GCS_COMPID, tlog_path=out_dir / "telemetry.tlog")
+    try:
+        for name, cmd in (("sitl", sitl_cmd), ("autopilot", ap_cmd)):
+            out: IO[bytes] = (out_dir / f"{name}.log").open("wb")
+            files.append(out)
+            procs[name] = subprocess.Popen(cmd, stdout=out, stderr=subprocess.STDOUT)
+        player = _Player(gcs, scenario)
+        wall_s = player.play(procs["sitl"], procs["autopilot"], limit)
+        returncodes: dict[str, int | None] = {"sitl": procs["sitl"].poll()}
+    finally:
+        for p in procs.values():
+            stop_process(p)
+        gcs.close()
+        for f in files:
+            f.close()
+    returncodes["autopilot"] = procs["autopilot"].returncode
+    log = read_truth(truth, scenario, n, player.mpc_status)
+    vehicle = scenario_vehicle(scenario)
+    return ProcRunResult(
+        kind.value,
+        scenario,
+        vehicle,
+        limits_of(vehicle),
+        log,
+        wall_s=wall_s,
+        statustexts=player.statustexts,
+        returncodes=returncodes,
+        truth_csv=truth,
+    )
+
+
+class _Player:
+    """The in-process GCS: arms, then sends the scenario's references in vehicle time."""
+
+    def __init__(self, gcs: mav.Connection, scenario: Scenario) -> None:
+        self.gcs, self.scenario = gcs, scenario
+        self.statustexts: list[str] = []
+        self.mpc_status: list[tuple[int, int, int, int]] = []  # (time_usec, solve_us, status, controller)
+        self.armed = False
+        self._speed_sent = math.nan
+        self._next_sp_s = 0.0
+
+    def _ref(self, t_s: float) -> tuple[float, float, float]:
+        r = self.scenario.references(np.array([t_s]))[0]
+        return float(r[0]), float(r[1]), float(r[2])
+
+    def _send_refs(self, t_s: float) -> None:
+        u, q, r = self._ref(t_s + SETPOINT_LEAD_S)
+        if abs(u - self._speed_sent) > 1e-4 or math.isnan(self._speed_sent):
+            self.gcs.send(command(mav.MAV_CMD_DO_CHANGE_SPEED, 1.0, u, -1.0))
+            self._speed_sent = u
+        self.gcs.send(setpoint(q, r, int(t_s * 1000)))
+
+    def play(self, sitl: subprocess.Popen[bytes], autopilot: subprocess.Popen[bytes], limit_s: float) -> float:
+        start = time.monotonic()
+        armed_at: float | None = None
+        last_try = -math.inf
+        heard = False
+        while sitl.poll() is None:
+            now = time.monotonic()
+            if autopilot.poll() is not None:
+                raise RuntimeError(f"the autopilot exited early (return code {autopilot.returncode})")
+            if now - start > limit_s:
+                raise TimeoutError(f"process run did not finish within {limit_s:.0f} s")
+            if heard and not self.armed and now - last_try >= 0.5:
+                last_try = now
+                self._send_refs(0.0)  # references in force before arming: the first armed step is deterministic
+                self.gcs.send(command(mav.MAV_CMD_COMPONENT_ARM_DISARM, 1.0))
+            for m in self.gcs.poll(0.01):
+                if mav.source(m) != (1, 1):
+                    continue
+                kind = mav.msg_type(m)
+                if kind == "HEARTBEAT":
+                    heard = True
+                    self.armed = bool(m.base_mode & mav.MAV_MODE_FLAG_SAFETY_ARMED)
+                    if self.armed and armed_at is None:
+                        armed_at = time.monotonic()
+                elif kind == "COMMAND_ACK":
+                    if m.command == mav.MAV_CMD_COMPONENT_ARM_DISARM and m.result == mav.MAV_RESULT_ACCEPTED:
+                        self.armed = True
+                        armed_at = armed_at or time.monotonic()
+                elif kind == "ATTITUDE" and self.armed:
+                    t_s = int(m.time_boot_ms) / 1000.0
+                    if t_s + 1e-9 >= self._next_sp_s:
+                        self._send_refs(t_s)
+                        self._next_sp_s = t_s + SETPOINT_PERIOD_S
+                elif kind == "STATUSTEXT":
+                    self.statustexts.append(str(m.text))
+                elif kind == "REMUS_MPC_STATUS":
+                    self.mpc_status.append((int(m.time_usec), int(m.solve_time_us), m.solver_status, m.controller))
+        return time.monotonic() - (armed_at if armed_at is not None else start)
+
+
+def read_truth(
+    path: Path, scenario: Scenario, n: int, mpc_status: list[tuple[int, int, int, int]] | None = None
+) -> RunLog:
+    """The SITL truth CSV as a RunLog: states, the scenario's references at t, the commands received."""
+    with path.open(newline="") as fh:
+        rows = list(csv.DictReader(fh))
+    k = min(n, len(rows))
+    log = RunLog(k, DT_S)
+    if k == 0:
+        return log
+    t = np.array([float(r["t_s"]) for r in rows[:k]])
+    log.t[:] = t
+    log.states[:] = [[float(r[c]) for c in STATE_COLUMNS] for r in rows[:k]]
+    log.inputs[:] = [[float(r[c]) for c in CMD_COLUMNS] for r in rows[:k]]
+    log.refs[:] = scenario.references(t)
+    for time_usec, solve_us, status, controller in mpc_status or []:
+        i = round(time_usec * 1e-6 / DT_S)
+        if 0 <= i < k:
+            log.solve_us[i:] = solve_us
+            log.tick_us[i:] = solve_us
+            log.status[i:] = status
+            log.mode[i:] = controller
+    log.k = k
+    return log

@@ -1,0 +1,396 @@
+"""The SITL vehicle process: plant (JitPlant RK4, ocean current), actuator model, sensors and the vehicle link.
+
+Lockstep (default, messages/README.md "Lockstep contract"): nothing of step 0 is sent before a HELLO; step k's
+frames (ATTITUDE, REMUS_DVL on DVL steps, HIL_SENSOR, then HIL_STATE_QUATERNION) carry time_usec = k * 10 000;
+the plant advances to k + 1 only when a REMUS_ACTUATOR with step k's time_usec arrives (duplicates, late and
+future commands are ignored and counted); step k's frames are re-sent unchanged every 0.5 s of wall time until it
+does. With --wait-armed the vehicle also holds at step 0 until that answer is armed, so a scripted run starts at a
+deterministic vehicle time. Real time (--realtime): paced by the wall clock, the newest command held.
+
+The truth log (--log) is a CSV streamed and flushed at least once per wall second: one row per step with the
+true state at t, the command received for the step and the inputs the actuator model applied over [t, t + dt].
+It holds only vehicle-time quantities, so two lockstep runs with the same seed and commands are byte-identical.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import signal
+import sys
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+from types import FrameType
+from typing import IO
+
+import numpy as np
+
+from autopilot.app import VehicleLink, open_vehicle_link
+from autopilot.control import Array
+from autopilot.plant_jit import JitPlant
+from autopilot.state import PHI, PSI, THETA, P, Q, R, U, W, X, Y, Z
+from autopilot.vehicle import Vehicle, load_vehicle
+from messages import mav
+from messages.mav import Message
+from sitl.scenario import load_scenario
+from sitl.sensors import SensorFrame, SensorSettings, SensorSuite
+
+DT_S = 0.01
+DT_USEC = 10_000
+RESEND_S = 0.5
+FLUSH_S = 1.0
+SITL_COMPONENT = 25  # MAV_COMP_ID_USER1
+STATE_COLUMNS = ("u", "v", "w", "p", "q", "r", "phi", "theta", "psi", "x", "y", "z")
+CMD_COLUMNS = ("cmd_stern_rad", "cmd_rudder_rad", "cmd_thrust_n")
+APPLIED_COLUMNS = ("stern_rad", "rudder_rad", "thrust_n")
+LOG_COLUMNS = ("t_s", *STATE_COLUMNS, *CMD_COLUMNS, "armed", *APPLIED_COLUMNS)
+_M_PER_DEG = 111_320.0
+
+
+@dataclass
+class SimStats:
+    steps: int = 0
+    resends: int = 0
+    duplicates: int = 0
+    late: int = 0
+    invalid: int = 0
+    hellos: int = 0
+
+
+@dataclass
+class Actuators:
+    """Fin slew-rate limit, saturation and a first-order thrust lag (the vehicle's actuator model)."""
+
+    vehicle: Vehicle
+    position: Array = field(default_factory=lambda: np.zeros(3))
+
+    def apply(self, command: Array, dt: float) -> Array:
+        """Advance the actuators over dt toward `command` [stern rad, rudder rad, thrust N]; returns the new inputs."""
+        lim = self.vehicle.limits
+        fin, step = lim.fin_max_rad, math.radians(lim.fin_rate_max_deg_s) * dt
+        target = np.clip(command[:2], -fin, fin)
+        fins = self.position[:2] + np.clip(target - self.position[:2], -step, step)
+        thrust_cmd = min(max(float(command[2]), lim.thrust_min_n), lim.thrust_max_n)
+        alpha = 1.0 - math.exp(-dt / lim.thrust_time_constant_s) if lim.thrust_time_constant_s > 0 else 1.0
+        thrust = float(self.position[2]) + alpha * (thrust_cmd - float(self.position[2]))
+        self.position = np.array([fins[0], fins[1], thrust])
+        return self.position.copy()
+
+
+def euler_to_quaternion(phi: float, theta: float, psi: float) -> list[float]:
+    """[w, x, y, z] of the ZYX Euler rotation NED -> body."""
+    cr, sr, cp, sp = math.cos(phi / 2), math.sin(phi / 2), math.cos(theta / 2), math.sin(theta / 2)
+    cy, sy = math.cos(psi / 2), math.sin(psi / 2)
+    return [
+        cr * cp * cy + sr * sp * sy,
+        sr * cp * cy - cr * sp * sy,
+        cr * sp * cy + sr * cp * sy,
+        cr * cp * sy - sr * sp * cy,
+    ]
+
+
+def step_frames(k: int, x: Array, s: SensorFrame) -> list[Message]:
+    """Step k's frames in wire order: ATTITUDE, REMUS_DVL (DVL steps), HIL_SENSOR, HIL_STATE_QUATERNION (truth)."""
+    t_usec = k * DT_USEC
+    out: list[Message] = []
+    gyro = s.gyro_rad_s if s.gyro_rad_s is not None else np.full(3, np.nan)
+    if s.attitude_rad is not None:
+        a = s.attitude_rad
+        out.append(
+            mav.message(
+                "ATTITUDE",
+                time_boot_ms=(t_usec // 1000) & 0xFFFFFFFF,
+                roll=float(a[0]),
+                pitch=float(a[1]),
+                yaw=float(a[2]),
+                rollspeed=float(gyro[0]),
+                pitchspeed=float(gyro[1]),
+                yawspeed=float(gyro[2]),
+            )
+        )
+    if s.dvl_m_s is not None:
+        v = s.dvl_m_s if s.dvl_valid else np.zeros(3)
+        out.append(
+            mav.message(
+                "REMUS_DVL",
+                time_usec=t_usec,
+                vx=float(v[0]),
+                vy=float(v[1]),
+                vz=float(v[2]),
+                fom=0.01,
+                valid=int(s.dvl_valid),
+            )
+        )
+    pressure = s.abs_pressure_hpa
+    out.append(
+        mav.message(
+            "HIL_SENSOR",
+            time_usec=t_usec,
+            xacc=0.0,
+            yacc=0.0,
+            zacc=0.0,
+            xgyro=float(gyro[0]),
+            ygyro=float(gyro[1]),
+            zgyro=float(gyro[2]),
+            xmag=0.0,
+            ymag=0.0,
+            zmag=0.0,
+            abs_pressure=float(pressure) if pressure is not None else float("nan"),
+            diff_pressure=0.0,
+            pressure_alt=0.0,
+            temperature=0.0,
+            fields_updated=0x238,
+            id=0,
+        )
+    )
+    out.append(truth_frame(t_usec, x))
+    return out
+
+
+def truth_frame(t_usec: int, x: Array) -> Message:
+    def cm_s(v: float) -> int:
+        return int(max(-32768, min(32767, round(v * 100))))
+
+    phi, theta, psi = float(x[PHI]), float(x[THETA]), float(x[PSI])
+    c, s = math.cos, math.sin
+    # Body -> NED velocity (Fossen J1).
+    u, v, w = float(x[U]), float(x[U + 1]), float(x[W])
+    vn = c(psi) * c(theta) * u + (-s(psi) * c(phi) + c(psi) * s(theta) * s(phi)) * v
+    vn += (s(psi) * s(phi) + c(psi) * c(phi) * s(theta)) * w
+    ve = s(psi) * c(theta) * u + (c(psi) * c(phi) + s(phi) * s(theta) * s(psi)) * v
+    ve += (-c(psi) * s(phi) + s(theta) * s(psi) * c(phi)) * w
+    vd = -s(theta) * u + c(theta) * s(phi) * v + c(theta) * c(phi) * w
+    return mav.message(
+        "HIL_STATE_QUATERNION",
+        time_usec=t_usec,
+        attitude_quaternion=euler_to_quaternion(phi, theta, psi),
+        rollspeed=float(x[P]),
+        pitchspeed=float(x[Q]),
+        yawspeed=float(x[R]),
+        lat=round(float(x[X]) / _M_PER_DEG * 1e7),
+        lon=round(float(x[Y]) / _M_PER_DEG * 1e7),
+        alt=round(-float(x[Z]) * 1000),
+        vx=cm_s(vn),
+        vy=cm_s(ve),
+        vz=cm_s(vd),
+        ind_airspeed=0,
+        true_airspeed=0,
+        xacc=0,
+        yacc=0,
+        zacc=0,
+    )
+
+
+class TruthLog:
+    """CSV of the truth, streamed; flushed when FLUSH_S of wall time has passed (and on close)."""
+
+    def __init__(self, path: Path | None) -> None:
+        self._fh: IO[str] | None = path.open("w") if path is not None else None
+        self._flushed = time.monotonic()
+        if self._fh is not None:
+            self._fh.write(",".join(LOG_COLUMNS) + "\n")
+
+    def row(self, t_s: float, x: Array, cmd: Array, armed: bool, applied: Array) -> None:
+        if self._fh is None:
+            return
+        vals = [f"{t_s:.4f}", *(f"{v:.9g}" for v in x), *(f"{v:.9g}" for v in cmd), str(int(armed))]
+        vals += [f"{v:.9g}" for v in applied]
+        self._fh.write(",".join(vals) + "\n")
+        now = time.monotonic()
+        if now - self._flushed >= FLUSH_S:
+            self._fh.flush()
+            self._flushed = now
+
+    def close(self) -> None:
+        if self._fh is not None:
+            self._fh.close()
+            self._fh = None
+
+
+@dataclass
+class SimConfig:
+    vehicle: Vehicle
+    x0: Array
+    current_ned: Array | None
+    n_steps: int
+    sensors: SensorSettings
+    seed: int
+    realtime: bool = False
+    wait_armed: bool = False
+
+
+class VehicleSim:
+    """One simulated vehicle on one link. `run(stop)` returns when the duration is done or stop() is True."""
+
+    def __init__(self, cfg: SimConfig, link: VehicleLink, log: TruthLog) -> None:
+        self.cfg, self.link, self.log = cfg, link, log
+        self.plant = JitPlant(cfg.vehicle)
+        self.sensors = SensorSuite(cfg.sensors, cfg.seed)
+        self.act = Actuators(cfg.vehicle)
+        self.stats = SimStats()
+        self.k = 0
+        self.x = np.array(cfg.x0, dtype=float)
+        self._frames: list[Message] = []
+        self._seq = 0
+        self._started = False
+        self._sent_wall = 0.0
+        self._cmd = np.zeros(3)  # real time: the command in force (zero-order hold)
+        self._cmd_usec = -1
+        self.plant.rk4_step(self.x, np.zeros(3), DT_S, cfg.current_ned)  # compile before the link carries traffic
+
+    def _control(self, command: int) -> None:
+        t = self.k * DT_USEC
+        self.link.send(mav.message("REMUS_SIM_CONTROL", time_usec=t, step=self.k, command=command, seq=self._seq))
+        self._seq += 1
+
+    def _prepare(self) -> None:
+        frame = self.sensors.sample(self.k * DT_S, self.x)
+        self._frames = step_frames(self.k, self.x, frame)
+
+    def _publish(self) -> None:
+        for m in self._frames:
+            self.link.send(m)
+        self._sent_wall = time.monotonic()
+
+    def _advance(self, command: Array, armed: bool) -> None:
+        cmd = command if armed and np.all(np.isfinite(command)) else np.zeros(3)
+        applied = self.act.apply(cmd, DT_S)
+        self.log.row(self.k * DT_S, self.x, command if np.all(np.isfinite(command)) else cmd, armed, applied)
+        self.x = self.plant.rk4_step(self.x, applied, DT_S, self.cfg.current_ned)
+        self.k += 1
+        self.stats.steps += 1
+
+    def _on_hello(self) -> None:
+        self.stats.hellos += 1
+        self._control(mav.REMUS_SIM_COMMAND_HELLO_ACK)
+        if not self._started:
+            self._started = True
+            self._prepare()
+        self._publish()
+
+    def run(self, stop: Callable[[], bool]) -> None:
+        while not stop() and self.k < self.cfg.n_steps:
+            if self.cfg.realtime and self._started:
+                self._realtime_step(stop)
+                continue
+            for m in self.link.poll(0.005):
+                kind = mav.msg_type(m)
+                if kind == "REMUS_SIM_CONTROL" and m.command == mav.REMUS_SIM_COMMAND_HELLO:
+                    self._on_hello()
+                elif kind == "REMUS_ACTUATOR" and self._started:
+                    self._on_actuator(m)
+                if self.k >= self.cfg.n_steps:
+                    break
+            if self._started and self.k < self.cfg.n_steps and time.monotonic() - self._sent_wall >= RESEND_S:
+                self.stats.resends += 1
+                self._publish()
+        if self.k >= self.cfg.n_steps:
+            self._control(mav.REMUS_SIM_COMMAND_STOP)
+
+    def _on_actuator(self, m: Message) -> None:
+        t = int(m.time_usec)
+        want = self.k * DT_USEC
+        if t < want:
+            self.stats.duplicates += 1
+            return
+        if t > want:
+            self.stats.invalid += 1
+            return
+        cmd = np.array([m.stern_rad, m.rudder_rad, m.thrust_n], dtype=float)
+        armed = int(m.armed) == 1
+        if not np.all(np.isfinite(cmd)):
+            self.stats.invalid += 1
+            armed = False
+        if self.cfg.wait_armed and self.k == 0 and not armed:
+            return  # hold at step 0 until the autopilot is armed
+        self._advance(cmd, armed)
+        if self.k < self.cfg.n_steps:
+            self._prepare()
+            self._publish()
+
+    def _realtime_step(self, stop: Callable[[], bool]) -> None:
+        deadline = time.monotonic() + DT_S
+        self._prepare()
+        self._publish()
+        while not stop():
+            for m in self.link.poll(max(0.0, min(0.002, deadline - time.monotonic()))):
+                kind = mav.msg_type(m)
+                if kind == "REMUS_SIM_CONTROL" and m.command == mav.REMUS_SIM_COMMAND_HELLO:
+                    self.stats.hellos += 1
+                    self._control(mav.REMUS_SIM_COMMAND_HELLO_ACK)
+                elif kind == "REMUS_ACTUATOR":
+                    t = int(m.time_usec)
+                    if t < self.k * DT_USEC:
+                        self.stats.late += 1
+                    if t > self._cmd_usec:
+                        ok = int(m.armed) == 1
+                        cmd = np.array([m.stern_rad, m.rudder_rad, m.thrust_n], dtype=float)
+                        self._cmd = cmd if ok and np.all(np.isfinite(cmd)) else np.zeros(3)
+                        self._cmd_usec = t
+            if time.monotonic() >= deadline:
+                break
+        self._advance(self._cmd, True)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="sitl vehicle", description="REMUS 100 SITL vehicle (plant + sensors + link)")
+    p.add_argument("--link", required=True, help="pymavlink string (e.g. udpin:127.0.0.1:14560) or zenoh:ENDPOINT")
+    p.add_argument("--vehicle-id", default="1", help="Zenoh key namespace remus/<id>")
+    p.add_argument("--scenario", default="paper", help="scenario name or TOML (initial state, current, ballast)")
+    p.add_argument("--vehicle-file", default=None)
+    p.add_argument("--duration", type=float, default=None, help="sim time (s); default the scenario's")
+    p.add_argument("--seed", type=int, default=None, help="sensor noise seed; default the scenario's")
+    p.add_argument("--noise-scale", type=float, default=1.0)
+    p.add_argument("--realtime", action="store_true", help="wall-clock paced instead of lockstep")
+    p.add_argument("--wait-armed", action="store_true", help="lockstep: hold at step 0 until an armed command")
+    p.add_argument("--log", type=Path, default=None, help="truth log CSV")
+    return p
+
+
+def main_vehicle(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    sc = load_scenario(args.scenario)
+    vehicle = load_vehicle(args.vehicle_file if args.vehicle_file is not None else sc.vehicle_file)
+    if sc.ballast_n is not None:
+        vehicle = vehicle.with_ballast(sc.ballast_n)
+    current = np.array(sc.current_ned_m_s, dtype=float)
+    duration = args.duration if args.duration is not None else sc.duration_s
+    cfg = SimConfig(
+        vehicle=vehicle,
+        x0=np.array(sc.x0, dtype=float),
+        current_ned=current if np.any(current != 0.0) else None,
+        n_steps=round(duration / DT_S),
+        sensors=SensorSettings(noise_scale=args.noise_scale),
+        seed=args.seed if args.seed is not None else sc.seed,
+        realtime=args.realtime,
+        wait_armed=args.wait_armed,
+    )
+    stopping = False
+
+    def on_signal(_sig: int, _frame: FrameType | None) -> None:
+        nonlocal stopping
+        stopping = True
+
+    signal.signal(signal.SIGTERM, on_signal)
+    signal.signal(signal.SIGINT, on_signal)
+    link = open_vehicle_link(args.link, "sitl", args.vehicle_id, (1, SITL_COMPONENT))
+    log = TruthLog(args.log)
+    try:
+        sim = VehicleSim(cfg, link, log)
+        sim.run(lambda: stopping)
+        s = sim.stats
+        print(
+            f"sitl: {s.steps} steps, {s.resends} resends, {s.duplicates} duplicates, {s.late} late, "
+            f"{s.invalid} invalid",
+            file=sys.stderr,
+        )
+    finally:
+        log.close()
+        link.close()
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main_vehicle())
