@@ -39,7 +39,8 @@ SIGTERM / SIGINT stop the loop, close both links and exit 0.
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(
         prog="autopilot",
-        description="REMUS 100 autopilot: EKF + LPV-MPC/PID, MAVLink ground-station link, lockstep vehicle link.",
+        description="REMUS 100 autopilot: EKF + LPV-MPC/PID, MAVLink ground-station link, lockstep vehicle link. "
+        "`autopilot bench [--json]` measures the controller tick instead (see `autopilot bench --help`).",
         epilog=EPILOG,
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
@@ -61,6 +62,11 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
+    argv = sys.argv[1:] if argv is None else argv
+    if argv[:1] == ["bench"]:
+        from autopilot.bench import main_bench
+
+        return main_bench(argv[1:])
     args = build_parser().parse_args(argv)
     vehicle = load_vehicle(args.vehicle_file)
     if args.ballast_n is not None:

@@ -25,9 +25,12 @@ from filterpy.kalman import ExtendedKalmanFilter
 from numpy.typing import NDArray
 from scipy.stats import chi2
 
-from autopilot.plant_jit import JitPlant, rk4_linearised_into
+from autopilot.plant_jit import JitPlant, rk4_into, rk4_linearised_into
 from autopilot.state import NU_IN, NX, PHI, PSI, THETA, P, U, X, Y, Z
 from autopilot.vehicle import Vehicle
+
+NA = NX + 2  # filter state: the plant's 12, then the horizontal ocean current [north, east] (m/s)
+_DC = 1e-4  # current step of the finite-difference Jacobian (m/s)
 
 Array = NDArray[np.float64]
 
@@ -57,19 +60,24 @@ class EkfSettings:
     #   ~ (q dt R)^(1/4) = (5e-4 * 0.01 * 4e-4)^(1/4) = 6.7e-3 rad/s, a third of the raw gyro noise (the AHRS
     #   brings the measured figure to ~0.25); the rates may still wander sqrt(5e-4) = 0.022 rad/s in 1 s from
     #   the model.
-    # - Velocities: a 0.1 m/s cross-current is a ~0.1-0.3 m/s^2 persistent acceleration error of the still-water
-    #   model. With q = 1e-2 the prediction over one 0.2 s DVL period is 0.045 m/s uncertain, so DVL pings stay
-    #   inside the gate (measured: no DVL rejections in a 0.1 m/s current; with q = 2e-4 the filter rejected
-    #   every ping after the first and declared itself diverged). The DVL (0.01 m/s) then sets the velocity.
+    # - Velocities and rates: the model is the vehicle's own, driven by the applied inputs, so it is trusted
+    #   (small PSDs): that is what lets the filter average the gyro noise down to ~0.1 sigma and below. An
+    #   ocean current would be a persistent acceleration error of a still-water model (with small PSDs the DVL
+    #   pings fall out of the gate and the filter diverges), so the filter ESTIMATES the horizontal current as
+    #   two extra random-walk states (q_current) and predicts with it; the public state stays the 12-state x.
     # - Angles and positions are exact integrals of the rates and velocities: small PSDs.
-    q_velocity_m2_s3: float = 1e-2
+    q_velocity_m2_s3: float = 1e-5
     """PSD of the noise on du/dt, dv/dt, dw/dt (m^2/s^3)."""
-    q_rate_rad2_s3: float = 5e-4
+    q_rate_rad2_s3: float = 5e-6
     """PSD of the noise on dp/dt, dq/dt, dr/dt (rad^2/s^3)."""
     q_angle_rad2_s: float = 1e-6
     """PSD of the noise on the Euler-angle rates (rad^2/s)."""
     q_position_m2_s: float = 1e-4
     """PSD of the noise on the NED position rates (m^2/s)."""
+    q_current_m2_s3: float = 1e-5
+    """PSD of the random walk of the estimated horizontal ocean current (m^2/s^3)."""
+    std0_current_m_s: float = 0.3
+    """Initial standard deviation of each horizontal current component (m/s)."""
 
     # Initial uncertainty (used by the constructor and reset).
     std0_velocity_m_s: float = 0.5
@@ -102,15 +110,16 @@ class EkfSettings:
             raise ValueError(f"gate_probability must be < 1, got {self.gate_probability}")
 
     def process_psd(self) -> Array:
-        """Diagonal of the continuous process-noise PSD (12,), in state order."""
+        """Diagonal of the continuous process-noise PSD (14,): the 12 states, then current north, east."""
         q = (self.q_velocity_m2_s3, self.q_rate_rad2_s3, self.q_angle_rad2_s, self.q_position_m2_s)
-        return np.repeat(np.array(q), 3)
+        return np.concatenate([np.repeat(np.array(q), 3), [self.q_current_m2_s3] * 2])
 
     def std0(self) -> Array:
-        """Initial standard deviations (12,), in state order."""
+        """Initial standard deviations (14,): the 12 states, then current north, east."""
         v, r, a = self.std0_velocity_m_s, self.std0_rate_rad_s, self.std0_roll_pitch_rad
         pos = self.std0_position_m
-        return np.array([v, v, v, r, r, r, a, a, self.std0_yaw_rad, pos, pos, self.std0_depth_m])
+        c = self.std0_current_m_s
+        return np.array([v, v, v, r, r, r, a, a, self.std0_yaw_rad, pos, pos, self.std0_depth_m, c, c])
 
 
 class Sensor(enum.Enum):
@@ -162,7 +171,7 @@ class _Channel:
     H_const: Array = dataclasses.field(init=False)
 
     def __post_init__(self) -> None:
-        H = np.zeros((self.dim, NX))
+        H = np.zeros((self.dim, NA))
         H[:, self.first : self.first + self.dim] = np.eye(self.dim)
         H.setflags(write=False)
         object.__setattr__(self, "H_const", H)
@@ -197,7 +206,7 @@ class Estimator:
         self._plant = JitPlant(vehicle)
         self._psd = s.process_psd()
         self._Q_dt = math.nan
-        self._Q = np.zeros((NX, NX))
+        self._Q = np.zeros((NA, NA))
         self._still = np.zeros(3)
 
         def channel(
@@ -211,7 +220,7 @@ class Estimator:
         self._attitude = channel(Sensor.ATTITUDE, PHI, [rp, rp, s.yaw_std_rad], _angle_residual)
         self._dvl = channel(Sensor.DVL, U, [d, d, d], np.subtract)
         self._depth = channel(Sensor.DEPTH, Z, [s.depth_std_m], np.subtract)
-        self._ekf = _PlantEkf(dim_x=NX, dim_z=3)
+        self._ekf = _PlantEkf(dim_x=NA, dim_z=3)
         self._stats: dict[Sensor, UpdateStats] = {}
         self._fault: str | None = None
         self.reset(x0)
@@ -222,7 +231,7 @@ class Estimator:
         if x.shape != (NX,) or not np.all(np.isfinite(x)):
             raise ValueError(f"x0 must be a finite (12,) vector, got shape {x.shape}")
         x[PSI] = wrap_pi(float(x[PSI]))
-        self._ekf.x = x
+        self._ekf.x = np.concatenate([x, np.zeros(2)])
         self._ekf.P = np.diag(np.square(self.settings.std0()))
         self._stats = {sensor: UpdateStats() for sensor in Sensor}
         self._fault = None
@@ -243,10 +252,24 @@ class Estimator:
         if not (math.isfinite(dt) and dt > 0.0):
             raise ValueError(f"dt must be finite and > 0, got {dt}")
         ekf = self._ekf
-        x_next, Phi = np.empty(NX), np.empty((NX, NX))
-        if not rk4_linearised_into(ekf.x, Ua, self._plant.params, self._plant.Minv, c, dt, x_next, Phi):
+        x12 = np.ascontiguousarray(ekf.x[:NX])
+        # The model's current: the known one if given, else the estimated horizontal current (states 12, 13).
+        c = c + np.array([ekf.x[NX], ekf.x[NX + 1], 0.0])
+        x_next, Phi = np.zeros(NA), np.eye(NA)
+        x12_next, Phi12 = np.empty(NX), np.empty((NX, NX))
+        if not rk4_linearised_into(x12, Ua, self._plant.params, self._plant.Minv, c, dt, x12_next, Phi12):
             self._fault = f"pitch {math.degrees(float(ekf.x[THETA])):.2f} deg reached the Euler singularity"
             return
+        x_next[:NX], x_next[NX:] = x12_next, ekf.x[NX:]
+        Phi[:NX, :NX] = Phi12
+        # d x_next / d current by central differences of the compiled RK4 step (4 small kernel calls).
+        hi, lo = np.empty(NX), np.empty(NX)
+        for j in range(2):
+            dc = np.zeros(3)
+            dc[j] = _DC
+            rk4_into(x12, Ua, self._plant.params, self._plant.Minv, c + dc, dt, hi)
+            rk4_into(x12, Ua, self._plant.params, self._plant.Minv, c - dc, dt, lo)
+            Phi[:NX, NX + j] = (hi - lo) / (2.0 * _DC)
         x_next[PSI] = wrap_pi(float(x_next[PSI]))
         if dt != self._Q_dt:
             self._Q_dt = dt
@@ -299,16 +322,21 @@ class Estimator:
     @property
     def x(self) -> Array:
         """State estimate (12,), a copy."""
-        return np.array(self._ekf.x, dtype=np.float64)
+        return np.array(self._ekf.x[:NX], dtype=np.float64)
 
     @property
     def P(self) -> Array:
         """State covariance (12x12), a copy."""
-        return np.array(self._ekf.P, dtype=np.float64)
+        return np.array(self._ekf.P[:NX, :NX], dtype=np.float64)
+
+    @property
+    def current_ned(self) -> Array:
+        """Estimated ocean current [north, east, 0] (m/s)."""
+        return np.array([self._ekf.x[NX], self._ekf.x[NX + 1], 0.0])
 
     def std(self) -> Array:
         """Standard deviations sqrt(diag P) (12,), in state units."""
-        return np.asarray(np.sqrt(np.clip(np.diag(self._ekf.P), 0.0, None)), dtype=np.float64)
+        return np.asarray(np.sqrt(np.clip(np.diag(self._ekf.P)[:NX], 0.0, None)), dtype=np.float64)
 
     def stats(self, sensor: Sensor) -> UpdateStats:
         """Counters of one measurement channel since the last reset (a copy)."""

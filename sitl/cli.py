@@ -42,7 +42,6 @@ def _cmd_run(args: argparse.Namespace) -> int:
     from autopilot.controllers import Kind
     from sitl.metrics import compute_metrics
     from sitl.plots import write_figures
-    from sitl.runner import run_in_process
     from sitl.scenario import load_scenario
 
     scenario = load_scenario(args.scenario)
@@ -50,10 +49,28 @@ def _cmd_run(args: argparse.Namespace) -> int:
     out = _out_dir(args.out, scenario.name, args.force)
     logs = {}
     table = []
+    how = "in-process" if args.in_process else f"processes, {args.vehicle_link} vehicle link, "
+    how += "" if args.in_process else ("real time" if args.realtime else "lockstep")
     for kind in kinds:
-        result = run_in_process(scenario, kind, progress=not args.quiet)
         sub = out / kind.value if len(kinds) > 1 else out
         sub.mkdir(parents=True, exist_ok=True)
+        if args.in_process:
+            from sitl.runner import run_in_process
+
+            result = run_in_process(scenario, kind, progress=not args.quiet)
+        else:
+            from sitl.procrun import run_processes
+
+            if not args.quiet:
+                print(f"{kind.value}: starting sitl and autopilot processes ({how}) ...", file=sys.stderr)
+            result = run_processes(
+                scenario,
+                kind,
+                sub,
+                vehicle_link=args.vehicle_link,
+                realtime=args.realtime,
+                noise_scale=args.noise_scale,
+            )
         result.log.write_csv(sub / "log.csv")
         metrics = compute_metrics(result.log, result.limits, kind.value, scenario.name)
         (sub / "metrics.json").write_text(json.dumps(metrics, indent=2) + "\n")
@@ -63,7 +80,7 @@ def _cmd_run(args: argparse.Namespace) -> int:
     if len(kinds) > 1:
         write_figures(logs, out)
         (out / "comparison.json").write_text(json.dumps(table, indent=2) + "\n")
-    print(f"scenario {scenario.name}: {scenario.description}")
+    print(f"scenario {scenario.name} ({how}): {scenario.description}")
     print(format_metrics_table(table))
     print(f"\noutputs in {out}/")
     return 0
@@ -103,27 +120,67 @@ def build_parser() -> argparse.ArgumentParser:
 
     r = sub.add_parser(
         "run",
-        help="run a closed-loop experiment (default: the paper scenario, LPV-MPC and PID)",
+        help="run a closed-loop experiment (default: the paper scenario, LPV-MPC and PID, through processes)",
         description="Run a closed-loop experiment and write DIR/log.csv, DIR/metrics.json and the paper's "
-        "Figs. 2-6 as PNG. With --controller both (the default) each controller gets DIR/<controller>/ and the "
+        "Figs. 2-6 as PNG. By default the SITL and the autopilot run as two processes: the SITL simulates the "
+        "vehicle with sensor noise, the autopilot estimates with its EKF and controls, and this command acts as "
+        "the ground station, sending the scenario's references as MAVLink setpoints (DIR/telemetry.tlog holds "
+        "that link). With --controller both (the default) each controller gets DIR/<controller>/ and the "
         "comparison figures and comparison.json go to DIR. An existing non-empty DIR is never overwritten "
         "unless --force is given.",
     )
-    r.add_argument("--in-process", action="store_true", help="plant and controller in this process (the fast path)")
+    r.add_argument(
+        "--in-process", action="store_true", help="plant and controller in this process, true state, no noise"
+    )
+    r.add_argument(
+        "--vehicle-link", choices=["mavlink", "zenoh"], default="mavlink", help="SITL-autopilot link (processes)"
+    )
+    r.add_argument("--realtime", action="store_true", help="pace the SITL by the wall clock instead of lockstep")
+    r.add_argument(
+        "--noise-scale", type=float, default=1.0, help="sensor noise multiplier for process runs (default 1)"
+    )
     r.add_argument(
         "--scenario", default="paper", metavar="NAME|FILE", help="built-in name or TOML file (default: paper)"
     )
     r.add_argument(
-        "--controller", default="both", choices=["lpv-mpc", "pid", "both"], help="controller(s) to run (default: both)"
+        "--controller",
+        default="both",
+        choices=["lpv-mpc", "pid", "nmpc", "both"],
+        help="controller(s) to run (default: both)",
     )
     r.add_argument("--out", metavar="DIR", help="output directory (default: runs/<scenario>-<timestamp>)")
     r.add_argument("--force", action="store_true", help="allow writing into an existing non-empty DIR")
     r.add_argument("--quiet", action="store_true", help="no progress bar")
     r.set_defaults(func=_cmd_run)
+
+    sub.add_parser(
+        "vehicle",
+        help="run the SITL vehicle process alone (plant, sensors, actuators, vehicle link)",
+        add_help=False,
+        description="See `sitl vehicle --help`.",
+    )
+
+    sub.add_parser(
+        "gcs",
+        help="scriptable ground station: arm, send setpoints or a scenario's references, print telemetry",
+        add_help=False,
+        description="See `sitl gcs --help`.",
+    )
+
     return p
 
 
 def main(argv: Sequence[str] | None = None) -> int:
+    argv = list(sys.argv[1:] if argv is None else argv)
+    # `sitl vehicle` and `sitl gcs` own their whole command line (including --help).
+    if argv[:1] == ["vehicle"]:
+        from sitl.vehicle_sim import main_vehicle
+
+        return main_vehicle(argv[1:])
+    if argv[:1] == ["gcs"]:
+        from sitl.gcs import main_gcs
+
+        return main_gcs(argv[1:])
     args = build_parser().parse_args(argv)
     try:
         rc: int = args.func(args)

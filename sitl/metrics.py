@@ -9,7 +9,9 @@ import numpy as np
 from autopilot.control import Limits, Status
 from sitl.log import RunLog
 
-_CONSTRAINT_TOL = 1e-9
+# Commands cross the MAVLink link as float32: a command on a limit can come back up to ~3e-8 beyond it.
+# A violation is anything beyond float32 resolution of the limit (1e-6 absolute, plus 1e-6 relative).
+_CONSTRAINT_TOL = 1e-6
 
 
 def compute_metrics(log: RunLog, limits: Limits, controller: str, scenario: str) -> dict[str, Any]:
@@ -29,9 +31,9 @@ def compute_metrics(log: RunLog, limits: Limits, controller: str, scenario: str)
     lo, hi, dmax = np.array(limits.u_min), np.array(limits.u_max), np.array(limits.du_max)
     sat = (u <= lo + 1e-9) | (u >= hi - 1e-9)
     bad = (
-        np.any(np.abs(du) > dmax * (1 + 1e-9) + _CONSTRAINT_TOL, axis=1)
-        | np.any(u < lo - _CONSTRAINT_TOL, axis=1)
-        | np.any(u > hi + _CONSTRAINT_TOL, axis=1)
+        np.any(np.abs(du) > dmax * (1 + _CONSTRAINT_TOL) + _CONSTRAINT_TOL, axis=1)
+        | np.any(u < lo - _CONSTRAINT_TOL * (1 + np.abs(lo)), axis=1)
+        | np.any(u > hi + _CONSTRAINT_TOL * (1 + np.abs(hi)), axis=1)
         | ~np.all(np.isfinite(u), axis=1)
     )
     tick_us = log.tick_us
