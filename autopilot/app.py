@@ -36,6 +36,7 @@ from autopilot.params import CONTROLLER_PARAMS, ParamError, ParamTable
 from autopilot.state import PHI, PSI, THETA, P, R, U, W, Z
 from autopilot.transport import Channel, Role, ZenohTransport
 from autopilot.vehicle import Vehicle
+from autopilot.watchdog import SystemdNotifier
 from messages import mav
 from messages.mav import Message
 
@@ -215,6 +216,7 @@ class Autopilot:
         self.mode = MODE_MANUAL
         self.ref = np.array([DEFAULT_SPEED_M_S, 0.0, 0.0])
         self.u_last = np.zeros(3)
+        self._thrust_applied = 0.0
         self.tick: Tick = Tick(u=np.zeros(3), mode=Mode.NONE)
         self.fs = Failsafes()
         self.count = Counters()
@@ -228,6 +230,7 @@ class Autopilot:
         self._hello_wall = 0.0
         self._hello_seq = 0
         self._heard_vehicle = False
+        self._notifier = SystemdNotifier()  # no-op unless run by systemd (Type=notify, WatchdogSec=)
         self._streams = {
             "HEARTBEAT": _Stream(1.0, 1.0),
             "SYS_STATUS": _Stream(1.0, 1.0),
@@ -254,12 +257,15 @@ class Autopilot:
     # ---------------------------------------------------------------- loop
     def run(self, stop: Callable[[], bool]) -> None:
         self._send_hello()
+        self._notifier.ready()  # both links open, JIT warm: serving (waiting for the vehicle is not a hang)
         while not stop():
             for m in self.link.poll(0.002):
                 self.on_vehicle(m)
             for m in self.gcs.poll(0.0):
                 self.on_gcs(m)
             self._housekeeping(time.monotonic())
+            self._notifier.ping()  # rate-limited; a hung loop stops pinging and systemd restarts the service
+        self._notifier.stopping()
 
     def _housekeeping(self, wall: float) -> None:
         if not self._heard_vehicle and wall - self._hello_wall >= HELLO_PERIOD_S:
@@ -419,8 +425,14 @@ class Autopilot:
             self.ekf.reset(x0)
             self._ekf_needs_init = False
         elif prev is not None:
+            dt = (t_usec - prev) * 1e-6
+            # The thruster does not follow its command at once: predict with the first-order lag of the
+            # vehicle file (the fins' rate limit is the controllers' own per-tick limit, so they need none).
+            tau = self.cfg.vehicle.limits.thrust_time_constant_s
+            self._thrust_applied += (self.u_last[2] - self._thrust_applied) * min(1.0, max(dt, 0.0) / tau)
+            u_applied = np.array([self.u_last[0], self.u_last[1], self._thrust_applied])
             with contextlib.suppress(ValueError):
-                self.ekf.predict(self.u_last, (t_usec - prev) * 1e-6)
+                self.ekf.predict(u_applied, dt)
         self.ekf.update_gyro(gyro)
         self.ekf.update_depth(depth)
         if att_ok and att is not None:

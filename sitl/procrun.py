@@ -31,8 +31,8 @@ from sitl.runner import RunResult, scenario_vehicle
 from sitl.scenario import Scenario
 from sitl.vehicle_sim import CMD_COLUMNS, DT_S, STATE_COLUMNS
 
-SETPOINT_PERIOD_S = 0.1
-SETPOINT_LEAD_S = 0.05
+SETPOINT_PERIOD_S = 0.02  # 50 Hz rate setpoints (ATTITUDE requested at 50 Hz to pace them)
+SETPOINT_LEAD_S = 0.01  # half a period: centres the autopilot's zero-order hold on the profile
 """Setpoints carry the reference half a period ahead, which centres the zero-order hold on the profile."""
 GCS_SYSID, GCS_COMPID = 255, 190
 STOP_GRACE_S = 5.0
@@ -213,6 +213,8 @@ class _Player:
             if heard and not self.armed and now - last_try >= 0.5:
                 last_try = now
                 self._send_refs(0.0)  # references in force before arming: the first armed step is deterministic
+                # ATTITUDE paces the setpoints (vehicle time in lockstep): ask for it at the setpoint rate.
+                self.gcs.send(command(mav.MAV_CMD_SET_MESSAGE_INTERVAL, 30.0, SETPOINT_PERIOD_S * 1e6))
                 self.gcs.send(command(mav.MAV_CMD_COMPONENT_ARM_DISARM, 1.0))
             for m in self.gcs.poll(0.01):
                 if mav.source(m) != (1, 1):
