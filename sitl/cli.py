@@ -166,6 +166,12 @@ def build_parser() -> argparse.ArgumentParser:
         add_help=False,
         description="See `sitl gcs --help`.",
     )
+    sub.add_parser(
+        "campaign",
+        help="Monte Carlo robustness campaign: scenarios x perturbations x controllers, local pool or Ray",
+        add_help=False,
+        description="See `sitl campaign --help`.",
+    )
 
     return p
 
@@ -181,6 +187,10 @@ def main(argv: Sequence[str] | None = None) -> int:
         from sitl.gcs import main_gcs
 
         return main_gcs(argv[1:])
+    if argv[:1] == ["campaign"]:
+        from sitl.campaign import main_campaign
+
+        return main_campaign(argv[1:])
     args = build_parser().parse_args(argv)
     try:
         rc: int = args.func(args)

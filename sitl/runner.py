@@ -63,13 +63,16 @@ def run_in_process(
     controller: Supervisor | None = None,
     progress: bool = True,
     feedback_noise: tuple[float, float, float] | None = None,
+    plant_vehicle: Vehicle | None = None,
 ) -> RunResult:
     """Simulate the scenario, feeding the true state to the controller.
 
     ``feedback_noise``: optional white-noise sigmas added to the fed-back u (m/s), q and r (rad/s), seeded by
     the scenario seed (used by the PID tuning, so that high gains pay for amplifying sensor noise).
+    ``plant_vehicle``: simulate this plant instead while the controller keeps ``vehicle`` (or the nominal file)
+    as its model: model mismatch for robustness campaigns. The scenario's ballast applies to both.
     """
-    plant_vehicle = scenario_vehicle(scenario, vehicle)
+    plant_vehicle = scenario_vehicle(scenario, plant_vehicle if plant_vehicle is not None else vehicle)
     # The controller's internal model is the nominal vehicle file (model mismatch is a plant-side change).
     model_vehicle = load_vehicle(scenario.vehicle_file) if vehicle is None else vehicle
     if scenario.ballast_n is not None:

@@ -1,0 +1,99 @@
+"""systemd readiness and watchdog notifications (the sd_notify protocol), without libsystemd.
+
+systemd passes ``$NOTIFY_SOCKET`` (an AF_UNIX datagram socket: a path, or ``@name`` in the abstract namespace) to a
+``Type=notify`` service, and ``$WATCHDOG_USEC`` when ``WatchdogSec=`` is set. The service sends newline-separated
+``KEY=VALUE`` datagrams: ``READY=1`` once it serves, ``WATCHDOG=1`` at least every ``WATCHDOG_USEC`` (systemd
+recommends every half of it), ``STATUS=...`` free text shown by ``systemctl status``, ``STOPPING=1`` on shutdown.
+A service that stops pinging is killed with SIGABRT and, with ``Restart=on-failure``, restarted: a hung control
+loop becomes a restart instead of a silent vehicle.
+
+Without ``$NOTIFY_SOCKET`` (not under systemd, tests, the SITL) every call is a no-op. Sending never raises: the
+autopilot must not stop because the service manager's socket went away.
+"""
+
+from __future__ import annotations
+
+import os
+import socket
+import time
+from collections.abc import Callable, Mapping
+
+
+def _address(spec: str) -> str | None:
+    """The socket address for ``$NOTIFY_SOCKET``: a filesystem path, or '@name' -> abstract '\\0name'."""
+    if spec.startswith("@"):
+        return "\0" + spec[1:]
+    if spec.startswith("/"):
+        return spec
+    return None  # e.g. vsock: addresses, which an autopilot never sees
+
+
+def _watchdog_interval_s(env: Mapping[str, str]) -> float | None:
+    """``$WATCHDOG_USEC`` in seconds, or None if unset, invalid, or meant for another process (WATCHDOG_PID)."""
+    pid = env.get("WATCHDOG_PID")
+    if pid is not None and pid.strip() != str(os.getpid()):
+        return None
+    try:
+        usec = int(env.get("WATCHDOG_USEC", ""))
+    except ValueError:
+        return None
+    return usec / 1e6 if usec > 0 else None
+
+
+class SystemdNotifier:
+    """Readiness, watchdog and status notifications to systemd; a no-op when ``$NOTIFY_SOCKET`` is unset.
+
+    ``env`` defaults to ``os.environ``; ``clock`` (monotonic seconds) is injectable for tests.
+    """
+
+    def __init__(self, env: Mapping[str, str] | None = None, clock: Callable[[], float] = time.monotonic) -> None:
+        env = os.environ if env is None else env
+        self._addr = _address(env.get("NOTIFY_SOCKET", ""))
+        interval = _watchdog_interval_s(env) if self._addr is not None else None
+        # Ping at half the watchdog period (sd_watchdog_enabled(3)): one late loop iteration is not a restart.
+        self.ping_period_s: float | None = interval / 2.0 if interval is not None else None
+        self._clock = clock
+        self._last_ping: float | None = None
+        self._sock: socket.socket | None = None
+
+    @property
+    def enabled(self) -> bool:
+        """True when running under a service manager that listens for notifications."""
+        return self._addr is not None
+
+    def notify(self, message: str) -> bool:
+        """Send one datagram (``KEY=VALUE`` lines); True if it was sent."""
+        if self._addr is None:
+            return False
+        try:
+            if self._sock is None:
+                self._sock = socket.socket(socket.AF_UNIX, socket.SOCK_DGRAM | socket.SOCK_CLOEXEC)
+            self._sock.sendto(message.encode("utf-8"), self._addr)
+        except OSError:
+            return False
+        return True
+
+    def ready(self) -> bool:
+        return self.notify("READY=1")
+
+    def ping(self) -> bool:
+        """WATCHDOG=1, at most once per half watchdog period; call it every loop iteration. True if sent."""
+        if self.ping_period_s is None:
+            return False
+        now = self._clock()
+        if self._last_ping is not None and now - self._last_ping < self.ping_period_s:
+            return False
+        self._last_ping = now
+        return self.notify("WATCHDOG=1")
+
+    def status(self, text: str) -> bool:
+        """Free-form one-line status (``systemctl status`` shows it)."""
+        return self.notify("STATUS=" + " ".join(text.splitlines()))
+
+    def stopping(self) -> bool:
+        return self.notify("STOPPING=1")
+
+    def close(self) -> None:
+        if self._sock is not None:
+            self._sock.close()
+            self._sock = None

@@ -1,0 +1,185 @@
+"""Robustness campaigns: reproducible draws, executor-independent results, resume, spec errors."""
+
+from __future__ import annotations
+
+import dataclasses
+import importlib.util
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from sitl.campaign import (
+    RESULTS_JSONL,
+    CampaignSpec,
+    CampaignSpecError,
+    PoolExecutor,
+    SerialExecutor,
+    draw,
+    finalize,
+    is_timing,
+    load_spec,
+    load_table,
+    main_campaign,
+    parse_spec,
+    perturbed_plant,
+    run_campaign,
+)
+
+EXAMPLE = Path(__file__).resolve().parents[1] / "sitl" / "campaigns" / "mismatch20.toml"
+
+
+def small_spec(tmp: Path) -> Path:
+    """The example spec cut to 4 draws of a 5 s scenario (x 2 controllers = 8 runs)."""
+    text = EXAMPLE.read_text().replace("runs = 40 ", "runs = 4 ").replace("# duration_s = 30.0", "duration_s = 5.0")
+    path = tmp / "small.toml"
+    path.write_text(text)
+    return path
+
+
+@pytest.fixture(scope="module")
+def spec_and_reference(tmp_path_factory: pytest.TempPathFactory) -> tuple[CampaignSpec, dict[str, np.ndarray]]:
+    """An uninterrupted campaign run serially in this process: the reference table."""
+    tmp = tmp_path_factory.mktemp("campaign")
+    spec = load_spec(small_spec(tmp))
+    assert spec.runs == 4 and spec.scenarios[0].duration_s == 5.0
+    outcome = run_campaign(spec, tmp / "serial", SerialExecutor())
+    assert outcome.complete and outcome.ran_now == 8
+    finalize(spec, tmp / "serial", figures=False)
+    return spec, load_table(tmp / "serial" / "results.npz")
+
+
+def assert_same_results(a: dict[str, np.ndarray], b: dict[str, np.ndarray]) -> None:
+    """Bitwise-identical columns, timing columns aside."""
+    assert [k for k in a if not is_timing(k)] == [k for k in b if not is_timing(k)]
+    for k in a:
+        if not is_timing(k):
+            assert a[k].dtype == b[k].dtype and a[k].tobytes() == b[k].tobytes(), k
+
+
+def test_example_spec_parses() -> None:
+    spec = load_spec(EXAMPLE)
+    assert spec.runs == 40 and spec.controllers == ("lpv-mpc", "pid")
+    assert len(spec.perturb.hydro) == 44 and all(h == 0.2 for _, h in spec.perturb.hydro)
+    assert spec.perturb.current_max_m_s == 0.3
+
+
+def test_draw_is_a_pure_function_of_seed_and_index() -> None:
+    spec = load_spec(EXAMPLE)
+    assert draw(spec.perturb, spec.seed, 7) == draw(spec.perturb, spec.seed, 7)
+    assert draw(spec.perturb, spec.seed, 7) != draw(spec.perturb, spec.seed, 8)
+    d = draw(spec.perturb, spec.seed, 3)
+    assert all(0.8 <= k <= 1.2 for _, k in d.hydro)
+    assert 0.0 <= d.current_speed_m_s <= 0.3
+    nominal = spec.scenarios[0]
+    assert nominal.duration_s == 80.0
+    from autopilot.vehicle import load_vehicle
+
+    v = load_vehicle(None)
+    p = perturbed_plant(v, d)
+    assert p.hydro.X_uu == v.hydro.X_uu * dict(d.hydro)["X_uu"]
+    assert p.mass.weight_n - p.mass.buoyancy_n == pytest.approx(v.mass.weight_n - v.mass.buoyancy_n)
+
+
+def test_local_pool_gives_identical_results(
+    spec_and_reference: tuple[CampaignSpec, dict[str, np.ndarray]], tmp_path: Path
+) -> None:
+    spec, reference = spec_and_reference
+    pool = PoolExecutor(2)
+    try:
+        assert run_campaign(spec, tmp_path, pool).complete
+    finally:
+        pool.close()
+    finalize(spec, tmp_path, figures=False)
+    assert_same_results(reference, load_table(tmp_path / "results.npz"))
+    assert list(reference["run_index"]) == [0, 0, 1, 1, 2, 2, 3, 3]
+    assert list(reference["controller"]) == ["lpv-mpc", "pid"] * 4
+
+
+@pytest.mark.skipif(importlib.util.find_spec("ray") is None, reason="optional extra `campaign` (ray) not installed")
+def test_ray_gives_identical_results(
+    spec_and_reference: tuple[CampaignSpec, dict[str, np.ndarray]], tmp_path: Path
+) -> None:
+    from sitl.campaign import RayExecutor
+
+    spec, reference = spec_and_reference
+    ray_exec = RayExecutor("local", 2)
+    try:
+        assert run_campaign(spec, tmp_path, ray_exec).complete
+    finally:
+        ray_exec.close()
+    finalize(spec, tmp_path, figures=False)
+    assert_same_results(reference, load_table(tmp_path / "results.npz"))
+
+
+def test_resume_redoes_nothing_and_loses_nothing(
+    spec_and_reference: tuple[CampaignSpec, dict[str, np.ndarray]], tmp_path: Path
+) -> None:
+    spec, reference = spec_and_reference
+    first = run_campaign(spec, tmp_path, SerialExecutor(), max_runs=3)
+    assert (first.done, first.ran_now, first.complete) == (3, 3, False)
+    jsonl = tmp_path / RESULTS_JSONL
+    with jsonl.open("a") as f:
+        f.write('{"key": "0/9/pid", "scen')  # killed in the middle of writing a line
+    second = run_campaign(spec, tmp_path, SerialExecutor())
+    assert (second.done, second.ran_now, second.complete) == (8, 5, True)
+    keys = [json.loads(line)["key"] for line in jsonl.read_text().splitlines()]
+    assert len(keys) == len(set(keys)) == 8  # each run exactly once, the torn line gone
+    third = run_campaign(spec, tmp_path, SerialExecutor())
+    assert third.ran_now == 0 and third.complete
+    finalize(spec, tmp_path, figures=False)
+    assert_same_results(reference, load_table(tmp_path / "results.npz"))
+
+
+def test_cli_writes_summary_and_figures(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    spec_path = small_spec(tmp_path)
+    text = spec_path.read_text().replace("runs = 4 ", "runs = 1 ")
+    spec_path.write_text(text)
+    out = tmp_path / "out"
+    assert main_campaign([str(spec_path), "--out", str(out), "--workers", "0", "--quiet"]) == 0
+    summary = json.loads((out / "summary.json").read_text())
+    assert set(summary["controllers"]) == {"lpv-mpc", "pid"}
+    for name in ("results.npz", "results.csv", "fig_rmse_box.png", "fig_worst_lpv-mpc.png", "fig_worst_pid.png"):
+        assert (out / name).stat().st_size > 0, name
+    # a different spec into the same directory is refused
+    spec_path.write_text(text.replace("seed = 20240607", "seed = 1"))
+    assert main_campaign([str(spec_path), "--out", str(out), "--workers", "0", "--quiet"]) == 2
+    assert "different spec" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize(
+    ("edit", "field"),
+    [
+        (("runs = 40", 'runs = "many"'), "runs"),
+        (("default = 0.20", "default = 1.5"), "perturb.hydro.default"),
+        (("[perturb.current]", "[perturb.current]\ndirection = 3"), "perturb.current.direction"),
+        (('controllers = ["lpv-mpc", "pid"]', 'controllers = ["lqr"]'), "controllers[0]"),
+        (("level = [0.0, 1.0]", "level = [1.0, 0.0]"), "perturb.noise.level"),
+        (("max_abs_theta_deg = 60.0", "max_abs_theta = 60.0"), "stability.max_abs_theta"),
+        (('scenarios = ["paper"]', 'scenarios = ["no-such-scenario"]'), "scenarios[0]"),
+    ],
+)
+def test_invalid_spec_names_file_and_field(
+    edit: tuple[str, str], field: str, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    text = EXAMPLE.read_text()
+    assert edit[0] in text
+    bad = tmp_path / "bad.toml"
+    bad.write_text(text.replace(edit[0], edit[1]))
+    with pytest.raises(CampaignSpecError) as info:
+        load_spec(bad)
+    assert info.value.path == str(bad) and info.value.field_name == field
+    assert main_campaign([str(bad), "--out", str(tmp_path / "out")]) == 2
+    err = capsys.readouterr().err
+    assert str(bad) in err and field in err
+    assert not (tmp_path / "out").exists()
+
+
+def test_missing_field_and_bad_toml() -> None:
+    with pytest.raises(CampaignSpecError, match=r"x\.toml: seed: missing field"):
+        parse_spec('name = "a"\nruns = 1\n', "x.toml")
+    with pytest.raises(CampaignSpecError, match="not valid TOML"):
+        parse_spec("name = ", "x.toml")
+    spec = parse_spec('name = "a"\nruns = 1\nseed = 0\n', "x.toml")
+    assert dataclasses.asdict(spec.perturb)["hydro"] == ()

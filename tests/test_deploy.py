@@ -1,0 +1,193 @@
+"""Deployment files: systemd units verified by systemd-analyze, Zenoh configs, compose and container files."""
+
+from __future__ import annotations
+
+import importlib.util
+import os
+import re
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+DEPLOY = ROOT / "deploy"
+UNITS = ("remus-autopilot.service", "remus-sitl.service")
+VENV_BIN = Path(sys.executable).parent
+
+
+def _systemd_analyze() -> str:
+    """systemd-analyze, installed with apt-get when missing (CI runs as root on Debian): never a skip."""
+    found = shutil.which("systemd-analyze")
+    if found:
+        return found
+    if os.geteuid() != 0 or shutil.which("apt-get") is None:
+        pytest.fail("systemd-analyze is missing and cannot be installed here (needs root and apt-get)")
+    env = dict(os.environ, DEBIAN_FRONTEND="noninteractive")
+    install = ["apt-get", "install", "-y", "-q", "--no-install-recommends", "systemd"]
+    if subprocess.run(install, env=env, capture_output=True, check=False).returncode != 0:
+        subprocess.run(["apt-get", "update", "-q"], env=env, capture_output=True, check=True)
+        subprocess.run(install, env=env, capture_output=True, check=True)
+    found = shutil.which("systemd-analyze")
+    assert found, "apt-get install systemd did not provide systemd-analyze"
+    return found
+
+
+def _unit_copies(tmp: Path) -> list[Path]:
+    """The units with ExecStart and EnvironmentFile pointing at files that exist here."""
+    (tmp / "autopilot.env").write_text((DEPLOY / "systemd" / "autopilot.env.example").read_text())
+    (tmp / "sitl.env").write_text((DEPLOY / "systemd" / "sitl.env.example").read_text())
+    out = []
+    for name in UNITS:
+        text = (DEPLOY / "systemd" / name).read_text()
+        assert "/opt/remus/current/bin/" in text
+        text = text.replace("/opt/remus/current/bin/", f"{VENV_BIN}/").replace("/etc/remus/", f"{tmp}/")
+        path = tmp / name
+        path.write_text(text)
+        out.append(path)
+    return out
+
+
+def _directives(name: str) -> dict[str, list[str]]:
+    d: dict[str, list[str]] = {}
+    for line in (DEPLOY / "systemd" / name).read_text().splitlines():
+        if line and not line.startswith(("#", "[")):
+            key, _, value = line.partition("=")
+            d.setdefault(key, []).append(value)
+    return d
+
+
+def test_units_pass_systemd_analyze_verify(tmp_path: Path) -> None:
+    assert (VENV_BIN / "autopilot").exists() and (VENV_BIN / "sitl").exists()
+    units = _unit_copies(tmp_path)
+    r = subprocess.run(
+        [_systemd_analyze(), "verify", *map(str, units)], capture_output=True, text=True, check=False, timeout=60
+    )
+    assert r.returncode == 0, r.stderr
+    assert r.stderr.strip() == "", r.stderr  # unknown keys and bad values are only warnings: none allowed
+
+
+def test_units_are_hardened(tmp_path: Path) -> None:
+    analyze = _systemd_analyze()
+    for unit in _unit_copies(tmp_path):
+        r = subprocess.run(
+            [analyze, "security", "--offline=yes", str(unit)], capture_output=True, text=True, check=False, timeout=60
+        )
+        m = re.search(r"Overall exposure level for \S+: (\d+\.\d+)", r.stdout + r.stderr)
+        assert m, r.stdout + r.stderr
+        assert float(m.group(1)) <= 2.5, f"{unit.name}: exposure {m.group(1)}"
+
+
+@pytest.mark.parametrize("name", UNITS)
+def test_unit_directives(name: str) -> None:
+    d = _directives(name)
+    expected = {
+        "Restart": ["on-failure"],
+        "DynamicUser": ["yes"],
+        "NoNewPrivileges": ["yes"],
+        "ProtectSystem": ["strict"],
+        "ProtectHome": ["yes"],
+        "PrivateTmp": ["yes"],
+        "StateDirectory": ["remus"],
+        "LogsDirectory": ["remus"],
+        "CapabilityBoundingSet": [""],
+        "SystemCallArchitectures": ["native"],
+    }
+    for key, value in expected.items():
+        assert d.get(key) == value, key
+    assert "@system-service" in d["SystemCallFilter"]
+    assert "MemoryDenyWriteExecute" not in d  # numba's JIT needs W+X pages
+    families = set(d["RestrictAddressFamilies"][0].split())
+    assert {"AF_INET", "AF_INET6", "AF_UNIX"} <= families <= {"AF_INET", "AF_INET6", "AF_UNIX", "AF_NETLINK"}
+    assert any("NUMBA_CACHE_DIR=/var/lib/remus/" in e for e in d["Environment"])
+
+
+def test_autopilot_unit_uses_watchdog_and_env_file() -> None:
+    d = _directives("remus-autopilot.service")
+    assert d["Type"] == ["notify"] and d["WatchdogSec"] and d["NotifyAccess"] == ["main"]
+    assert d["EnvironmentFile"] == ["/etc/remus/autopilot.env"]
+    assert "AF_NETLINK" not in d["RestrictAddressFamilies"][0]
+    exec_start = d["ExecStart"][0]
+    for var in ("${AUTOPILOT_MAVLINK}", "${AUTOPILOT_VEHICLE}", "${AUTOPILOT_VEHICLE_FILE}", "$AUTOPILOT_ARGS"):
+        assert var in exec_start
+    env = (DEPLOY / "systemd" / "autopilot.env.example").read_text()
+    for key in ("AUTOPILOT_MAVLINK", "AUTOPILOT_VEHICLE", "AUTOPILOT_VEHICLE_FILE", "AUTOPILOT_SIGNING_KEY"):
+        assert re.search(rf"^{key}=", env, re.M), key
+    assert re.search(r"^AUTOPILOT_ARGS=.*--realtime", env, re.M)
+
+
+def test_example_env_arguments_parse() -> None:
+    """The example env file's values are accepted by the autopilot's own argument parser."""
+    from autopilot.cli import build_parser
+
+    env = dict(
+        line.split("=", 1)
+        for line in (DEPLOY / "systemd" / "autopilot.env.example").read_text().splitlines()
+        if line and not line.startswith("#")
+    )
+    argv = ["--mavlink", env["AUTOPILOT_MAVLINK"], "--vehicle", env["AUTOPILOT_VEHICLE"]]
+    argv += ["--vehicle-file", env["AUTOPILOT_VEHICLE_FILE"], *env["AUTOPILOT_ARGS"].split()]
+    args = build_parser().parse_args(argv)
+    assert args.realtime and args.controller == "lpv-mpc"
+
+
+def test_install_script_is_valid_bash() -> None:
+    script = DEPLOY / "systemd" / "install.sh"
+    assert os.access(script, os.X_OK)
+    subprocess.run(["bash", "-n", str(script)], check=True, timeout=30)
+    text = script.read_text()
+    assert '-c "$REPO/constraints.txt"' in text and "systemctl enable" in text
+
+
+def test_zenoh_configs_load() -> None:
+    import zenoh
+
+    peer = zenoh.Config.from_file(str(DEPLOY / "zenoh" / "peer.json5"))
+    assert peer.get_json("mode") == '"peer"'
+    assert peer.get_json("scouting/multicast/enabled") == "false"
+    assert "0.0.0.0" not in peer.get_json("listen/endpoints") and "tcp/" in peer.get_json("listen/endpoints")
+    client = zenoh.Config.from_file(str(DEPLOY / "zenoh" / "client.json5"))
+    assert client.get_json("mode") == '"client"'
+    assert client.get_json("connect/endpoints") == '["tcp/127.0.0.1:7447"]'
+    assert client.get_json("scouting/multicast/enabled") == "false"
+
+
+def test_compose_file() -> None:
+    text = (DEPLOY / "compose.yaml").read_text()
+    if importlib.util.find_spec("yaml") is not None:
+        import yaml
+
+        doc = yaml.safe_load(text)
+        services = doc["services"]
+        assert set(services) == {"sitl", "autopilot", "zenoh-router"}
+        assert services["zenoh-router"]["image"].startswith("eclipse/zenoh")
+        assert services["sitl"]["build"]["dockerfile"] == "deploy/Containerfile"
+        assert services["sitl"]["entrypoint"] == ["sitl", "vehicle"]
+        assert services["autopilot"]["entrypoint"] == ["autopilot"]
+        for s in services.values():
+            assert list(s["networks"]) == ["remus"]
+        assert doc["networks"]["remus"]["driver"] == "bridge"
+        sitl_ip = services["sitl"]["networks"]["remus"]["ipv4_address"]
+        assert f"zenoh:tcp/{sitl_ip}:7447" in services["autopilot"]["command"]
+    else:  # structure check without a YAML parser
+        for service in ("sitl", "autopilot", "zenoh-router"):
+            assert re.search(rf"^  {service}:$", text, re.M), service
+        assert re.search(r"^networks:\n  remus:", text, re.M)
+        assert "image: eclipse/zenoh" in text
+
+
+def test_containerfile() -> None:
+    text = (DEPLOY / "Containerfile").read_text()
+    assert re.search(r"^FROM python:3\.11-slim", text, re.M)
+    assert "-c constraints.txt" in text
+    user = re.findall(r"^USER (\S+)", text, re.M)
+    assert user and user[-1] not in ("root", "0")
+    assert re.search(r"^ENTRYPOINT \[\"autopilot\"\]", text, re.M)
+
+
+def test_readme_covers_operations() -> None:
+    text = (DEPLOY / "README.md").read_text().lower()
+    for topic in ("install", "journalctl", "logrotate", "update", "roll back", "watchdog"):
+        assert topic in text, topic
