@@ -27,6 +27,7 @@ class Mode(enum.IntEnum):
     LPV_MPC = 1
     PID = 2
     STARTUP = 3
+    NMPC = 4  # the CasADi/IPOPT comparison peer (autopilot.nmpc); needs REMUS_CONTROLLER_NMPC = 4
 
 
 class Status(enum.IntEnum):

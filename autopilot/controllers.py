@@ -19,6 +19,7 @@ from autopilot.vehicle import Vehicle
 class Kind(enum.StrEnum):
     LPV_MPC = "lpv-mpc"
     PID = "pid"
+    NMPC = "nmpc"  # nonlinear MPC peer (CasADi/IPOPT, optional extra `bench`)
 
 
 ENGAGE_SPEED_M_S = 0.5
@@ -95,6 +96,17 @@ def pid_settings(overrides: dict[str, Any] | None = None) -> PidSettings:
     return dataclasses.replace(base, **kw)
 
 
+def _nmpc_controller(vehicle: Vehicle, settings: MpcSettings) -> Controller:
+    """The NMPC peer; CasADi is an optional extra, imported only here."""
+    try:
+        from autopilot.nmpc import Nmpc, NmpcController
+    except ModuleNotFoundError as exc:
+        if exc.name != "casadi":
+            raise
+        raise RuntimeError("the NMPC controller needs CasADi: pip install '.[bench]'") from exc
+    return NmpcController(Nmpc(vehicle, settings))
+
+
 def build_controller(
     kind: Kind,
     vehicle: Vehicle,
@@ -116,6 +128,8 @@ def build_controller(
     main: Controller
     if kind is Kind.LPV_MPC:
         main = MpcController(LpvMpc(RemusLpv(vehicle), mpc_s, TRACKED))
+    elif kind is Kind.NMPC:
+        main = _nmpc_controller(vehicle, mpc_s)
     else:
         main = Pid(pid_s, lim, Mode.PID)
     startup = Pid(

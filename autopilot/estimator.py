@@ -61,14 +61,16 @@ class EkfSettings:
     #   brings the measured figure to ~0.25); the rates may still wander sqrt(5e-4) = 0.022 rad/s in 1 s from
     #   the model.
     # - Velocities and rates: the model is the vehicle's own, driven by the applied inputs, so it is trusted
-    #   (small PSDs): that is what lets the filter average the gyro noise down to ~0.1 sigma and below. An
+    #   (small PSDs): that is what lets the filter average the gyro noise down to ~0.05 sigma. Through the process
+    #   pair the rate-estimate error adds to the controller's own error in quadrature, so it sets how close a
+    #   noisy run comes to a noise-free one (q: 1.44x with these values, 1.62x with 5x larger ones). An
     #   ocean current would be a persistent acceleration error of a still-water model (with small PSDs the DVL
     #   pings fall out of the gate and the filter diverges), so the filter ESTIMATES the horizontal current as
     #   two extra random-walk states (q_current) and predicts with it; the public state stays the 12-state x.
     # - Angles and positions are exact integrals of the rates and velocities: small PSDs.
-    q_velocity_m2_s3: float = 1e-5
+    q_velocity_m2_s3: float = 2e-6
     """PSD of the noise on du/dt, dv/dt, dw/dt (m^2/s^3)."""
-    q_rate_rad2_s3: float = 5e-6
+    q_rate_rad2_s3: float = 1e-6
     """PSD of the noise on dp/dt, dq/dt, dr/dt (rad^2/s^3)."""
     q_angle_rad2_s: float = 1e-6
     """PSD of the noise on the Euler-angle rates (rad^2/s)."""

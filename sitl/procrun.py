@@ -177,11 +177,46 @@ def run_processes(
     )
 
 
+_DIAG_PARAMS = {"Q": ("MPC_Q_U", "MPC_Q_Q", "MPC_Q_R"), "S": ("MPC_S_U", "MPC_S_Q", "MPC_S_R")}
+
+
+def scenario_params(scenario: Scenario) -> dict[str, float]:
+    """The scenario's controller overrides as autopilot parameters, set by the GCS before arming.
+
+    Supported: [controller.mpc] horizon, Q, S, R (diagonals), du_max, and engage_speed_m_s; anything else
+    cannot be expressed in the parameter protocol and is refused here rather than silently dropped.
+    """
+    ctrl = dict(scenario.controller)
+    out: dict[str, float] = {}
+    if "engage_speed_m_s" in ctrl:
+        out["ENGAGE_SPD"] = float(ctrl.pop("engage_speed_m_s"))
+    ctrl.pop("pid", None)  # the PID gains are compiled-in defaults, not parameters
+    mpc = dict(ctrl.pop("mpc", {}))
+    if ctrl:
+        raise ValueError(f"{scenario.source}: controller override(s) {sorted(ctrl)} have no autopilot parameter")
+    if "horizon" in mpc:
+        out["MPC_N"] = float(mpc.pop("horizon"))
+    for key, names in {**_DIAG_PARAMS, "R": ("MPC_R_DS", "MPC_R_DR", "MPC_R_X")}.items():
+        if key in mpc:
+            values = [float(v) for v in mpc.pop(key)]
+            if len(values) != 3:
+                raise ValueError(f"{scenario.source}: controller.mpc.{key} must be a diagonal of 3 for a process run")
+            out.update(zip(names, values, strict=True))
+    if "du_max" in mpc:
+        ds, dr, dx = (float(v) for v in mpc.pop("du_max"))
+        out.update({"LIM_DDS_DEG": math.degrees(ds), "LIM_DDR_DEG": math.degrees(dr), "LIM_DX_N": dx})
+    if mpc:
+        raise ValueError(f"{scenario.source}: controller.mpc setting(s) {sorted(mpc)} have no autopilot parameter")
+    return out
+
+
 class _Player:
-    """The in-process GCS: arms, then sends the scenario's references in vehicle time."""
+    """The in-process GCS: sets the scenario's parameters, arms, then sends the references in vehicle time."""
 
     def __init__(self, gcs: mav.Connection, scenario: Scenario) -> None:
         self.gcs, self.scenario = gcs, scenario
+        self.params = scenario_params(scenario)
+        self._confirmed: set[str] = set()
         self.statustexts: list[str] = []
         self.mpc_status: list[tuple[int, int, int, int]] = []  # (time_usec, solve_us, status, controller)
         self.armed = False
@@ -212,6 +247,20 @@ class _Player:
                 raise TimeoutError(f"process run did not finish within {limit_s:.0f} s")
             if heard and not self.armed and now - last_try >= 0.5:
                 last_try = now
+                pending = [k for k in self.params if k not in self._confirmed]
+                for name in pending:
+                    self.gcs.send(
+                        mav.message(
+                            "PARAM_SET",
+                            target_system=1,
+                            target_component=1,
+                            param_id=name,
+                            param_value=self.params[name],
+                            param_type=mav.MAV_PARAM_TYPE_REAL32,
+                        )
+                    )
+                if pending:
+                    continue  # arm only once every parameter is confirmed
                 self._send_refs(0.0)  # references in force before arming: the first armed step is deterministic
                 # ATTITUDE paces the setpoints (vehicle time in lockstep): ask for it at the setpoint rate.
                 self.gcs.send(command(mav.MAV_CMD_SET_MESSAGE_INTERVAL, 30.0, SETPOINT_PERIOD_S * 1e6))
@@ -234,6 +283,12 @@ class _Player:
                     if t_s + 1e-9 >= self._next_sp_s:
                         self._send_refs(t_s)
                         self._next_sp_s = t_s + SETPOINT_PERIOD_S
+                elif kind == "PARAM_VALUE":
+                    name = str(m.param_id)
+                    if name in self.params and abs(float(m.param_value) - self.params[name]) <= 1e-6 * max(
+                        1.0, abs(self.params[name])
+                    ):
+                        self._confirmed.add(name)
                 elif kind == "STATUSTEXT":
                     self.statustexts.append(str(m.text))
                 elif kind == "REMUS_MPC_STATUS":

@@ -1,0 +1,278 @@
+"""Nonlinear MPC peer of the LPV-MPC (issue 6): the same plant, cost, horizon and constraints, solved by IPOPT.
+
+The REMUS 9-state dynamics (still water) are written symbolically in CasADi, term by term from
+:mod:`autopilot.dynamics` (property-tested equal to ``dynamics.derivative[:9]`` to 1e-10). The optimal
+control problem is the one :class:`autopilot.mpc.LpvMpc` condenses, without the quasi-LPV approximation:
+
+    min  ½ e_Nᵀ S e_N + ½ Σ_{i=1}^{N-1} e_iᵀ Q e_i + ½ Σ_{i=0}^{N-1} Δu_iᵀ R Δu_i          (paper eq. 21)
+    s.t. x_{i+1} = x_i + T_s f(x_i, u_i)     (forward Euler, the LPV-MPC's model step, eq. 18)
+         u_i = u_{i-1} + Δu_i,  |Δu_i| ≤ Δu_max,  u_min ≤ u_i ≤ u_max,   x_0 = x_k, u_{-1} = u_{k-1}
+
+with e_i = r − [u q r](x_i) and the reference held over the horizon. Multiple shooting: the decision vector is
+w = [u_0, x_1, u_1, x_2, …, u_{N-1}, x_N] (inputs absolute, increments as linear constraints), warm-started from
+the previous solution shifted one stage (primal and dual). CasADi is imported by this module only: it is the
+optional ``bench`` extra (``pip install .[bench]``), used to compare against, not by the flight controller.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass
+from typing import Any
+
+import casadi as ca
+import numpy as np
+from numpy.typing import NDArray
+
+from autopilot.control import Mode, Status, Tick
+from autopilot.dynamics import mass_matrix_inv
+from autopilot.mpc import MpcSettings
+from autopilot.state import NX_LPV, TRACKED
+from autopilot.vehicle import Vehicle
+
+Array = NDArray[np.float64]
+
+NU = 3
+
+# IPOPT return statuses accepted as a (possibly loose) solution.
+_OK = {"Solve_Succeeded"}
+_INACCURATE = {"Solved_To_Acceptable_Level", "Maximum_Iterations_Exceeded", "Maximum_CpuTime_Exceeded"}
+
+
+def casadi_dynamics(vehicle: Vehicle) -> ca.Function:
+    """CasADi function f(x (9), U (3)) -> dx/dt (9): ``dynamics.derivative(x, U, vehicle)[:9]``, still water.
+
+    Mirrors ``dynamics.hydrostatics``, ``dynamics.forces`` (no current: relative = absolute velocities) and
+    ``dynamics.derivative`` term by term; M^-1 is the same cached numeric matrix.
+    """
+    x = ca.SX.sym("x", NX_LPV)
+    U = ca.SX.sym("U", NU)
+    u, v, w, p, q, r, phi, theta = (x[i] for i in range(8))
+    ds, dr, xprop = U[0], U[1], U[2]
+    ms, c, h = vehicle.mass, vehicle.centres, vehicle.hydro
+    m, Ixx, Iyy, Izz = ms.mass_kg, ms.ixx_kg_m2, ms.iyy_kg_m2, ms.izz_kg_m2
+    xg, yg, zg = c.xg_m, c.yg_m, c.zg_m
+    W, B = ms.weight_n, ms.buoyancy_n
+    cf, sf, ct, st = ca.cos(phi), ca.sin(phi), ca.cos(theta), ca.sin(theta)
+    # Hydrostatics (Prestero eq. 3.6).
+    XHS = -(W - B) * st
+    YHS = (W - B) * ct * sf
+    ZHS = (W - B) * ct * cf
+    KHS = -(yg * W - c.yb_m * B) * ct * cf - (zg * W - c.zb_m * B) * ct * sf
+    MHS = -(zg * W - c.zb_m * B) * st - (xg * W - c.xb_m * B) * ct * cf
+    NHS = -(-xg * W + c.xb_m * B) * ct * sf - (yg * W - c.yb_m * B) * st
+    uu = u * u
+    wq = w * q
+    # Rigid body (Prestero eq. 3.4), acceleration terms in M.
+    X_rb = -m * wq + m * v * r + m * xg * (q * q + r * r) - m * yg * p * q - m * zg * p * r
+    Y_rb = -m * (u * r - w * p) + m * yg * (r * r + p * p) - m * zg * q * r - m * xg * q * p
+    Z_rb = -m * (v * p - u * q) + m * zg * (p * p + q * q) - m * xg * r * p - m * yg * r * q
+    K_rb = -(Izz - Iyy) * q * r - m * (yg * (v * p - u * q) - zg * (u * r - w * p))
+    M_rb = -(Ixx - Izz) * r * p - m * (zg * (wq - v * r) - xg * (v * p - u * q))
+    N_rb = -(Iyy - Ixx) * p * q - m * (xg * (u * r - w * p) - yg * (wq - v * r))
+    # Hydrodynamics (Prestero eqs. 3.30-3.35).
+    fabs = ca.fabs
+    X_h = h.X_uu * u * fabs(u) + h.X_wq * w * q + h.X_qq * q * q + h.X_vr * v * r + h.X_rr * r * r
+    Y_h = h.Y_vv * v * fabs(v) + h.Y_rr * r * fabs(r) + h.Y_ur * u * r + h.Y_wp * w * p + h.Y_pq * p * q
+    Y_h += h.Y_uv * u * v
+    Z_h = h.Z_ww * w * fabs(w) + h.Z_qq * q * fabs(q) + h.Z_uq * u * q + h.Z_vp * v * p + h.Z_rp * r * p
+    Z_h += h.Z_uw * u * w
+    K_h = h.K_pp * p * fabs(p)
+    M_h = h.M_ww * w * fabs(w) + h.M_qq * q * fabs(q) + h.M_uq * u * q + h.M_vp * v * p + h.M_rp * r * p
+    M_h += h.M_uw * u * w
+    N_h = h.N_vv * v * fabs(v) + h.N_rr * r * fabs(r) + h.N_ur * u * r + h.N_wp * w * p + h.N_pq * p * q
+    N_h += h.N_uv * u * v
+    # Control inputs g(u) U.
+    K_prop = vehicle.propeller.torque_per_thrust_m * xprop
+    tau = ca.vertcat(
+        X_rb + XHS + X_h + xprop,
+        Y_rb + YHS + Y_h + h.Y_uudr * uu * dr,
+        Z_rb + ZHS + Z_h + h.Z_uuds * uu * ds,
+        K_rb + KHS + K_h + K_prop,
+        M_rb + MHS + M_h + h.M_uuds * uu * ds,
+        N_rb + NHS + N_h + h.N_uudr * uu * dr,
+    )
+    nu_dot = ca.DM(np.asarray(mass_matrix_inv(vehicle))) @ tau
+    # Euler-angle rates J2 [p q r] (Fossen eq. 2.28).
+    tt = ca.tan(theta)
+    eta_dot = ca.vertcat(p + sf * tt * q + cf * tt * r, cf * q - sf * r, sf / ct * q + cf / ct * r)
+    return ca.Function("remus_f", [x, U], [ca.vertcat(nu_dot, eta_dot)], ["x", "U"], ["x_dot"])
+
+
+@dataclass(frozen=True, kw_only=True)
+class NmpcOptions:
+    """IPOPT options of the NMPC (everything else comes from MpcSettings, shared with the LPV-MPC)."""
+
+    max_iter: int = 50
+    """IPOPT iteration cap per tick; beyond it the iterate is applied if finite and flagged INACCURATE."""
+    tol: float = 1e-6
+    """IPOPT convergence tolerance."""
+    linear_solver: str = "mumps"
+    """IPOPT linear solver."""
+
+
+@dataclass
+class NmpcOutput:
+    """One NMPC tick: ``u`` is finite, within u_min/u_max and |u − u_{k-1}| ≤ Δu_max."""
+
+    u: Array
+    status: Status
+    fallback: bool
+    iterations: int
+    cost: float
+    solve_us: float
+
+
+class Nmpc:
+    """Nonlinear MPC (multiple shooting, IPOPT) on the same problem as :class:`autopilot.mpc.LpvMpc`."""
+
+    def __init__(self, vehicle: Vehicle, settings: MpcSettings, options: NmpcOptions | None = None) -> None:
+        if len(settings.u_min) != NU:
+            raise ValueError(f"the REMUS NMPC has {NU} inputs, settings have {len(settings.u_min)}")
+        self.settings = settings
+        self.options = options if options is not None else NmpcOptions()
+        N, dt, nx = settings.horizon, settings.dt_s, NX_LPV
+        Q, S, R = (ca.DM(M) for M in settings.weights())
+        f = casadi_dynamics(vehicle)
+        w = ca.SX.sym("w", N * (NU + nx))
+        par = ca.SX.sym("par", nx + NU + len(TRACKED))  # x_k, u_{k-1}, reference
+        x_k, u_prev, ref = par[:nx], par[nx : nx + NU], par[nx + NU :]
+        x_i, u_last = x_k, u_prev
+        cost = ca.SX(0.0)
+        g = []
+        for i in range(N):
+            base = i * (NU + nx)
+            u_i, x_next = w[base : base + NU], w[base + NU : base + NU + nx]
+            du = u_i - u_last
+            cost += 0.5 * ca.dot(du, R @ du)
+            g += [x_i + dt * f(x_i, u_i) - x_next, du]  # shooting gap (Euler), increment
+            e = ref - ca.vertcat(*(x_next[t] for t in TRACKED))
+            cost += 0.5 * ca.dot(e, (S if i == N - 1 else Q) @ e)
+            x_i, u_last = x_next, u_i
+        nlp: dict[str, Any] = {"x": w, "p": par, "f": cost, "g": ca.vertcat(*g)}
+        opts: dict[str, Any] = {
+            "print_time": False,
+            "ipopt.print_level": 0,
+            "ipopt.sb": "yes",
+            "ipopt.warm_start_init_point": "yes",
+            "ipopt.max_iter": self.options.max_iter,
+            "ipopt.tol": self.options.tol,
+            "ipopt.linear_solver": self.options.linear_solver,
+        }
+        self._solver = ca.nlpsol("nmpc", "ipopt", nlp, opts)
+        # Bounds: inputs absolute, states free; gaps = 0, increments within ±Δu_max.
+        inf = np.full(nx, np.inf)
+        self._lbw = np.tile(np.concatenate([settings.u_min, -inf]), N)
+        self._ubw = np.tile(np.concatenate([settings.u_max, inf]), N)
+        dmax = np.asarray(settings.du_max)
+        self._lbg = np.tile(np.concatenate([np.zeros(nx), -dmax]), N)
+        self._ubg = np.tile(np.concatenate([np.zeros(nx), dmax]), N)
+        self._u_min, self._u_max, self._du_max = np.asarray(settings.u_min), np.asarray(settings.u_max), dmax
+        self._stage = NU + nx
+        self._w = np.zeros(N * self._stage)
+        self._lam_w = np.zeros_like(self._w)
+        self._lam_g = np.zeros(N * (nx + NU))
+        self._has_plan = False
+        self._u_prev = np.zeros(NU)
+        self.failures = 0
+        self.fallbacks = 0
+
+    def reset(self, u_prev: Array) -> None:
+        """Bumpless transfer from the last applied command (clipped into the limits); drop the warm start."""
+        u = np.asarray(u_prev, dtype=np.float64)
+        if u.shape != (NU,) or not np.all(np.isfinite(u)):
+            raise ValueError(f"u_prev must be {NU} finite values, got {u_prev!r}")
+        self._u_prev = np.clip(u, self._u_min, self._u_max)
+        self._has_plan = False
+
+    def _initial_guess(self, x: Array) -> None:
+        """Cold start: hold the last command and the current state over the horizon; zero multipliers."""
+        stages = self._w.reshape(-1, self._stage)
+        stages[:, :NU] = self._u_prev
+        stages[:, NU:] = x
+        self._lam_w[:] = 0.0
+        self._lam_g[:] = 0.0
+
+    def _shift(self) -> None:
+        """Warm start: the last solution (primal and dual) one stage on, the last stage repeated."""
+        for arr, width in ((self._w, self._stage), (self._lam_w, self._stage), (self._lam_g, self._stage)):
+            stages = arr.reshape(-1, width)
+            stages[:-1] = stages[1:].copy()
+
+    def step(self, x: Array, ref: Array) -> NmpcOutput:
+        """One tick from the state x (≥ 9 entries) towards ref = [u m/s, q rad/s, r rad/s] held over the horizon."""
+        x9 = np.asarray(x[:NX_LPV], dtype=np.float64)
+        if self._has_plan:
+            self._shift()
+        else:
+            self._initial_guess(x9)
+        par = np.concatenate([x9, self._u_prev, np.asarray(ref, dtype=np.float64)])
+        t0 = time.perf_counter_ns()
+        sol = self._solver(
+            x0=self._w,
+            p=par,
+            lbx=self._lbw,
+            ubx=self._ubw,
+            lbg=self._lbg,
+            ubg=self._ubg,
+            lam_x0=self._lam_w,
+            lam_g0=self._lam_g,
+        )
+        solve_us = (time.perf_counter_ns() - t0) * 1e-3
+        stats = self._solver.stats()
+        w_opt = np.asarray(sol["x"]).reshape(-1)
+        finite = bool(np.all(np.isfinite(w_opt)))
+        rs = str(stats.get("return_status", ""))
+        status = Status.OK if rs in _OK else Status.INACCURATE if rs in _INACCURATE else Status.FAILED
+        if not finite:
+            status = Status.FAILED
+        fallback = status is Status.FAILED
+        if fallback:
+            self.failures += 1
+            self.fallbacks += 1
+            want = self._u_prev.copy()  # hold the last command
+            self._has_plan = False
+            cost = math.nan
+        else:
+            self._w[:] = w_opt
+            self._lam_w[:] = np.asarray(sol["lam_x"]).reshape(-1)
+            self._lam_g[:] = np.asarray(sol["lam_g"]).reshape(-1)
+            self._has_plan = True
+            want = w_opt[:NU]
+            cost = float(sol["f"])
+        # The last line of defence, as LpvMpc's: rate limit, then absolute limits.
+        u = np.clip(np.clip(want, self._u_prev - self._du_max, self._u_prev + self._du_max), self._u_min, self._u_max)
+        self._u_prev = u.copy()
+        return NmpcOutput(
+            u=u,
+            status=status,
+            fallback=fallback,
+            iterations=int(stats.get("iter_count", 0)),
+            cost=cost,
+            solve_us=solve_us,
+        )
+
+
+class NmpcController:
+    """Nmpc behind the Controller interface (mode NMPC)."""
+
+    mode = Mode.NMPC
+
+    def __init__(self, nmpc: Nmpc) -> None:
+        self.nmpc = nmpc
+
+    def reset(self, u_prev: Array) -> None:
+        self.nmpc.reset(u_prev)
+
+    def step(self, x: Array, ref: Array) -> Tick:
+        out = self.nmpc.step(x, ref)
+        return Tick(
+            u=out.u,
+            mode=Mode.NMPC,
+            status=out.status,
+            fallback=out.fallback,
+            iterations=out.iterations,
+            cost=out.cost,
+            solve_us=out.solve_us,
+        )

@@ -1,0 +1,118 @@
+"""The NMPC peer (CasADi + IPOPT): symbolic dynamics == the plant, the NLP is eq. 21 on Euler shooting, limits held."""
+
+from __future__ import annotations
+
+import importlib.util
+import subprocess
+import sys
+from typing import Any
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from autopilot.control import Mode
+from autopilot.controllers import Kind, build_controller, mpc_settings
+from autopilot.dynamics import derivative
+from autopilot.state import TRACKED
+from autopilot.vehicle import Vehicle, load_vehicle
+
+needs_casadi = pytest.mark.skipif(importlib.util.find_spec("casadi") is None, reason="casadi not installed")
+
+# The paper scenario's overrides (sitl/scenarios/paper.toml [controller.mpc]).
+PAPER_MPC = {"S": [50.0, 10.0, 1.0], "R": [0.1, 0.1, 0.3]}
+
+
+@pytest.fixture(scope="module")
+def vehicle() -> Vehicle:
+    return load_vehicle(None).with_ballast(0.0)
+
+
+@pytest.fixture(scope="module")
+def f_sym(vehicle: Vehicle) -> Any:
+    from autopilot.nmpc import casadi_dynamics
+
+    return casadi_dynamics(vehicle)
+
+
+def _state(values: list[float]) -> np.ndarray:
+    scale = np.array([2.0, 0.3, 0.3, 0.5, 0.5, 0.5, 1.0, 1.2, 3.0, 10.0, 10.0, 10.0])
+    return np.array(values) * scale
+
+
+@needs_casadi
+@settings(max_examples=200)
+@given(
+    st.lists(st.floats(-1.0, 1.0), min_size=12, max_size=12),
+    st.lists(st.floats(-1.0, 1.0), min_size=3, max_size=3),
+)
+def test_casadi_dynamics_equal_plant(vehicle: Vehicle, f_sym: Any, xs: list[float], us: list[float]) -> None:
+    f = f_sym
+    x, U = _state(xs), np.array(us) * np.array([0.24, 0.24, 20.0])
+    got = np.asarray(f(x[:9], U)).reshape(-1)
+    want = derivative(x, U, vehicle)[:9]
+    np.testing.assert_allclose(got, want, rtol=0.0, atol=1e-10 * (1.0 + np.max(np.abs(want))))
+
+
+@needs_casadi
+def test_nlp_is_eq21_on_euler_shooting_and_respects_limits(vehicle: Vehicle) -> None:
+    from autopilot.nmpc import Nmpc, casadi_dynamics
+
+    s = mpc_settings(vehicle, PAPER_MPC)
+    nmpc = Nmpc(vehicle, s)
+    f = casadi_dynamics(vehicle)
+    Q, S, R = s.weights()
+    x = np.zeros(12)
+    x[0] = 1.2
+    u_prev = np.array([0.0, 0.0, 5.0])
+    nmpc.reset(u_prev)
+    ref = np.array([1.5, np.radians(3.0), np.radians(-4.0)])  # far enough to saturate the increments
+    lo, hi, dmax = np.array(s.u_min), np.array(s.u_max), np.array(s.du_max)
+    for _ in range(30):
+        out = nmpc.step(x, ref)
+        assert out.status.name in ("OK", "INACCURATE") and not out.fallback
+        assert np.all(np.abs(out.u - u_prev) <= dmax * (1 + 1e-9))
+        assert np.all(out.u >= lo) and np.all(out.u <= hi)
+        # The plan held: Euler shooting closes, increments within limits, objective = eq. 21 at the plan.
+        plan = nmpc._w.reshape(s.horizon, 12)
+        xi, ul, J = x[:9], u_prev, 0.0
+        for i in range(s.horizon):
+            ui, xn = plan[i, :3], plan[i, 3:]
+            np.testing.assert_allclose(xn, xi + s.dt_s * np.asarray(f(xi, ui)).reshape(-1), atol=1e-6)
+            du = ui - ul
+            assert np.all(np.abs(du) <= dmax + 1e-8)
+            e = ref - xn[list(TRACKED)]
+            J += 0.5 * du @ R @ du + 0.5 * e @ (S if i == s.horizon - 1 else Q) @ e
+            xi, ul = xn, ui
+        assert out.cost == pytest.approx(J, rel=1e-6, abs=1e-12)
+        x = x + s.dt_s * derivative(x, out.u, vehicle)
+        u_prev = out.u
+    assert nmpc.failures == 0
+
+
+@needs_casadi
+def test_build_controller_nmpc_engages_with_its_own_mode(vehicle: Vehicle) -> None:
+    sup = build_controller(Kind.NMPC, vehicle, {"mpc": PAPER_MPC})
+    sup.reset(np.array([0.0, 0.0, 4.0]))
+    x = np.zeros(12)
+    x[0] = 1.0
+    tick = sup.step(x, np.array([1.0, 0.0, 0.0]))
+    assert tick.mode is Mode.NMPC and sup.mode is Mode.NMPC
+    assert np.all(np.isfinite(tick.u))
+
+
+def test_missing_casadi_is_a_clear_error(vehicle: Vehicle, monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.setitem(sys.modules, "casadi", None)  # makes `import casadi` fail as if not installed
+    monkeypatch.delitem(sys.modules, "autopilot.nmpc", raising=False)
+    with pytest.raises(RuntimeError, match=r"pip install '\.\[bench\]'"):
+        build_controller(Kind.NMPC, vehicle)
+
+
+def test_nothing_else_imports_casadi() -> None:
+    code = (
+        "import sys\n"
+        "import autopilot.bench, autopilot.controllers, autopilot.cli, sitl.cli, sitl.runner\n"
+        "assert 'casadi' not in sys.modules, 'casadi imported'\n"
+    )
+    subprocess.run([sys.executable, "-c", code], check=True)
