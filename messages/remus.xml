@@ -32,10 +32,13 @@
         <description>Quasi-LPV model predictive controller.</description>
       </entry>
       <entry value="2" name="REMUS_CONTROLLER_PID">
-        <description>PID baseline (selected, or fallback after MPC failures).</description>
+        <description>PID baseline.</description>
       </entry>
       <entry value="3" name="REMUS_CONTROLLER_STARTUP">
-        <description>Start-up sequence (estimator converging, open-loop thrust ramp).</description>
+        <description>Start-up speed loop below the engage speed (fins neutral).</description>
+      </entry>
+      <entry value="4" name="REMUS_CONTROLLER_NMPC">
+        <description>Nonlinear MPC (CasADi + IPOPT), the comparison peer of the benchmarks.</description>
       </entry>
     </enum>
     <enum name="REMUS_SIM_COMMAND">

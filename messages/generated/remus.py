@@ -383,11 +383,13 @@ enums["REMUS_CONTROLLER"][0] = EnumEntry("REMUS_CONTROLLER_NONE", """No controll
 REMUS_CONTROLLER_LPV_MPC = 1
 enums["REMUS_CONTROLLER"][1] = EnumEntry("REMUS_CONTROLLER_LPV_MPC", """Quasi-LPV model predictive controller.""")
 REMUS_CONTROLLER_PID = 2
-enums["REMUS_CONTROLLER"][2] = EnumEntry("REMUS_CONTROLLER_PID", """PID baseline (selected, or fallback after MPC failures).""")
+enums["REMUS_CONTROLLER"][2] = EnumEntry("REMUS_CONTROLLER_PID", """PID baseline.""")
 REMUS_CONTROLLER_STARTUP = 3
-enums["REMUS_CONTROLLER"][3] = EnumEntry("REMUS_CONTROLLER_STARTUP", """Start-up sequence (estimator converging, open-loop thrust ramp).""")
-REMUS_CONTROLLER_ENUM_END = 4
-enums["REMUS_CONTROLLER"][4] = EnumEntry("REMUS_CONTROLLER_ENUM_END", """""")
+enums["REMUS_CONTROLLER"][3] = EnumEntry("REMUS_CONTROLLER_STARTUP", """Start-up speed loop below the engage speed (fins neutral).""")
+REMUS_CONTROLLER_NMPC = 4
+enums["REMUS_CONTROLLER"][4] = EnumEntry("REMUS_CONTROLLER_NMPC", """Nonlinear MPC (CasADi + IPOPT), the comparison peer of the benchmarks.""")
+REMUS_CONTROLLER_ENUM_END = 5
+enums["REMUS_CONTROLLER"][5] = EnumEntry("REMUS_CONTROLLER_ENUM_END", """""")
 
 # REMUS_SIM_COMMAND
 enums["REMUS_SIM_COMMAND"] = Enum()
