@@ -21,19 +21,23 @@ The wire protocol is messages/README.md.
 from __future__ import annotations
 
 import contextlib
+import hashlib
 import math
 import time
+from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import Literal, Protocol
 
 import numpy as np
 
 from autopilot.control import Array, Mode, Status, Supervisor, Tick
-from autopilot.controllers import build_controller
+from autopilot.controllers import MpcController, build_controller
 from autopilot.estimator import EkfSettings, Estimator
 from autopilot.params import CONTROLLER_PARAMS, ParamError, ParamTable
-from autopilot.state import PHI, PSI, THETA, P, R, U, W, Z
+from autopilot.qp import QpResult, QpSolver, SolveStatus
+from autopilot.state import PHI, PSI, THETA, P, Q, R, U, W, Z
 from autopilot.transport import Channel, Role, ZenohTransport
 from autopilot.vehicle import Vehicle
 from autopilot.watchdog import SystemdNotifier
@@ -46,6 +50,11 @@ MAX_SPEED_M_S = 2.5
 MAX_RATE_RAD_S = 0.35
 """Setpoint envelope: |q|, |r| above this are rejected."""
 FORCE_MAGIC = 21196
+STATUS_HISTORY = 100
+MAX_PREDICT_DT_S = 1.0
+"""A larger step in vehicle time between sensor frames re-initialises the EKF instead of predicting across it."""
+MIN_STREAM_INTERVAL_S = 0.01
+"""Shortest telemetry interval granted by MAV_CMD_SET_MESSAGE_INTERVAL (100 Hz)."""
 LINK_DOWN_WALL_S = 2.0
 HELLO_PERIOD_S = 0.2
 MODE_MANUAL = 19  # ArduSub custom-mode numbers (MAVProxy decodes MAV_TYPE_SUBMARINE with the ArduSub table)
@@ -54,6 +63,17 @@ MODES = {MODE_MANUAL: "MANUAL", MODE_GUIDED: "GUIDED"}
 ACCEPTED_MASKS = (0x80, 0x81, 0xC0, 0xC1)
 GYRO_ABS_PRESSURE_BITS = 0x238
 _SENSORS = 1 | 8 | 2097152 | 32768  # MAV_SYS_STATUS 3D_GYRO | ABSOLUTE_PRESSURE | AHRS | MOTOR_OUTPUTS
+
+SIGNING_ALLOW_UNSIGNED = frozenset({mav.msg_id("HEARTBEAT"), mav.msg_id("RADIO_STATUS")})
+"""With a signing key, the only messages accepted unsigned on the GCS link (MAVProxy's default plus HEARTBEAT, so
+an unkeyed GCS still sees the vehicle and the vehicle sees it): no command, setpoint or parameter write."""
+GCS_LINK_ID, VEHICLE_LINK_ID = 0, 1
+REJECT_TEXT_PERIOD_S = 1.0
+"""Rejections (signing, bad input, foreign GCS) are announced by STATUSTEXT at most once per this wall time."""
+MIN_PASSPHRASE_CHARS = 8
+_TELEMETRY_COMMANDS = frozenset({mav.MAV_CMD_SET_MESSAGE_INTERVAL, mav.MAV_CMD_REQUEST_MESSAGE})
+"""Commands any GCS may send while another one owns the vehicle (they change no motion)."""
+_CONTROL_MESSAGES = frozenset({"COMMAND_LONG", "SET_ATTITUDE_TARGET", "PARAM_SET"})
 
 _SENSOR_TYPES = {"ATTITUDE": "sensor", "REMUS_DVL": "sensor", "HIL_SENSOR": "sensor"}
 _CHANNEL_OF: dict[str, Channel] = {
@@ -64,6 +84,53 @@ _CHANNEL_OF: dict[str, Channel] = {
     "REMUS_ACTUATOR": "actuator",
     "REMUS_SIM_CONTROL": "control",
 }
+
+
+# ------------------------------------------------------------------------------------------------ link security
+class SigningKeyError(ValueError):
+    """A signing key file refused: missing, unreadable, readable by group/others, or too short."""
+
+
+def load_signing_key(path: str | Path) -> bytes:
+    """The 32-byte MAVLink 2 signing key in file `path`.
+
+    A file of exactly 32 bytes is the raw key. Anything else is a passphrase: the first line (UTF-8, line end
+    stripped, at least MIN_PASSPHRASE_CHARS characters) hashed with SHA-256, which is what MAVProxy's
+    `signing setup <passphrase>` does. The file must not be accessible by group or others (mode & 0o077 == 0).
+    Raises SigningKeyError naming the file."""
+    p = Path(path)
+    try:
+        mode = p.stat().st_mode
+        if mode & 0o077:
+            raise SigningKeyError(
+                f"signing key file {p} is accessible by group/others (mode {mode & 0o777:03o}): chmod 600 {p}"
+            )
+        data = p.read_bytes()
+    except OSError as exc:
+        raise SigningKeyError(f"signing key file {p}: {exc.strerror or exc}") from exc
+    if len(data) == 32:
+        return data
+    try:
+        lines = data.decode("utf-8").splitlines()
+    except UnicodeDecodeError as exc:
+        raise SigningKeyError(f"signing key file {p}: neither 32 raw bytes nor a UTF-8 passphrase line") from exc
+    phrase = lines[0] if lines else ""
+    if len(phrase) < MIN_PASSPHRASE_CHARS:
+        raise SigningKeyError(
+            f"signing key file {p}: too short ({len(data)} bytes): need 32 raw bytes or a passphrase of at "
+            f"least {MIN_PASSPHRASE_CHARS} characters"
+        )
+    return hashlib.sha256(phrase.encode("utf-8")).digest()
+
+
+def exposed_host(conn_str: str) -> str | None:
+    """The non-loopback address a network connection string binds or talks to (None: loopback only, or serial).
+    `udpin:0.0.0.0:14550` -> "0.0.0.0"; `udpout:127.0.0.1:14550` -> None."""
+    for prefix in ("udpin:", "udpout:", "udpbcast:", "udp:", "tcpin:", "tcp:"):
+        if conn_str.startswith(prefix):
+            host = conn_str.removeprefix(prefix).rpartition(":")[0] or "0.0.0.0"
+            return None if host == "localhost" or host.startswith("127.") else host
+    return None
 
 
 # ------------------------------------------------------------------------------------------------ vehicle links
@@ -81,8 +148,13 @@ class VehicleLink(Protocol):
 class MavlinkVehicleLink:
     """The vehicle link over a pymavlink connection string."""
 
-    def __init__(self, conn_str: str, source_system: int, source_component: int) -> None:
+    def __init__(
+        self, conn_str: str, source_system: int, source_component: int, signing_key: bytes | None = None
+    ) -> None:
         self._conn = mav.Connection(conn_str, source_system, source_component)
+        self.codec = self._conn.codec
+        if signing_key is not None:
+            self._conn.enable_signing(signing_key, VEHICLE_LINK_ID)
 
     def send(self, msg: Message) -> None:
         self._conn.send(msg)
@@ -101,10 +173,19 @@ class ZenohVehicleLink:
     """The vehicle link over Zenoh: one MAVLink 2 frame per sample, channel chosen by message type."""
 
     def __init__(
-        self, vehicle_id: str, role: Role, listen: list[str], connect: list[str], source: tuple[int, int]
+        self,
+        vehicle_id: str,
+        role: Role,
+        listen: list[str],
+        connect: list[str],
+        source: tuple[int, int],
+        signing_key: bytes | None = None,
     ) -> None:
         self.transport = ZenohTransport(vehicle_id, role, listen, connect)
         self._codec = mav.Codec(*source)
+        self.codec = self._codec
+        if signing_key is not None:
+            self._codec.enable_signing(signing_key, VEHICLE_LINK_ID)
 
     def send(self, msg: Message) -> None:
         self.transport.send(_CHANNEL_OF[mav.msg_type(msg)], self._codec.encode(msg))
@@ -122,13 +203,16 @@ class ZenohVehicleLink:
         self.transport.close()
 
 
-def open_vehicle_link(spec: str, role: Role, vehicle_id: str, source: tuple[int, int]) -> VehicleLink:
-    """`zenoh:ENDPOINT` (the autopilot connects to it, the SITL listens on it) or a pymavlink connection string."""
+def open_vehicle_link(
+    spec: str, role: Role, vehicle_id: str, source: tuple[int, int], signing_key: bytes | None = None
+) -> VehicleLink:
+    """`zenoh:ENDPOINT` (the autopilot connects to it, the SITL listens on it) or a pymavlink connection string.
+    With `signing_key` every frame is signed and unsigned or wrongly signed frames are dropped (counted)."""
     if spec.startswith("zenoh:"):
         endpoint = spec.removeprefix("zenoh:")
         listen, connect = ([endpoint], []) if role == "sitl" else ([], [endpoint])
-        return ZenohVehicleLink(vehicle_id, role, listen, connect, source)
-    return MavlinkVehicleLink(spec, *source)
+        return ZenohVehicleLink(vehicle_id, role, listen, connect, source, signing_key)
+    return MavlinkVehicleLink(spec, *source, signing_key=signing_key)
 
 
 def gcs_connection_string(spec: str) -> str:
@@ -139,6 +223,130 @@ def gcs_connection_string(spec: str) -> str:
         host, _, port = rest.rpartition(":")
         return f"udpout:{host or '127.0.0.1'}:{port}"
     return spec
+
+
+# ------------------------------------------------------------------------------------------------ debug, run log
+class FailingSolver:
+    """A QpSolver whose every `every`-th solve reports FAILED (fault injection; the MPC must fall back)."""
+
+    def __init__(self, inner: QpSolver, every: int) -> None:
+        self.inner, self.every, self.calls, self.failed = inner, every, 0, 0
+
+    def solve(
+        self, H: Array, f: Array, lb_box: Array, ub_box: Array, lb_cum: Array, ub_cum: Array, warm: Array | None
+    ) -> QpResult:
+        self.calls += 1
+        if self.calls % self.every == 0:
+            self.failed += 1
+            return QpResult(np.full_like(f, np.nan), SolveStatus.FAILED, 0, math.nan, 0)
+        return self.inner.solve(H, f, lb_box, ub_box, lb_cum, ub_cum, warm)
+
+
+EST_COLUMNS = tuple(f"est_{c}" for c in ("u", "v", "w", "p", "q", "r", "phi", "theta", "psi", "x", "y", "z"))
+RUN_LOG_COLUMNS = (
+    "t_s",
+    *EST_COLUMNS,
+    "ref_u",
+    "ref_q",
+    "ref_r",
+    "cmd_stern_rad",
+    "cmd_rudder_rad",
+    "cmd_thrust_n",
+    "armed",
+    "mode",
+    "solver_status",
+    "fallback",
+    "failsafes",
+    "res_q",
+    "res_r",
+)
+"""The autopilot run log: vehicle time, EKF estimate, references, command sent, mode (REMUS_CONTROLLER),
+solver status (REMUS_SOLVER_STATUS), fallback (0/1), failsafes (bits: 1 setpoint, 2 sensors, 4 estimator, 8 link),
+res_q/res_r: the fin monitor's filtered gyro residuals (measured minus EKF-predicted pitch/yaw rate, rad/s)."""
+FLUSH_S = 1.0
+
+
+class RunLogWriter:
+    """Appends one CSV row per fresh vehicle step (header only into an empty file); flushed when FLUSH_S of wall
+    time has passed, from the step or from `tick()` while waiting, so a kill -9 loses at most the last second."""
+
+    def __init__(self, path: Path) -> None:
+        self._fh = path.open("a", encoding="ascii", newline="")
+        if self._fh.tell() == 0:
+            self._fh.write(",".join(RUN_LOG_COLUMNS) + "\n")
+        self._flushed = time.monotonic()
+        self._dirty = False
+
+    def row(self, values: list[str]) -> None:
+        self._fh.write(",".join(values) + "\n")
+        self._dirty = True
+        self.tick()
+
+    def tick(self) -> None:
+        now = time.monotonic()
+        if self._dirty and now - self._flushed >= FLUSH_S:
+            self._fh.flush()
+            self._flushed, self._dirty = now, False
+
+    def close(self) -> None:
+        self._fh.close()
+
+
+def read_run_log(path: Path) -> dict[str, Array]:
+    """The run log as columns; a partial last line (a process killed mid-write) is dropped."""
+    text = path.read_text(encoding="ascii", errors="replace")
+    lines = text.split("\n")
+    header = lines[0].split(",")
+    rows = []
+    for line in lines[1:]:
+        parts = line.split(",")
+        if len(parts) != len(header):
+            continue  # the cut last line (or an empty one)
+        try:
+            rows.append([float(v) for v in parts])
+        except ValueError:
+            continue
+    data = np.array(rows, dtype=float).reshape(-1, len(header))
+    return {name: data[:, i] for i, name in enumerate(header)}
+
+
+# ------------------------------------------------------------------------------------------------ fin monitor
+FIN_RESIDUAL_TAU_S = 1.0
+FIN_RESIDUAL_LIMIT_RAD_S = (0.006, 0.015)
+"""Filtered |measured - predicted| pitch / yaw rate beyond which the stern plane / rudder is reported."""
+FIN_FAULT_HOLD_S = 1.0
+
+
+class FinMonitor:
+    """Detects a fin that does not follow its command: the EKF predicts the pitch and yaw rates from the commands
+    it believes applied, so a jammed stern plane or rudder leaves a persistent one-step gyro residual (measured
+    minus predicted). Each residual is low-passed (FIN_RESIDUAL_TAU_S); beyond its limit for FIN_FAULT_HOLD_S of
+    vehicle time the fin is reported once (and again only after the residual has come back under half the limit)."""
+
+    NAMES = ("stern plane", "rudder")
+
+    def __init__(self) -> None:
+        self.residual = np.zeros(2)
+        self._over_s = np.zeros(2)
+        self.reported = [False, False]
+
+    def observe(self, residual: Array, dt: float, active: bool) -> str | None:
+        """Feed one gyro residual [q, r] (rad/s) over dt; returns a fault text when one is newly detected."""
+        if not (active and 0 < dt <= MAX_PREDICT_DT_S and np.all(np.isfinite(residual))):
+            self._over_s[:] = 0.0
+            return None
+        a = min(1.0, dt / FIN_RESIDUAL_TAU_S)
+        self.residual += a * (np.asarray(residual, dtype=float) - self.residual)
+        out = None
+        for i, limit in enumerate(FIN_RESIDUAL_LIMIT_RAD_S):
+            level = abs(float(self.residual[i]))
+            self._over_s[i] = self._over_s[i] + dt if level > limit else 0.0
+            if self._over_s[i] >= FIN_FAULT_HOLD_S and not self.reported[i]:
+                self.reported[i] = True
+                out = f"fault: {self.NAMES[i]} not responding"
+            elif self.reported[i] and level < 0.5 * limit:
+                self.reported[i] = False
+        return out
 
 
 # ------------------------------------------------------------------------------------------------ the core
@@ -156,6 +364,12 @@ class AppConfig:
     """Real-time vehicle link (enables the wall-clock sensor-stale failsafe)."""
     telemetry_clock: Literal["wall", "vehicle"] = "wall"
     """Clock pacing the 10 Hz streams: wall (a GCS at human speed) or vehicle time (lockstep scripts)."""
+    inject_solver_failure_every: int = 0
+    """Debug: every Nth QP solve reports FAILED (0: never), to exercise the MPC fallback."""
+    log_path: Path | None = None
+    """Run log CSV (RUN_LOG_COLUMNS), appended, flushed at least once per second of wall time."""
+    link_warning: str | None = None
+    """Sent by STATUSTEXT WARNING at start and to the first GCS heard (e.g. an unsigned link open to the network)."""
 
 
 @dataclass
@@ -200,8 +414,23 @@ class Counters:
     restarts: int = 0
     fallbacks: int = 0
     rejected_setpoints: int = 0
+    rejected_commands: int = 0
+    rejected_params: int = 0
+    foreign: int = 0
+    """Control messages from a GCS other than the one that armed the vehicle."""
     invalid_frames: int = 0
-    status: list[str] = field(default_factory=list)
+    invalid_sensors: int = 0
+    """Sensor frames with a non-finite value (dropped before the EKF)."""
+    handler_errors: int = 0
+    """Inbound messages whose handling raised (dropped; a bug, but never a crash)."""
+    actuator_guard: int = 0
+    """REMUS_ACTUATOR commands clipped to the limits or with a non-finite value replaced by neutral."""
+    status: deque[str] = field(default_factory=lambda: deque(maxlen=STATUS_HISTORY))
+    """The last STATUSTEXTs sent (bounded: a long run must not grow memory)."""
+
+    @property
+    def rejected_inputs(self) -> int:
+        return self.rejected_setpoints + self.rejected_commands + self.rejected_params + self.foreign
 
 
 class Autopilot:
@@ -230,6 +459,14 @@ class Autopilot:
         self._hello_wall = 0.0
         self._hello_seq = 0
         self._heard_vehicle = False
+        self.owner: tuple[int, int] | None = None
+        """The GCS (sysid, compid) that armed the vehicle: the only one whose control messages count until disarm."""
+        self._reject_wall = -math.inf
+        self._reject_pending = 0
+        self._signing_seen = 0
+        self._gcs_heard = False
+        self._log = RunLogWriter(cfg.log_path) if cfg.log_path is not None else None
+        self.fins = FinMonitor()
         self._notifier = SystemdNotifier()  # no-op unless run by systemd (Type=notify, WatchdogSec=)
         self._streams = {
             "HEARTBEAT": _Stream(1.0, 1.0),
@@ -256,6 +493,8 @@ class Autopilot:
 
     # ---------------------------------------------------------------- loop
     def run(self, stop: Callable[[], bool]) -> None:
+        if self.cfg.link_warning:
+            self.statustext(mav.MAV_SEVERITY_WARNING, self.cfg.link_warning)
         self._send_hello()
         self._notifier.ready()  # both links open, JIT warm: serving (waiting for the vehicle is not a hang)
         while not stop():
@@ -283,11 +522,41 @@ class Autopilot:
         if stale and not self.fs.sensors:
             self.fs.sensors = True
             self.statustext(mav.MAV_SEVERITY_CRITICAL, "failsafe: sensors stale")
+        self._report_rejections(wall)
+        if self._log is not None:
+            self._log.tick()
         self._stream_due("HEARTBEAT", wall)
         if self.cfg.telemetry_clock == "wall":
             for name in self._streams:
                 if name != "HEARTBEAT":
                     self._stream_due(name, wall)
+
+    def signing_rejections(self) -> int:
+        """GCS-link frames dropped by signing: unsigned (not allowed), wrongly signed or replayed."""
+        c = self.gcs.codec
+        return c.unsigned_rejected + c.bad_signatures
+
+    def _reject(self, text: str) -> None:
+        """Announce a rejected input by STATUSTEXT, at most one per REJECT_TEXT_PERIOD_S (the rest are summed)."""
+        wall = time.monotonic()
+        if wall - self._reject_wall >= REJECT_TEXT_PERIOD_S:
+            self._reject_wall = wall
+            self.statustext(mav.MAV_SEVERITY_WARNING, text)
+        else:
+            self._reject_pending += 1
+
+    def _report_rejections(self, wall: float) -> None:
+        if wall - self._reject_wall < REJECT_TEXT_PERIOD_S:
+            return
+        n_sig = self.signing_rejections()
+        if n_sig > self._signing_seen:
+            self._reject_wall = wall
+            self.statustext(mav.MAV_SEVERITY_WARNING, f"signing: {n_sig - self._signing_seen} frames rejected")
+            self._signing_seen = n_sig
+        elif self._reject_pending:
+            self._reject_wall = wall
+            self.statustext(mav.MAV_SEVERITY_WARNING, f"{self._reject_pending} more inputs rejected")
+            self._reject_pending = 0
 
     def _stream_due(self, name: str, now: float) -> None:
         s = self._streams[name]
@@ -314,6 +583,13 @@ class Autopilot:
 
     # ---------------------------------------------------------------- vehicle side
     def on_vehicle(self, m: Message) -> None:
+        try:
+            self._on_vehicle(m)
+        except Exception as exc:  # a malformed frame must never stop the loop: count, report, drop
+            self.count.handler_errors += 1
+            self._reject(f"vehicle {mav.msg_type(m)} dropped: {type(exc).__name__}"[:50])
+
+    def _on_vehicle(self, m: Message) -> None:
         kind = mav.msg_type(m)
         if kind == "REMUS_SIM_CONTROL":
             if m.command == mav.REMUS_SIM_COMMAND_HELLO_ACK:
@@ -325,11 +601,16 @@ class Autopilot:
             return
         self._heard_vehicle = True
         if kind == "ATTITUDE":
-            self._frames.attitude = m
+            ok = _finite(m.roll, m.pitch, m.yaw)
+            self._frames.attitude = m if ok else None
         elif kind == "REMUS_DVL":
-            self._frames.dvl = m
+            ok = int(m.valid) != 1 or _finite(m.vx, m.vy, m.vz)
+            self._frames.dvl = m if ok else None
         else:
-            self.on_hil_sensor(m)
+            ok = _finite(m.xgyro, m.ygyro, m.zgyro, m.abs_pressure)
+            self.on_hil_sensor(m)  # a non-finite gyro or pressure is skipped by the EKF; the step is still answered
+        if not ok:
+            self.count.invalid_sensors += 1
 
     def on_hil_sensor(self, m: Message) -> None:
         self._sensor_wall = time.monotonic()
@@ -387,11 +668,12 @@ class Autopilot:
             self.tick = Tick(u=np.zeros(3), mode=Mode.NONE)
         if not armed_cmd and self.armed:
             self.ctrl.reset(np.zeros(3))
+        u = self._guard(u)
         self.u_last = u
         act = mav.message(
             "REMUS_ACTUATOR",
             time_usec=t_usec,
-            step=t_usec // 10_000,
+            step=(t_usec // 10_000) & 0xFFFFFFFF,
             stern_rad=float(u[0]),
             rudder_rad=float(u[1]),
             thrust_n=float(u[2]),
@@ -400,14 +682,44 @@ class Autopilot:
         self.link.send(act)
         self._last_step = _Step(t_usec, self.armed, act)
         self.count.steps += 1
+        if self._log is not None and fresh:
+            self._log_row(t_s, u, armed_cmd)
         if self.cfg.telemetry_clock == "vehicle" and fresh:
             for name in self._streams:
                 if name != "HEARTBEAT":
                     self._stream_due(name, t_s)
 
+    def _log_row(self, t_s: float, u: Array, armed: bool) -> None:
+        assert self._log is not None
+        fs = self.fs
+        bits = int(fs.setpoint) | int(fs.sensors) << 1 | int(fs.estimator) << 2 | int(fs.link) << 3
+        t = self.tick
+        vals = [f"{t_s:.4f}", *(f"{v:.9g}" for v in self.ekf.x), *(f"{v:.9g}" for v in self.ref)]
+        vals += [*(f"{v:.9g}" for v in u), str(int(armed)), str(int(t.mode)), str(int(t.status)), str(int(t.fallback))]
+        self._log.row([*vals, str(bits), *(f"{v:.6g}" for v in self.fins.residual)])
+
+    def close(self) -> None:
+        """Close the run log (the links belong to the caller)."""
+        if self._log is not None:
+            self._log.close()
+            self._log = None
+
+    def _guard(self, u: Array) -> Array:
+        """The last word before REMUS_ACTUATOR: non-finite -> neutral (0), then clipped to the vehicle's limits.
+        Counted when it changed anything (a controller bug or bad input got this far)."""
+        lim = self.cfg.vehicle.limits
+        lo = np.array([-lim.fin_max_rad, -lim.fin_max_rad, lim.thrust_min_n])
+        hi = np.array([lim.fin_max_rad, lim.fin_max_rad, lim.thrust_max_n])
+        raw = np.asarray(u, dtype=float).reshape(3)
+        safe = np.clip(np.where(np.isfinite(raw), raw, 0.0), lo, hi)
+        if not np.array_equal(safe, raw):
+            self.count.actuator_guard += 1
+            self._reject("actuator command guarded")
+        return safe
+
     def _estimate(self, m: Message, t_usec: int, prev: int | None) -> None:
         att, dvl = self._frames.attitude, self._frames.dvl
-        att_ok = att is not None and int(att.time_boot_ms) == t_usec // 1000
+        att_ok = att is not None and int(att.time_boot_ms) == (t_usec // 1000) & 0xFFFFFFFF
         dvl_ok = dvl is not None and int(dvl.time_usec) == t_usec and int(dvl.valid) == 1
         gyro = np.array([m.xgyro, m.ygyro, m.zgyro], dtype=float)
         depth = (float(m.abs_pressure) - 1013.25) * 100.0 / (1025.0 * 9.81)
@@ -426,28 +738,44 @@ class Autopilot:
             self._ekf_needs_init = False
         elif prev is not None:
             dt = (t_usec - prev) * 1e-6
+            if dt > MAX_PREDICT_DT_S:  # a jump in vehicle time: start the estimate again from the sensors
+                self._estimator_failed("vehicle time jumped")
+                return
             # The thruster does not follow its command at once: predict with the first-order lag of the
             # vehicle file (the fins' rate limit is the controllers' own per-tick limit, so they need none).
             tau = self.cfg.vehicle.limits.thrust_time_constant_s
             self._thrust_applied += (self.u_last[2] - self._thrust_applied) * min(1.0, max(dt, 0.0) / tau)
             u_applied = np.array([self.u_last[0], self.u_last[1], self._thrust_applied])
-            with contextlib.suppress(ValueError):
+            with contextlib.suppress(ValueError), np.errstate(all="ignore"):
                 self.ekf.predict(u_applied, dt)
-        self.ekf.update_gyro(gyro)
-        self.ekf.update_depth(depth)
-        if att_ok and att is not None:
-            self.ekf.update_attitude(np.array([att.roll, att.pitch, att.yaw], dtype=float))
-        if dvl_ok and dvl is not None:
-            self.ekf.update_dvl(np.array([dvl.vx, dvl.vy, dvl.vz], dtype=float))
+            active = self.armed and self.tick.mode in (Mode.LPV_MPC, Mode.PID)
+            fault = self.fins.observe(gyro[1:] - self.ekf.x[[Q, R]], dt, active)
+            if fault is not None:
+                self.statustext(mav.MAV_SEVERITY_CRITICAL, fault)
+        try:
+            with np.errstate(all="ignore"):  # a diverging filter is reported below, not by numpy warnings
+                self.ekf.update_gyro(gyro)
+                self.ekf.update_depth(depth)
+                if att_ok and att is not None:
+                    self.ekf.update_attitude(np.array([att.roll, att.pitch, att.yaw], dtype=float))
+                if dvl_ok and dvl is not None:
+                    self.ekf.update_dvl(np.array([dvl.vx, dvl.vy, dvl.vz], dtype=float))
+        except (ValueError, np.linalg.LinAlgError):
+            self._estimator_failed("update failed")
+            return
         healthy = self.ekf.healthy
-        if not healthy and not self.fs.estimator:
-            self.fs.estimator = True
-            self._ekf_needs_init = True
-            self.statustext(mav.MAV_SEVERITY_CRITICAL, f"failsafe: estimator unhealthy: {self.ekf.reason}"[:50])
-        elif healthy and self.fs.estimator and not self._ekf_needs_init:
+        if not healthy:
+            self._estimator_failed(str(self.ekf.reason))
+        elif self.fs.estimator and not self._ekf_needs_init:
             self.fs.estimator = False
             self.ctrl.reset(self.u_last)
             self.statustext(mav.MAV_SEVERITY_NOTICE, "failsafe cleared: estimator healthy")
+
+    def _estimator_failed(self, reason: str) -> None:
+        self._ekf_needs_init = True
+        if not self.fs.estimator:
+            self.fs.estimator = True
+            self.statustext(mav.MAV_SEVERITY_CRITICAL, f"failsafe: estimator unhealthy: {reason}"[:50])
 
     def _check_setpoint_timeout(self, t_s: float) -> None:
         if self.armed and not self.fs.setpoint and t_s - self._last_setpoint_s > self.params["FS_SP_TIMEOUT"]:
@@ -457,6 +785,10 @@ class Autopilot:
     # ---------------------------------------------------------------- GCS side
     def on_gcs(self, m: Message) -> None:
         kind = mav.msg_type(m)
+        if not self._gcs_heard:
+            self._gcs_heard = True
+            if self.cfg.link_warning:
+                self.statustext(mav.MAV_SEVERITY_WARNING, self.cfg.link_warning)
         handler = {
             "COMMAND_LONG": self._on_command,
             "SET_ATTITUDE_TARGET": self._on_setpoint,
@@ -470,7 +802,31 @@ class Autopilot:
             return
         if int(getattr(m, "target_component", 0)) not in (0, self.cfg.compid):
             return
-        handler(m)
+        if kind in _CONTROL_MESSAGES and not self._from_owner(m, kind):
+            return
+        try:
+            handler(m)
+        except Exception as exc:  # a malformed message must never stop the loop: count, report, drop
+            self.count.handler_errors += 1
+            self._reject(f"{kind} dropped: {type(exc).__name__}"[:50])
+
+    def _from_owner(self, m: Message, kind: str) -> bool:
+        """While armed only the GCS that armed may command, send setpoints or write parameters; any GCS may ask
+        for telemetry. A foreign command gets COMMAND_ACK DENIED, a foreign PARAM_SET the unchanged value."""
+        src = mav.source(m)
+        if self.owner is None or src == self.owner:
+            return True
+        if kind == "COMMAND_LONG" and int(m.command) in _TELEMETRY_COMMANDS:
+            return True
+        self.count.foreign += 1
+        self._reject(f"ignored GCS {src[0]}/{src[1]}: owner {self.owner[0]}/{self.owner[1]}")
+        if kind == "COMMAND_LONG":
+            self._ack(m, mav.MAV_RESULT_DENIED)
+        elif kind == "PARAM_SET":
+            name = str(m.param_id).rstrip("\x00")
+            if name in self.params.names:
+                self.gcs.send(self._param_value(name))
+        return False
 
     def vehicle_time_s(self) -> float:
         return 0.0 if self._t_vehicle_usec is None else self._t_vehicle_usec * 1e-6
@@ -479,11 +835,15 @@ class Autopilot:
         q, r = float(m.body_pitch_rate), float(m.body_yaw_rate)
         if int(m.type_mask) not in ACCEPTED_MASKS:
             self.count.rejected_setpoints += 1
-            self.statustext(mav.MAV_SEVERITY_WARNING, f"setpoint ignored: type_mask {int(m.type_mask):#x}")
+            self._reject(f"setpoint ignored: type_mask {int(m.type_mask):#x}")
             return
-        if not (math.isfinite(q) and math.isfinite(r)) or max(abs(q), abs(r)) > MAX_RATE_RAD_S:
+        if not _finite(*m.q, m.body_roll_rate, q, r, m.thrust):
             self.count.rejected_setpoints += 1
-            self.statustext(mav.MAV_SEVERITY_WARNING, "setpoint rejected: rate out of envelope")
+            self._reject("setpoint rejected: non-finite field")
+            return
+        if max(abs(q), abs(r)) > MAX_RATE_RAD_S:
+            self.count.rejected_setpoints += 1
+            self._reject("setpoint rejected: rate out of envelope")
             return
         self.ref[1], self.ref[2] = q, r
         self._last_setpoint_s = self.vehicle_time_s()
@@ -507,8 +867,17 @@ class Autopilot:
 
     def _on_command(self, m: Message) -> None:
         cmd = int(m.command)
+        params = [float(getattr(m, f"param{i}")) for i in range(1, 8)]
+        if not _finite(*params):
+            self.count.rejected_commands += 1
+            self._reject(f"command {cmd} denied: non-finite param")
+            self._ack(m, mav.MAV_RESULT_DENIED)
+            return
         if cmd == mav.MAV_CMD_COMPONENT_ARM_DISARM:
-            self._ack(m, self._arm(float(m.param1) >= 0.5, int(m.param2) == FORCE_MAGIC))
+            result = self._arm(params[0] >= 0.5, params[1] == FORCE_MAGIC)
+            if result == mav.MAV_RESULT_ACCEPTED:
+                self.owner = mav.source(m) if self.armed else None
+            self._ack(m, result)
         elif cmd == mav.MAV_CMD_DO_SET_MODE:
             ok = int(m.param1) & mav.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED and int(m.param2) in MODES
             if ok and self.mode != int(m.param2):
@@ -523,6 +892,7 @@ class Autopilot:
                 self.ref[0] = DEFAULT_SPEED_M_S if speed == -2.0 else speed
                 self._ack(m, mav.MAV_RESULT_ACCEPTED)
             else:
+                self.count.rejected_commands += 1
                 self._ack(m, mav.MAV_RESULT_DENIED)
         elif cmd == mav.MAV_CMD_SET_MESSAGE_INTERVAL:
             name = mav.msg_name(int(m.param1))
@@ -531,7 +901,13 @@ class Autopilot:
                 self._ack(m, mav.MAV_RESULT_UNSUPPORTED)
                 return
             us = float(m.param2)
-            stream.interval_s = stream.default_s if us == 0 else (-1.0 if us < 0 else us * 1e-6)
+            if name == "HEARTBEAT" and us < 0:
+                self._ack(m, mav.MAV_RESULT_DENIED)  # the heartbeat is what tells a GCS we are alive
+                return
+            # Streams faster than MIN_STREAM_INTERVAL_S would only load the loop: raised to it.
+            stream.interval_s = (
+                stream.default_s if us == 0 else (-1.0 if us < 0 else max(us * 1e-6, MIN_STREAM_INTERVAL_S))
+            )
             stream.due = 0.0
             self._ack(m, mav.MAV_RESULT_ACCEPTED)
         elif cmd == mav.MAV_CMD_REQUEST_MESSAGE:
@@ -594,13 +970,20 @@ class Autopilot:
     def _on_param_set(self, m: Message) -> None:
         name = str(m.param_id).rstrip("\x00")
         if name not in self.params.names:
-            self.statustext(mav.MAV_SEVERITY_WARNING, f"unknown parameter {name}"[:50])
+            self.count.rejected_params += 1
+            self._reject(f"unknown parameter {name!r}"[:50])
+            return
+        if int(m.param_type) != mav.MAV_PARAM_TYPE_REAL32:
+            self.count.rejected_params += 1
+            self._reject(f"{name}: param_type {int(m.param_type)} is not REAL32"[:50])
+            self.gcs.send(self._param_value(name))
             return
         try:
             old_kind = self.params.kind
             changed = self.params[name] != self.params.set(name, float(m.param_value))
         except ParamError as exc:
-            self.statustext(mav.MAV_SEVERITY_WARNING, str(exc)[:50])
+            self.count.rejected_params += 1
+            self._reject(str(exc)[:50])
         else:
             if changed and name in CONTROLLER_PARAMS:
                 self.ctrl = self._build()
@@ -611,7 +994,12 @@ class Autopilot:
 
     def _build(self) -> Supervisor:
         ov = self.params.controller_overrides()
-        return build_controller(self.params.kind, self.cfg.vehicle, ov)
+        ctrl = build_controller(self.params.kind, self.cfg.vehicle, ov)
+        every = self.cfg.inject_solver_failure_every
+        if every > 0 and isinstance(ctrl.main, MpcController):
+            mpc = ctrl.main.mpc
+            mpc._solver = FailingSolver(mpc._solver, every)  # debug fault injection only
+        return ctrl
 
     # ---------------------------------------------------------------- telemetry
     def statustext(self, severity: int, text: str) -> None:
@@ -620,7 +1008,15 @@ class Autopilot:
 
     def send_message(self, name: str) -> None:
         build = getattr(self, f"_msg_{name.lower()}")
-        self.gcs.send(build())
+        try:
+            self.gcs.send(build())
+        except ValueError as exc:  # a field out of its wire range (a bug): never let telemetry stop the loop
+            self.count.handler_errors += 1
+            self._reject(f"{name} not sent: {exc}"[:50])
+
+    def _t_usec(self) -> int:
+        """Vehicle time as the exact integer received (µs), 0 before the first sensor frame."""
+        return self._t_vehicle_usec or 0
 
     def _msg_heartbeat(self) -> Message:
         base = mav.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED | (mav.MAV_MODE_FLAG_SAFETY_ARMED if self.armed else 0)
@@ -651,18 +1047,25 @@ class Autopilot:
             current_battery=-1,
             battery_remaining=-1,
             drop_rate_comm=0,
-            errors_comm=0,
-            errors_count1=0,
-            errors_count2=0,
-            errors_count3=0,
-            errors_count4=0,
+            errors_comm=_u16(self.gcs.codec.bad_frames + self.vehicle_bad_frames()),
+            errors_count1=_u16(self.signing_rejections()),
+            errors_count2=_u16(self.count.rejected_inputs),
+            errors_count3=_u16(self.count.invalid_sensors + self.count.handler_errors),
+            errors_count4=_u16(self.count.actuator_guard),
         )
+
+    def vehicle_bad_frames(self) -> int:
+        """Malformed, truncated, unknown-id or badly signed frames dropped on the vehicle link (0 if unknown)."""
+        codec = getattr(self.link, "codec", None)
+        if not isinstance(codec, mav.Codec):
+            return 0
+        return codec.bad_frames + codec.bad_signatures + codec.unsigned_rejected
 
     def _msg_attitude(self) -> Message:
         x = self.ekf.x
         return mav.message(
             "ATTITUDE",
-            time_boot_ms=int(self.vehicle_time_s() * 1000) & 0xFFFFFFFF,
+            time_boot_ms=(self._t_usec() // 1000) & 0xFFFFFFFF,
             roll=float(x[PHI]),
             pitch=float(x[THETA]),
             yaw=float(x[PSI]),
@@ -676,7 +1079,7 @@ class Autopilot:
         v_ned = body_to_ned(x[PHI : PSI + 1]) @ x[U : W + 1]
         return mav.message(
             "LOCAL_POSITION_NED",
-            time_boot_ms=int(self.vehicle_time_s() * 1000) & 0xFFFFFFFF,
+            time_boot_ms=(self._t_usec() // 1000) & 0xFFFFFFFF,
             x=float(x[9]),
             y=float(x[10]),
             z=float(x[Z]),
@@ -692,21 +1095,17 @@ class Autopilot:
         thrust = 1000 + 1000 * (u[2] - lim.thrust_min_n) / (lim.thrust_max_n - lim.thrust_min_n)
         servos = [1500 + 500 * u[0] / fin, 1500 + 500 * u[1] / fin, thrust] + [0.0] * 13
         fields = {f"servo{i + 1}_raw": int(min(max(round(v), 0), 65535)) for i, v in enumerate(servos)}
-        return mav.message(
-            "SERVO_OUTPUT_RAW", time_usec=int(self.vehicle_time_s() * 1e6) & 0xFFFFFFFF, port=0, **fields
-        )
+        return mav.message("SERVO_OUTPUT_RAW", time_usec=self._t_usec() & 0xFFFFFFFF, port=0, **fields)
 
     def _msg_actuator_output_status(self) -> Message:
         act = [float(v) for v in self.u_last] + [0.0] * 29
-        return mav.message(
-            "ACTUATOR_OUTPUT_STATUS", time_usec=int(self.vehicle_time_s() * 1e6), active=0b111, actuator=act
-        )
+        return mav.message("ACTUATOR_OUTPUT_STATUS", time_usec=self._t_usec(), active=0b111, actuator=act)
 
     def _msg_remus_mpc_status(self) -> Message:
         t = self.tick
         return mav.message(
             "REMUS_MPC_STATUS",
-            time_usec=int(self.vehicle_time_s() * 1e6),
+            time_usec=self._t_usec(),
             solve_time_us=int(min(t.solve_us, 2**32 - 1)),
             qp_iterations=int(min(t.iterations, 65535)),
             solver_status=int(t.status if t.mode != Mode.NONE else Status.NOT_RUN),
@@ -715,6 +1114,14 @@ class Autopilot:
             fallback_count=self.count.fallbacks,
             controller=int(t.mode),
         )
+
+
+def _finite(*values: float) -> bool:
+    return all(math.isfinite(float(v)) for v in values)
+
+
+def _u16(n: int) -> int:
+    return min(max(n, 0), 65535)
 
 
 def body_to_ned(euler_rad: Array) -> Array:

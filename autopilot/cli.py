@@ -5,9 +5,20 @@ from __future__ import annotations
 import argparse
 import signal
 import sys
+from pathlib import Path
 from types import FrameType
 
-from autopilot.app import AppConfig, Autopilot, gcs_connection_string, open_vehicle_link
+from autopilot.app import (
+    GCS_LINK_ID,
+    SIGNING_ALLOW_UNSIGNED,
+    AppConfig,
+    Autopilot,
+    SigningKeyError,
+    exposed_host,
+    gcs_connection_string,
+    load_signing_key,
+    open_vehicle_link,
+)
 from autopilot.controllers import Kind
 from autopilot.params import ParamTable
 from autopilot.vehicle import load_vehicle
@@ -31,6 +42,16 @@ failsafes (each announced by STATUSTEXT, cleared with another when the cause goe
                     vehicle waits for us, so there is nothing to command
   estimator         EKF unhealthy: neutral fins, zero thrust, EKF re-initialised from the next ATTITUDE/DVL
   vehicle link      Zenoh peer token gone, or no sensor frame for 2 s: reported (CRITICAL), HELLO re-sent
+
+signing (--signing-key FILE, --vehicle-signing-key FILE): MAVLink 2 signing of the link, key file mode 600,
+  32 raw bytes or one passphrase line (key = sha256(passphrase), as MAVProxy's `signing setup`). With a GCS key
+  only HEARTBEAT and RADIO_STATUS are accepted unsigned; every other unsigned, wrongly signed or replayed frame
+  is dropped, counted (SYS_STATUS errors_count1) and announced by STATUSTEXT (at most 1/s). Without a key, a
+  GCS link reachable from another host (e.g. udpin:0.0.0.0:14550) draws a warning on stderr and by STATUSTEXT.
+
+control ownership: the GCS (sysid, compid) that armed the vehicle is the only one whose commands, setpoints
+  and parameter writes count until it disarms; others get COMMAND_ACK DENIED / are ignored, with a STATUSTEXT
+  (telemetry requests SET_MESSAGE_INTERVAL and REQUEST_MESSAGE stay open to all).
 
 SIGTERM / SIGINT stop the loop, close both links and exit 0.
 """
@@ -58,7 +79,36 @@ def build_parser() -> argparse.ArgumentParser:
         default="wall",
         help="clock pacing the 10 Hz telemetry streams (vehicle: for lockstep scripts); heartbeats stay wall",
     )
+    p.add_argument("--log", metavar="FILE", type=Path, default=None, help="run log CSV (appended; see RUN_LOG_COLUMNS)")
+    p.add_argument(
+        "--inject-solver-failure-every",
+        type=int,
+        default=0,
+        metavar="N",
+        help="debug: every Nth QP solve fails (exercises the MPC fallback; counted in REMUS_MPC_STATUS)",
+    )
+    p.add_argument("--signing-key", metavar="FILE", default=None, help="MAVLink 2 signing key of the GCS link")
+    p.add_argument(
+        "--vehicle-signing-key", metavar="FILE", default=None, help="signing key of the vehicle link (the SITL's)"
+    )
     return p
+
+
+def exposure_warning(gcs_str: str, gcs_key: bytes | None) -> str | None:
+    """The loud warning for an unsigned ground-station link reachable from another host, or None."""
+    exposed = exposed_host(gcs_str) if gcs_key is None else None
+    if exposed is None:
+        return None
+    return (
+        f"autopilot: WARNING: the ground-station link {gcs_str} is reachable from {exposed} WITHOUT MAVLink "
+        "signing: anyone on that network can arm and steer the vehicle. Use --signing-key FILE."
+    )
+
+
+def _keys(args: argparse.Namespace) -> tuple[bytes | None, bytes | None]:
+    gcs = load_signing_key(args.signing_key) if args.signing_key else None
+    veh = load_signing_key(args.vehicle_signing_key) if args.vehicle_signing_key else None
+    return gcs, veh
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -68,6 +118,11 @@ def main(argv: list[str] | None = None) -> int:
 
         return main_bench(argv[1:])
     args = build_parser().parse_args(argv)
+    try:
+        gcs_key, vehicle_key = _keys(args)
+    except SigningKeyError as exc:
+        print(f"autopilot: {exc}", file=sys.stderr)
+        return 2
     vehicle = load_vehicle(args.vehicle_file)
     if args.ballast_n is not None:
         vehicle = vehicle.with_ballast(args.ballast_n)
@@ -77,6 +132,8 @@ def main(argv: list[str] | None = None) -> int:
         sysid=args.sysid,
         realtime=args.realtime,
         telemetry_clock=args.telemetry_clock,
+        inject_solver_failure_every=max(0, args.inject_solver_failure_every),
+        log_path=args.log,
     )
     stopping = False
 
@@ -87,18 +144,28 @@ def main(argv: list[str] | None = None) -> int:
     signal.signal(signal.SIGTERM, on_signal)
     signal.signal(signal.SIGINT, on_signal)
     source = (args.sysid, mav.MAV_COMP_ID_AUTOPILOT1)
-    gcs = mav.Connection(gcs_connection_string(args.mavlink), *source)
+    gcs_str = gcs_connection_string(args.mavlink)
+    warning = exposure_warning(gcs_str, gcs_key)
+    if warning is not None:
+        print(warning, file=sys.stderr, flush=True)
+        cfg.link_warning = f"UNSIGNED GCS link open to {exposed_host(gcs_str)}"[:50]
+    gcs = mav.Connection(gcs_str, *source)
+    if gcs_key is not None:
+        gcs.enable_signing(gcs_key, GCS_LINK_ID, lambda msg_id: msg_id in SIGNING_ALLOW_UNSIGNED)
     try:
-        link = open_vehicle_link(args.vehicle, "autopilot", args.vehicle_id, source)
+        link = open_vehicle_link(args.vehicle, "autopilot", args.vehicle_id, source, vehicle_key)
     except BaseException:
         gcs.close()
         raise
+    app: Autopilot | None = None
     try:
         app = Autopilot(cfg, gcs, link)
         app.send_message("HEARTBEAT")
         app.warm_up()
         app.run(lambda: stopping)
     finally:
+        if app is not None:
+            app.close()
         link.close()
         gcs.close()
     return 0

@@ -122,7 +122,7 @@ def _message_class(name: str) -> Any:
     return cls
 
 
-def message(name: str, **fields: FieldValue) -> Message:
+def message(name: str, /, **fields: FieldValue) -> Message:
     """Build message `name` (e.g. "HEARTBEAT", "REMUS_ACTUATOR") from its fields by keyword.
 
     All non-extension fields are required; char[] fields take `str` (encoded as ASCII, '?' for anything else).
@@ -152,6 +152,18 @@ def msg_name(message_id: int) -> str | None:
     """Name of the message with this id in the remus dialect, None if the dialect has no such message."""
     cls = _r.mavlink_map.get(message_id)
     return None if cls is None else str(cls.msgname)
+
+
+def message_names() -> list[str]:
+    """Every message name of the remus dialect (for fuzzing and tools)."""
+    return sorted(str(cls.msgname) for cls in _r.mavlink_map.values())
+
+
+def message_fields(name: str) -> list[tuple[str, str, int]]:
+    """(field, C type, array length or 0) of message `name`, in constructor order (extensions included)."""
+    cls = _message_class(name)
+    lengths = dict(zip(cls.ordered_fieldnames, cls.array_lengths, strict=True))  # wire order
+    return [(f, t, int(lengths[f])) for f, t in zip(cls.fieldnames, cls.fieldtypes, strict=True)]
 
 
 def source(m: Message) -> tuple[int, int]:
@@ -197,6 +209,11 @@ class Codec:
 
     def encode(self, msg: Message) -> bytes:
         """One MAVLink 2 frame (signed if signing is enabled). ValueError if a field is out of range."""
+        signing = self._mav.signing
+        if signing.sign_outgoing:
+            # Follow the wall clock (pymavlink only adds 1 per frame): a peer that restarts sees a fresh stream
+            # within its 60 s acceptance window however long this side has run.
+            signing.timestamp = max(signing.timestamp, _signing_now())
         try:
             frame: bytes = msg.pack(self._mav)
         except struct.error as exc:
@@ -237,7 +254,7 @@ class Codec:
         signing.secret_key = bytes(key)
         signing.sign_outgoing = True
         signing.link_id = link_id
-        signing.timestamp = max(signing.timestamp, int((time.time() - _SIGNING_EPOCH_S) * 100_000))
+        signing.timestamp = max(signing.timestamp, _signing_now())
         self._allow_unsigned = allow_unsigned
         signing.allow_unsigned_callback = self._allow if allow_unsigned is not None else None
 
@@ -277,6 +294,10 @@ class Codec:
         self._mav.buf = bytearray()
         self._mav.buf_index = 0
         self._mav.expected_length = _r.HEADER_LEN_V1 + 2
+
+
+def _signing_now() -> int:
+    return int((time.time() - _SIGNING_EPOCH_S) * 100_000)
 
 
 # --- connection --------------------------------------------------------------------------------------------

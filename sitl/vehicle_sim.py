@@ -7,15 +7,23 @@ future commands are ignored and counted); step k's frames are re-sent unchanged 
 does. With --wait-armed the vehicle also holds at step 0 until that answer is armed, so a scripted run starts at a
 deterministic vehicle time. Real time (--realtime): paced by the wall clock, the newest command held.
 
-The truth log (--log) is a CSV streamed and flushed at least once per wall second: one row per step with the
-true state at t, the command received for the step and the inputs the actuator model applied over [t, t + dt].
-It holds only vehicle-time quantities, so two lockstep runs with the same seed and commands are byte-identical.
+The truth log (--log) is a CSV streamed and flushed at least once per wall second (also while waiting for the
+autopilot, so kill -9 loses at most the last second): one row per step with the true state at t, the command
+received for the step and the inputs the actuator model applied over [t, t + dt]. It holds only vehicle-time
+quantities, so two lockstep runs with the same seed and commands are byte-identical.
+
+Fault injection for tests: --dvl-outage T0 T1 (DVL invalid over [T0, T1) s), --stuck-fin FIN:DEG:T0 (the fin
+jams at DEG from T0 s whatever is commanded), --link-faults DROP,DUP,REORDER,SEED (probabilities on the SITL's
+receive path of the vehicle link), --resend-s (lockstep resend period, default 0.5 s). Every REMUS_ACTUATOR
+received is checked against the vehicle's limits: the counts of non-finite and out-of-limit commands are
+printed at exit.
 """
 
 from __future__ import annotations
 
 import argparse
 import math
+import random
 import signal
 import sys
 import time
@@ -27,7 +35,7 @@ from typing import IO
 
 import numpy as np
 
-from autopilot.app import VehicleLink, open_vehicle_link
+from autopilot.app import SigningKeyError, VehicleLink, load_signing_key, open_vehicle_link
 from autopilot.control import Array
 from autopilot.plant_jit import JitPlant
 from autopilot.state import PHI, PSI, THETA, P, Q, R, U, W, X, Y, Z
@@ -57,6 +65,10 @@ class SimStats:
     late: int = 0
     invalid: int = 0
     hellos: int = 0
+    nonfinite_cmds: int = 0
+    """REMUS_ACTUATOR received with a non-finite field (the autopilot must never send one)."""
+    out_of_limit_cmds: int = 0
+    """REMUS_ACTUATOR received outside the fin / thrust limits (the autopilot must never send one)."""
 
 
 @dataclass
@@ -77,6 +89,102 @@ class Actuators:
         thrust = float(self.position[2]) + alpha * (thrust_cmd - float(self.position[2]))
         self.position = np.array([fins[0], fins[1], thrust])
         return self.position.copy()
+
+
+_FINS = {"stern": 0, "rudder": 1}
+_LIMIT_TOL = 1e-6  # float32 rounding of a command clipped exactly to the limit
+
+
+def command_within_limits(vehicle: Vehicle, cmd: Array) -> bool:
+    """True when [stern rad, rudder rad, thrust N] is inside the vehicle's limits (finite values assumed)."""
+    lim = vehicle.limits
+    fin = lim.fin_max_rad * (1 + _LIMIT_TOL) + _LIMIT_TOL
+    return bool(
+        abs(cmd[0]) <= fin
+        and abs(cmd[1]) <= fin
+        and lim.thrust_min_n - _LIMIT_TOL <= cmd[2] <= lim.thrust_max_n + _LIMIT_TOL
+    )
+
+
+@dataclass(frozen=True)
+class StuckFin:
+    """A fin jammed at `angle_rad` from vehicle time `t0_s` on."""
+
+    index: int
+    """0 stern plane, 1 rudder (the input order)."""
+    angle_rad: float
+    t0_s: float
+
+
+def parse_stuck_fin(text: str) -> StuckFin:
+    """`rudder:DEG:T0` or `stern:DEG:T0`."""
+    try:
+        fin, deg, t0 = text.split(":")
+        return StuckFin(_FINS[fin], math.radians(float(deg)), float(t0))
+    except (ValueError, KeyError) as exc:
+        raise argparse.ArgumentTypeError(f"--stuck-fin wants FIN:DEG:T0 with FIN stern|rudder, got {text!r}") from exc
+
+
+@dataclass(frozen=True)
+class LinkFaultSpec:
+    drop_p: float
+    dup_p: float
+    reorder_p: float
+    seed: int
+
+
+def parse_link_faults(text: str) -> LinkFaultSpec:
+    """`DROP,DUP,REORDER,SEED`, e.g. `0.2,0.1,0.1,7`."""
+    try:
+        d, u, r, seed = text.split(",")
+        spec = LinkFaultSpec(float(d), float(u), float(r), int(seed))
+    except ValueError as exc:
+        raise argparse.ArgumentTypeError(f"--link-faults wants DROP,DUP,REORDER,SEED, got {text!r}") from exc
+    if not all(0.0 <= p <= 1.0 for p in (spec.drop_p, spec.dup_p, spec.reorder_p)):
+        raise argparse.ArgumentTypeError("--link-faults probabilities must be in [0, 1]")
+    return spec
+
+
+class FaultyLink:
+    """A vehicle link losing, duplicating and reordering the messages it receives (seeded)."""
+
+    def __init__(self, inner: VehicleLink, spec: LinkFaultSpec) -> None:
+        self.inner, self.spec = inner, spec
+        self._rng = random.Random(spec.seed)
+        self._held: list[Message] = []
+        self.dropped = self.duplicated = self.reordered = 0
+
+    def _mangle(self, msgs: list[Message], held: list[Message]) -> list[Message]:
+        out: list[Message] = []
+        for m in msgs:
+            x = self._rng.random()
+            if x < self.spec.drop_p:
+                self.dropped += 1
+                continue
+            if x < self.spec.drop_p + self.spec.reorder_p and not held:
+                self.reordered += 1
+                held.append(m)  # delivered right after the next one
+                continue
+            out.append(m)
+            if held:
+                out.extend(held)
+                held.clear()
+            if self._rng.random() < self.spec.dup_p:
+                self.duplicated += 1
+                out.append(m)
+        return out
+
+    def send(self, msg: Message) -> None:
+        self.inner.send(msg)
+
+    def poll(self, timeout_s: float) -> list[Message]:
+        return self._mangle(self.inner.poll(timeout_s), self._held)
+
+    def peer_alive(self) -> bool | None:
+        return self.inner.peer_alive()
+
+    def close(self) -> None:
+        self.inner.close()
 
 
 def euler_to_quaternion(phi: float, theta: float, psi: float) -> list[float]:
@@ -198,8 +306,12 @@ class TruthLog:
         vals = [f"{t_s:.4f}", *(f"{v:.9g}" for v in x), *(f"{v:.9g}" for v in cmd), str(int(armed))]
         vals += [f"{v:.9g}" for v in applied]
         self._fh.write(",".join(vals) + "\n")
+        self.tick()
+
+    def tick(self) -> None:
+        """Flush if FLUSH_S of wall time has passed since the last flush (call it while waiting, too)."""
         now = time.monotonic()
-        if now - self._flushed >= FLUSH_S:
+        if self._fh is not None and now - self._flushed >= FLUSH_S:
             self._fh.flush()
             self._flushed = now
 
@@ -219,6 +331,8 @@ class SimConfig:
     seed: int
     realtime: bool = False
     wait_armed: bool = False
+    stuck_fin: StuckFin | None = None
+    resend_s: float = RESEND_S
 
 
 class VehicleSim:
@@ -257,6 +371,10 @@ class VehicleSim:
     def _advance(self, command: Array, armed: bool) -> None:
         cmd = command if armed and np.all(np.isfinite(command)) else np.zeros(3)
         applied = self.act.apply(cmd, DT_S)
+        jam = self.cfg.stuck_fin
+        if jam is not None and self.k * DT_S >= jam.t0_s:
+            applied[jam.index] = jam.angle_rad
+            self.act.position[jam.index] = jam.angle_rad
         self.log.row(self.k * DT_S, self.x, command if np.all(np.isfinite(command)) else cmd, armed, applied)
         self.x = self.plant.rk4_step(self.x, applied, DT_S, self.cfg.current_ned)
         self.k += 1
@@ -283,13 +401,22 @@ class VehicleSim:
                     self._on_actuator(m)
                 if self.k >= self.cfg.n_steps:
                     break
-            if self._started and self.k < self.cfg.n_steps and time.monotonic() - self._sent_wall >= RESEND_S:
+            self.log.tick()
+            if self._started and self.k < self.cfg.n_steps and time.monotonic() - self._sent_wall >= self.cfg.resend_s:
                 self.stats.resends += 1
                 self._publish()
         if self.k >= self.cfg.n_steps:
             self._control(mav.REMUS_SIM_COMMAND_STOP)
 
+    def _check_command(self, m: Message) -> None:
+        cmd = np.array([m.stern_rad, m.rudder_rad, m.thrust_n], dtype=float)
+        if not np.all(np.isfinite(cmd)):
+            self.stats.nonfinite_cmds += 1
+        elif not command_within_limits(self.cfg.vehicle, cmd):
+            self.stats.out_of_limit_cmds += 1
+
     def _on_actuator(self, m: Message) -> None:
+        self._check_command(m)
         t = int(m.time_usec)
         want = self.k * DT_USEC
         if t < want:
@@ -321,6 +448,7 @@ class VehicleSim:
                     self.stats.hellos += 1
                     self._control(mav.REMUS_SIM_COMMAND_HELLO_ACK)
                 elif kind == "REMUS_ACTUATOR":
+                    self._check_command(m)
                     t = int(m.time_usec)
                     if t < self.k * DT_USEC:
                         self.stats.late += 1
@@ -332,6 +460,7 @@ class VehicleSim:
             if time.monotonic() >= deadline:
                 break
         self._advance(self._cmd, True)
+        self.log.tick()
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -346,6 +475,13 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--realtime", action="store_true", help="wall-clock paced instead of lockstep")
     p.add_argument("--wait-armed", action="store_true", help="lockstep: hold at step 0 until an armed command")
     p.add_argument("--log", type=Path, default=None, help="truth log CSV")
+    p.add_argument("--signing-key", metavar="FILE", default=None, help="MAVLink 2 signing key of the vehicle link")
+    p.add_argument(
+        "--dvl-outage", type=float, nargs=2, action="append", default=[], metavar=("T0", "T1"), help="DVL out (s)"
+    )
+    p.add_argument("--stuck-fin", type=parse_stuck_fin, default=None, metavar="FIN:DEG:T0", help="jam a fin")
+    p.add_argument("--resend-s", type=float, default=RESEND_S, help="lockstep resend period (wall s)")
+    p.add_argument("--link-faults", type=parse_link_faults, default=None, metavar="DROP,DUP,REORDER,SEED")
     return p
 
 
@@ -362,11 +498,18 @@ def main_vehicle(argv: list[str] | None = None) -> int:
         x0=np.array(sc.x0, dtype=float),
         current_ned=current if np.any(current != 0.0) else None,
         n_steps=round(duration / DT_S),
-        sensors=SensorSettings(noise_scale=args.noise_scale),
+        sensors=SensorSettings(noise_scale=args.noise_scale, dvl_outages_s=tuple(tuple(o) for o in args.dvl_outage)),
         seed=args.seed if args.seed is not None else sc.seed,
         realtime=args.realtime,
         wait_armed=args.wait_armed,
+        stuck_fin=args.stuck_fin,
+        resend_s=args.resend_s,
     )
+    try:
+        key = load_signing_key(args.signing_key) if args.signing_key else None
+    except SigningKeyError as exc:
+        print(f"sitl vehicle: {exc}", file=sys.stderr)
+        return 2
     stopping = False
 
     def on_signal(_sig: int, _frame: FrameType | None) -> None:
@@ -375,7 +518,9 @@ def main_vehicle(argv: list[str] | None = None) -> int:
 
     signal.signal(signal.SIGTERM, on_signal)
     signal.signal(signal.SIGINT, on_signal)
-    link = open_vehicle_link(args.link, "sitl", args.vehicle_id, (1, SITL_COMPONENT))
+    link: VehicleLink = open_vehicle_link(args.link, "sitl", args.vehicle_id, (1, SITL_COMPONENT), key)
+    if args.link_faults is not None:
+        link = FaultyLink(link, args.link_faults)
     log = TruthLog(args.log)
     try:
         sim = VehicleSim(cfg, link, log)
@@ -383,8 +528,9 @@ def main_vehicle(argv: list[str] | None = None) -> int:
         s = sim.stats
         print(
             f"sitl: {s.steps} steps, {s.resends} resends, {s.duplicates} duplicates, {s.late} late, "
-            f"{s.invalid} invalid",
+            f"{s.invalid} invalid, {s.nonfinite_cmds} non-finite commands, {s.out_of_limit_cmds} out-of-limit commands",
             file=sys.stderr,
+            flush=True,
         )
     finally:
         log.close()
