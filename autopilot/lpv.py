@@ -179,25 +179,48 @@ def _schedule(
     Minv: Array,
     A1: Array,
     B1: Array,
-    A: Array,
-    B: Array,
     Ad: Array,
     Bd: Array,
 ) -> None:  # pragma: no cover - compiled
     n_h = Ad.shape[0]
     x = x0.copy()
+    xn = np.empty(9)
     u = u_prev.copy()
     for i in range(n_h):
-        _continuous(x, k, Minv, A1, B1, A, B)
-        u += du_plan[i]
-        # Forward Euler (eqs. 17-18): Ad = I + A dt, Bd = B dt.
+        # A(x), B(x) with explicit loops: these 6x6 by 6x9 products are too small for BLAS calls to pay.
+        _a1_b1(x, k, A1, B1)
         for a in range(9):
             for b in range(9):
-                Ad[i, a, b] = A[a, b] * dt
-            Ad[i, a, a] += 1.0
+                Ad[i, a, b] = 0.0
             for b in range(3):
-                Bd[i, a, b] = B[a, b] * dt
-        x = Ad[i] @ x + Bd[i] @ u
+                Bd[i, a, b] = 0.0
+        for a in range(6):
+            for c in range(6):
+                m = Minv[a, c] * dt
+                if m != 0.0:
+                    for b in range(9):
+                        Ad[i, a, b] += m * A1[c, b]
+                    for b in range(3):
+                        Bd[i, a, b] += m * B1[c, b]
+        phi, theta = x[6], x[7]
+        cf, sf, ct, tt = np.cos(phi), np.sin(phi), np.cos(theta), np.tan(theta)
+        # Euler-angle kinematics J2 (dynamics.J2) acting on [p q r], times dt.
+        Ad[i, 6, 3], Ad[i, 6, 4], Ad[i, 6, 5] = dt, sf * tt * dt, cf * tt * dt
+        Ad[i, 7, 4], Ad[i, 7, 5] = cf * dt, -sf * dt
+        Ad[i, 8, 4], Ad[i, 8, 5] = sf / ct * dt, cf / ct * dt
+        # Forward Euler (eqs. 17-18): Ad = I + A dt, Bd = B dt.
+        for a in range(9):
+            Ad[i, a, a] += 1.0
+        for b in range(3):
+            u[b] += du_plan[i, b]
+        for a in range(9):
+            s = 0.0
+            for b in range(9):
+                s += Ad[i, a, b] * x[b]
+            for b in range(3):
+                s += Bd[i, a, b] * u[b]
+            xn[a] = s
+        x[:] = xn
 
 
 class RemusLpv:
@@ -212,8 +235,6 @@ class RemusLpv:
         self._Minv = np.ascontiguousarray(mass_matrix_inv(vehicle), dtype=np.float64)
         self._A1 = np.zeros((6, 9))
         self._B1 = np.zeros((6, 3))
-        self._A = np.zeros((9, 9))
-        self._B = np.zeros((9, 3))
 
     def matrices(self, x: Array) -> tuple[Array, Array]:
         """Continuous-time A(x) (9x9), B(x) (9x3), new arrays."""
@@ -232,8 +253,6 @@ class RemusLpv:
             self._Minv,
             self._A1,
             self._B1,
-            self._A,
-            self._B,
             Ad,
             Bd,
         )

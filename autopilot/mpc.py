@@ -252,8 +252,9 @@ def _condense_kernel(
             Zn[row, :width] = 0.0
             for k in range(nx):
                 a = Ad[i, row, k]
-                for q in range(width):
-                    Zn[row, q] += a * Zo[k, q]
+                if a != 0.0:  # Ad is sparse in its kinematic rows and yaw column
+                    for q in range(width):
+                        Zn[row, q] += a * Zo[k, q]
             for j in range(i + 1):
                 for b in range(nu):
                     q = nx + j * nu + b
