@@ -298,7 +298,7 @@ def read_run_log(path: Path) -> dict[str, Array]:
     lines = text.split("\n")
     header = lines[0].split(",")
     rows = []
-    for line in lines[1:]:
+    for line in lines[1:-1]:  # the last piece is "" or a line cut mid-write (even mid-number): never used
         parts = line.split(",")
         if len(parts) != len(header):
             continue  # the cut last line (or an empty one)

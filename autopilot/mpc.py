@@ -213,8 +213,10 @@ def condense_reference(
     )
 
 
-# Reassociation lets the compiler vectorise the sums; no-NaN/no-inf flags stay off so bad data propagates.
-@njit(cache=True, fastmath={"reassoc", "contract"})
+# No reassociation: with it LLVM vectorises the sums with a loop peel that depends on the arrays' alignment,
+# so the same inputs gave results differing in the last bit between processes (campaign executors, lockstep
+# reruns). Contraction (FMA) is deterministic. No-NaN/no-inf flags stay off so bad data propagates.
+@njit(cache=True, fastmath={"contract"})
 def _condense_kernel(
     Ad: Array,
     Bd: Array,

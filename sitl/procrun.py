@@ -300,8 +300,9 @@ def read_truth(
     path: Path, scenario: Scenario, n: int, mpc_status: list[tuple[int, int, int, int]] | None = None
 ) -> RunLog:
     """The SITL truth CSV as a RunLog: states, the scenario's references at t, the commands received."""
-    with path.open(newline="") as fh:
-        rows = list(csv.DictReader(fh))
+    # A SITL killed mid-write leaves a cut last line: read up to the last complete one.
+    text = path.read_text()
+    rows = list(csv.DictReader(text[: text.rfind("\n") + 1].splitlines()))
     k = min(n, len(rows))
     log = RunLog(k, DT_S)
     if k == 0:

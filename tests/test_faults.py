@@ -1,0 +1,272 @@
+"""Faults survived, with real processes on loopback: GCS link loss, DVL outage, injected QP failures, a SITL
+restart mid-run, a lossy/duplicating/reordering lockstep link, a stuck rudder, and logs that lose at most the
+last second when a process is killed (kill -9) or stalls."""
+
+from __future__ import annotations
+
+import csv
+import math
+import re
+import signal
+import subprocess
+import sys
+import time
+from collections.abc import Iterator
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from autopilot.app import read_run_log
+from messages import mav
+from messages.mav import Message
+from sitl.gcs import RawGcs
+from sitl.procrun import command, free_port, setpoint, stop_process
+
+pytestmark = pytest.mark.processes
+
+Q_REF, R_REF = math.radians(2.0), math.radians(-3.0)
+
+
+class Rig:
+    """SITL + autopilot processes and a RawGcs on free loopback ports; `close()` stops everything."""
+
+    def __init__(self, tmp: Path) -> None:
+        self.tmp = tmp
+        self.gcs_port, self.sitl_port = free_port(), free_port()
+        self.gcs = RawGcs(self.gcs_port)
+        self.procs: dict[str, subprocess.Popen[bytes]] = {}
+        self.truth = tmp / "truth.csv"
+        self.ap_log = tmp / "autopilot.csv"
+
+    def start_sitl(self, *args: str, name: str = "sitl") -> None:
+        cmd = [sys.executable, "-m", "sitl.vehicle_sim", "--link", f"udpin:127.0.0.1:{self.sitl_port}"]
+        cmd += ["--scenario", "paper", "--log", str(self.truth), *args]
+        self._start(name, cmd)
+
+    def start_autopilot(self, *args: str) -> None:
+        cmd = [sys.executable, "-m", "autopilot.cli", "--mavlink", f"udp:{self.gcs_port}", "--ballast-n", "0"]
+        cmd += ["--vehicle", f"udpout:127.0.0.1:{self.sitl_port}", "--log", str(self.ap_log), *args]
+        self._start("autopilot", cmd)
+
+    def _start(self, name: str, cmd: list[str]) -> None:
+        with (self.tmp / f"{name}.err").open("ab") as err:
+            self.procs[name] = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=err)
+
+    def stderr(self, name: str) -> str:
+        return (self.tmp / f"{name}.err").read_text()
+
+    def arm(self, timeout_s: float = 30.0) -> None:
+        deadline = time.monotonic() + timeout_s
+        while time.monotonic() < deadline:
+            self.gcs.send(command(mav.MAV_CMD_COMPONENT_ARM_DISARM, 1.0))
+            ack = self.gcs.wait(lambda m: mav.msg_type(m) == "COMMAND_ACK" and m.command == 400, 1.0)
+            if ack is not None and ack.result == mav.MAV_RESULT_ACCEPTED:
+                return
+            time.sleep(0.2)
+        raise TimeoutError("could not arm")
+
+    def stream(self, seconds: float, q: float = Q_REF, r: float = R_REF, until: str | None = None) -> list[Message]:
+        """Send rate setpoints at 10 Hz (wall) for `seconds` (or until a STATUSTEXT containing `until`)."""
+        seen: list[Message] = []
+        end = time.monotonic() + seconds
+        next_sp = 0.0
+        while time.monotonic() < end:
+            if time.monotonic() >= next_sp:
+                next_sp = time.monotonic() + 0.1
+                self.gcs.send(setpoint(q, r))
+            seen.extend(self.gcs.poll(0.02))
+            if until is not None and any(until in t for t in self.gcs.texts):
+                break
+        return seen
+
+    def wait_exit(self, name: str, timeout_s: float) -> int:
+        return self.procs[name].wait(timeout_s)
+
+    def close(self) -> None:
+        for p in self.procs.values():
+            stop_process(p)
+        self.gcs.close()
+
+
+@pytest.fixture
+def rig(tmp_path: Path) -> Iterator[Rig]:
+    r = Rig(tmp_path)
+    try:
+        yield r
+    finally:
+        r.close()
+
+
+def _truth(path: Path) -> dict[str, np.ndarray]:
+    """The SITL truth log; a partial last line (a process killed mid-write) is dropped."""
+    text = path.read_text()
+    complete = text[: text.rfind("\n") + 1]
+    rows = list(csv.DictReader(complete.splitlines()))
+    return {k: np.array([float(r[k]) for r in rows]) for k in rows[0]}
+
+
+def _play_lockstep(rig: Rig, timeout_s: float) -> list[Message]:
+    """Arm, then send the setpoints once per 0.1 s of vehicle time (ATTITUDE) until the SITL exits; returns what
+    the autopilot sent."""
+    rig.arm()
+    next_t = 0.0
+    deadline = time.monotonic() + timeout_s
+    seen: list[Message] = []
+    while rig.procs["sitl"].poll() is None:
+        assert time.monotonic() < deadline, "lockstep run did not finish"
+        for m in rig.gcs.poll(0.02):
+            seen.append(m)
+            if mav.msg_type(m) == "ATTITUDE" and int(m.time_boot_ms) / 1000 >= next_t:
+                next_t = int(m.time_boot_ms) / 1000 + 0.1
+                rig.gcs.send(setpoint(Q_REF, R_REF))
+        if next_t == 0.0:
+            rig.gcs.send(setpoint(Q_REF, R_REF))
+    return seen
+
+
+# ------------------------------------------------------------------------------------------------ faults
+def test_gcs_link_loss_engages_the_setpoint_failsafe_then_control_resumes(rig: Rig) -> None:
+    rig.start_sitl("--realtime", "--duration", "60")
+    rig.start_autopilot("--realtime")
+    rig.arm()
+    rig.stream(2.0)
+    rig.gcs.texts.clear()
+    t_lost = time.monotonic()
+    assert rig.gcs.wait_text("setpoint timeout", timeout_s=4.0)  # silence: no setpoints, no heartbeats
+    engaged_after = time.monotonic() - t_lost
+    rig.stream(3.0, until="failsafe cleared")
+    assert rig.gcs.wait_text("failsafe cleared", timeout_s=0.1)
+    # Control resumed: the pitch and yaw rates come back to the setpoints.
+    rates = [(m.pitchspeed, m.yawspeed) for m in rig.stream(2.0) if mav.msg_type(m) == "ATTITUDE"][-10:]
+    assert np.mean([q for q, _ in rates]) == pytest.approx(Q_REF, abs=math.radians(0.8))
+    assert np.mean([r for _, r in rates]) == pytest.approx(R_REF, abs=math.radians(0.8))
+    assert 0.9 <= engaged_after <= 3.0  # FS_SP_TIMEOUT 1 s of vehicle time
+
+
+def test_dvl_outage_keeps_control_and_the_ekf_converges_after(rig: Rig) -> None:
+    rig.start_sitl("--wait-armed", "--duration", "10", "--dvl-outage", "2", "6")
+    rig.start_autopilot("--telemetry-clock", "vehicle")
+    _play_lockstep(rig, timeout_s=60.0)
+    assert not any("not responding" in t for t in rig.gcs.texts)  # no false fin alarm
+    truth, est = _truth(rig.truth), read_run_log(rig.ap_log)
+    n = min(len(truth["t_s"]), len(est["t_s"]))
+    err_u = np.abs(est["est_u"][:n] - truth["u"][:n])
+    t = truth["t_s"][:n]
+    during = (t > 3) & (t < 6)
+    after = t > 8
+    assert np.max(np.abs(np.degrees(truth["phi"][:n]))) < 20  # stayed controlled throughout
+    assert np.mean(np.abs(truth["r"][:n][t > 4] - R_REF)) < math.radians(1.0)
+    assert np.mean(err_u[after]) < 0.05  # converged once the DVL is back
+    print(
+        f"DVL outage 2-6 s: |u_est - u| mean {np.mean(err_u[during]):.3f} m/s during, {np.mean(err_u[after]):.3f} after"
+    )
+
+
+def test_injected_qp_failures_are_counted_and_the_vehicle_stays_controlled(rig: Rig) -> None:
+    rig.start_sitl("--wait-armed", "--duration", "8")
+    rig.start_autopilot("--telemetry-clock", "vehicle", "--inject-solver-failure-every", "4")
+    seen = _play_lockstep(rig, timeout_s=60.0)
+    truth, log = _truth(rig.truth), read_run_log(rig.ap_log)
+    mpc = log["mode"] == mav.REMUS_CONTROLLER_LPV_MPC
+    fallbacks = int(np.sum(log["fallback"][mpc]))
+    assert fallbacks >= 0.2 * np.sum(mpc)  # every 4th solve fails
+    reported = [int(m.fallback_count) for m in seen if mav.msg_type(m) == "REMUS_MPC_STATUS"]
+    assert reported and max(reported) >= 0.9 * fallbacks  # counted in REMUS_MPC_STATUS (10 Hz samples)
+    t = truth["t_s"]
+    assert np.mean(np.abs(truth["q"][t > 4] - Q_REF)) < math.radians(1.0)
+    assert np.mean(np.abs(truth["r"][t > 4] - R_REF)) < math.radians(1.0)
+    print(f"QP failures injected: {fallbacks} fallbacks in {int(np.sum(mpc))} MPC ticks")
+
+
+def test_sitl_restart_is_noticed_and_control_resumes(rig: Rig) -> None:
+    rig.start_sitl("--realtime", "--duration", "60")
+    rig.start_autopilot("--realtime")
+    rig.arm()
+    rig.stream(1.0)
+    stop_process(rig.procs["sitl"])
+    rig.gcs.texts.clear()
+    rig.stream(5.0, until="vehicle link lost")
+    assert rig.gcs.wait_text("vehicle link lost", timeout_s=0.1)
+    rig.truth.rename(rig.tmp / "truth-before.csv")
+    rig.start_sitl("--realtime", "--duration", "60", name="sitl2")
+    rig.stream(6.0, until="vehicle link up")
+    assert rig.gcs.wait_text("vehicle link up", timeout_s=0.1)
+    rig.stream(1.5)
+    after = _truth(rig.truth)
+    armed = after["armed"] == 1
+    assert np.sum(armed) > 50  # the new vehicle is commanded, armed, with no manual action
+    assert after["cmd_thrust_n"][armed].max() > 0.3  # the speed loop is driving it again
+
+
+def test_lockstep_survives_loss_duplicates_and_reordering(rig: Rig) -> None:
+    n = 60
+    rig.start_sitl("--wait-armed", "--duration", f"{n * 0.01}", "--link-faults", "0.2,0.1,0.1,7", "--resend-s", "0.1")
+    rig.start_autopilot("--telemetry-clock", "vehicle")
+    _play_lockstep(rig, timeout_s=60.0)
+    assert rig.wait_exit("sitl", 5.0) == 0
+    truth = _truth(rig.truth)
+    # Never stepped twice nor skipped: exactly one row per step, consecutive times.
+    assert len(truth["t_s"]) == n
+    assert np.allclose(np.diff(truth["t_s"]), 0.01)
+    log = read_run_log(rig.ap_log)
+    assert np.all(np.diff(log["t_s"]) > 0)  # the autopilot stepped each vehicle time once
+    summary = rig.stderr("sitl")
+    assert " 0 non-finite commands, 0 out-of-limit" in summary
+    print(f"lossy lockstep: {summary.strip()}")
+
+
+def test_a_stuck_rudder_is_detected_and_reported(rig: Rig) -> None:
+    rig.start_sitl("--wait-armed", "--duration", "6", "--stuck-fin", "rudder:5:2.5")
+    rig.start_autopilot("--telemetry-clock", "vehicle")
+    _play_lockstep(rig, timeout_s=60.0)
+    assert any("rudder not responding" in t for t in rig.gcs.texts), rig.gcs.texts
+    assert not any("stern plane not responding" in t for t in rig.gcs.texts)
+    log = read_run_log(rig.ap_log)
+    over = log["t_s"][np.abs(log["res_r"]) > 0.015]
+    assert over.size and over[0] > 2.5
+    print(f"stuck rudder at 2.5 s: residual over the limit from {over[0]:.2f} s, reported 1 s later")
+
+
+# ------------------------------------------------------------------------------------------------ logs
+def test_logs_are_flushed_within_a_second_even_while_waiting_and_survive_kill_9(rig: Rig) -> None:
+    rig.start_sitl("--wait-armed", "--duration", "60")
+    rig.start_autopilot("--telemetry-clock", "vehicle")
+    rig.arm()
+    time.sleep(1.5)
+    rig.procs["autopilot"].send_signal(signal.SIGSTOP)  # the SITL now waits for an answer that never comes
+    try:
+        time.sleep(1.5)
+        rows_waiting = rig.truth.read_text().count("\n") - 1
+        rig.procs["sitl"].send_signal(signal.SIGKILL)
+        rig.procs["sitl"].wait(5.0)
+        assert rig.truth.read_text().count("\n") - 1 == rows_waiting > 50  # all flushed while waiting
+    finally:
+        rig.procs["autopilot"].send_signal(signal.SIGCONT)
+    rig.procs["autopilot"].send_signal(signal.SIGKILL)
+    rig.procs["autopilot"].wait(5.0)
+    # The autopilot wrote one row per step it answered; the kill lost at most its last second of steps.
+    steps_per_s = rows_waiting / 1.5
+    kept = read_run_log(rig.ap_log)["t_s"].size
+    assert kept >= rows_waiting - 1.1 * steps_per_s - 2
+    # A log cut mid-line is read without its partial last line.
+    with rig.ap_log.open("a") as fh:
+        fh.write("12.3400,1.2,0.0")
+    assert read_run_log(rig.ap_log)["t_s"].size == kept
+    print(f"kill -9: truth {rows_waiting} rows all kept; autopilot log kept {kept} of ~{rows_waiting} rows")
+
+
+# ------------------------------------------------------------------------------------------------ the document
+def test_reliability_table_names_existing_tests() -> None:
+    root = Path(__file__).resolve().parents[1]
+    doc = (root / "docs" / "reliability.md").read_text()
+    named = re.findall(r"`(tests/[\w/]+\.py)::(\w+)`", doc)
+    assert len(named) >= 20
+    for path, name in named:
+        source = (root / path).read_text()
+        assert re.search(rf"^def {name}\(", source, re.MULTILINE), f"{path}::{name} named in docs/reliability.md"
+    # And every fault/fuzz/signing test is in the table.
+    for path in ("tests/test_faults.py", "tests/test_fuzz.py", "tests/test_signing.py"):
+        for name in re.findall(r"^def (test_\w+)\(", (root / path).read_text(), re.MULTILINE):
+            if name != "test_reliability_table_names_existing_tests":
+                assert (path, name) in named, f"{path}::{name} missing from docs/reliability.md"
