@@ -25,7 +25,7 @@ import hashlib
 import math
 import time
 from collections import deque
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Literal, Protocol
@@ -138,6 +138,9 @@ class VehicleLink(Protocol):
     """Messages to and from the vehicle (or the autopilot, seen from the SITL)."""
 
     def send(self, msg: Message) -> None: ...
+    def send_many(self, msgs: Sequence[Message]) -> None:
+        """Send several messages as one datagram / one payload per channel, in order."""
+
     def poll(self, timeout_s: float) -> list[Message]: ...
     def peer_alive(self) -> bool | None:
         """True/False where the transport knows (Zenoh liveliness), None where it cannot tell (UDP)."""
@@ -159,6 +162,9 @@ class MavlinkVehicleLink:
     def send(self, msg: Message) -> None:
         self._conn.send(msg)
 
+    def send_many(self, msgs: Sequence[Message]) -> None:
+        self._conn.send_many(msgs)
+
     def poll(self, timeout_s: float) -> list[Message]:
         return self._conn.poll(timeout_s)
 
@@ -170,7 +176,7 @@ class MavlinkVehicleLink:
 
 
 class ZenohVehicleLink:
-    """The vehicle link over Zenoh: one MAVLink 2 frame per sample, channel chosen by message type."""
+    """The vehicle link over Zenoh: MAVLink 2 frames per sample (one, or a batch), channel chosen by type."""
 
     def __init__(
         self,
@@ -189,6 +195,20 @@ class ZenohVehicleLink:
 
     def send(self, msg: Message) -> None:
         self.transport.send(_CHANNEL_OF[mav.msg_type(msg)], self._codec.encode(msg))
+
+    def send_many(self, msgs: Sequence[Message]) -> None:
+        """Consecutive frames of one channel go out as one payload (the codec parses every frame in it)."""
+        batch: list[bytes] = []
+        channel: Channel | None = None
+        for m in msgs:
+            ch = _CHANNEL_OF[mav.msg_type(m)]
+            if batch and ch != channel:
+                self.transport.send(channel, b"".join(batch))  # type: ignore[arg-type]
+                batch = []
+            channel = ch
+            batch.append(self._codec.encode(m))
+        if batch:
+            self.transport.send(channel, b"".join(batch))  # type: ignore[arg-type]
 
     def poll(self, timeout_s: float) -> list[Message]:
         out: list[Message] = []

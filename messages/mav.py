@@ -358,6 +358,16 @@ class Connection:
         self._conn.write(frame)
         self._log(frame)
 
+    def send_many(self, msgs: Sequence[Message]) -> None:
+        """Encode several messages and send them in one write (one UDP datagram): the receiver's codec parses
+        every complete frame of a datagram, and one write per batch instead of one per frame halves a
+        lockstep step's wake-ups."""
+        frames = [self.codec.encode(m) for m in msgs]
+        if frames:
+            self._conn.write(b"".join(frames))
+        for frame in frames:
+            self._log(frame)
+
     def poll(self, timeout_s: float = 0.0) -> list[Message]:
         """Every message received so far, none discarded; waits up to `timeout_s` if none is there yet
         (returns immediately when 0)."""

@@ -27,7 +27,7 @@ import random
 import signal
 import sys
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from types import FrameType
@@ -176,6 +176,9 @@ class FaultyLink:
 
     def send(self, msg: Message) -> None:
         self.inner.send(msg)
+
+    def send_many(self, msgs: Sequence[Message]) -> None:
+        self.inner.send_many(msgs)
 
     def poll(self, timeout_s: float) -> list[Message]:
         return self._mangle(self.inner.poll(timeout_s), self._held)
@@ -364,8 +367,7 @@ class VehicleSim:
         self._frames = step_frames(self.k, self.x, frame)
 
     def _publish(self) -> None:
-        for m in self._frames:
-            self.link.send(m)
+        self.link.send_many(self._frames)  # one datagram (or one payload per channel) per step
         self._sent_wall = time.monotonic()
 
     def _advance(self, command: Array, armed: bool) -> None:
