@@ -100,6 +100,7 @@ def run(args: argparse.Namespace, out: Path) -> int:
     sitl += ["--seed", str(args.seed), "--log", str(truth)]
     ap = [sys.executable, "-m", "autopilot.cli", "--mavlink", f"udp:{gcs_port}", "--telemetry-clock", "vehicle"]
     ap += ["--vehicle", f"udpout:127.0.0.1:{sitl_port}", "--log", str(ap_log)]
+    ap += ["--ballast-n", "0"]  # the paper scenario's neutral ballast: the autopilot's model must match it
     procs: dict[str, subprocess.Popen[bytes]] = {}
     rng = random.Random(args.seed)
     owner = (255, 190) if args.fuzz_as_owner else (200, 1)
