@@ -68,7 +68,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--mavlink", default="udp:14550", help="ground-station link (default udp:14550, see below)")
     p.add_argument("--vehicle", required=True, help="vehicle link: pymavlink string or zenoh:ENDPOINT")
     p.add_argument("--vehicle-id", default="1", help="Zenoh key namespace remus/<id> (default 1)")
-    p.add_argument("--controller", choices=[k.value for k in Kind], default=Kind.LPV_MPC.value)
+    p.add_argument(
+        "--controller",
+        choices=[Kind.LPV_MPC.value, Kind.PID.value],  # the NMPC is a benchmark peer (sitl run --in-process)
+        default=Kind.LPV_MPC.value,
+        help="controller above the engage speed (default lpv-mpc; parameter CTRL_KIND switches it at run time)",
+    )
     p.add_argument("--vehicle-file", default=None, help="vehicle TOML (default: the built-in REMUS 100)")
     p.add_argument("--ballast-n", type=float, default=None, help="W - B override of the model (N)")
     p.add_argument("--sysid", type=int, default=1, help="MAVLink system id (default 1)")

@@ -46,6 +46,9 @@ def _cmd_run(args: argparse.Namespace) -> int:
 
     scenario = load_scenario(args.scenario)
     kinds = [Kind.LPV_MPC, Kind.PID] if args.controller == "both" else [Kind(args.controller)]
+    if Kind.NMPC in kinds and not args.in_process:
+        print("sitl run: error: --controller nmpc is a benchmark peer and runs --in-process only", file=sys.stderr)
+        return 2
     out = _out_dir(args.out, scenario.name, args.force)
     logs = {}
     table = []
