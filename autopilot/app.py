@@ -334,7 +334,12 @@ def read_run_log(path: Path) -> dict[str, Array]:
 FIN_RESIDUAL_TAU_S = 1.0
 FIN_RESIDUAL_LIMIT_RAD_S = (0.006, 0.015)
 """Filtered |measured - predicted| pitch / yaw rate beyond which the stern plane / rudder is reported."""
-FIN_FAULT_HOLD_S = 1.0
+FIN_FAULT_HOLD_S = 2.0
+FIN_SETTLE_S = 2.0
+"""The monitor only listens after the controller has been engaged this long (vehicle time): the first seconds
+after arming or a hand-over carry estimator and actuator transients that look like a fin not following."""
+FIN_MIN_SPEED_M_S = 0.8
+"""Below this forward speed the fins have too little authority for a residual to mean anything."""
 
 
 class FinMonitor:
@@ -348,12 +353,19 @@ class FinMonitor:
     def __init__(self) -> None:
         self.residual = np.zeros(2)
         self._over_s = np.zeros(2)
+        self._engaged_s = 0.0
         self.reported = [False, False]
 
     def observe(self, residual: Array, dt: float, active: bool) -> str | None:
-        """Feed one gyro residual [q, r] (rad/s) over dt; returns a fault text when one is newly detected."""
+        """Feed one gyro residual [q, r] (rad/s) over dt; returns a fault text when one is newly detected.
+        ``active``: the controller is engaged and the vehicle above FIN_MIN_SPEED_M_S."""
         if not (active and 0 < dt <= MAX_PREDICT_DT_S and np.all(np.isfinite(residual))):
             self._over_s[:] = 0.0
+            self._engaged_s = 0.0
+            return None
+        self._engaged_s += dt
+        if self._engaged_s < FIN_SETTLE_S:
+            self.residual[:] = 0.0
             return None
         a = min(1.0, dt / FIN_RESIDUAL_TAU_S)
         self.residual += a * (np.asarray(residual, dtype=float) - self.residual)
@@ -768,7 +780,11 @@ class Autopilot:
             u_applied = np.array([self.u_last[0], self.u_last[1], self._thrust_applied])
             with contextlib.suppress(ValueError), np.errstate(all="ignore"):
                 self.ekf.predict(u_applied, dt)
-            active = self.armed and self.tick.mode in (Mode.LPV_MPC, Mode.PID)
+            active = (
+                self.armed
+                and self.tick.mode in (Mode.LPV_MPC, Mode.PID)
+                and float(self.ekf.x[U]) >= FIN_MIN_SPEED_M_S
+            )
             fault = self.fins.observe(gyro[1:] - self.ekf.x[[Q, R]], dt, active)
             if fault is not None:
                 self.statustext(mav.MAV_SEVERITY_CRITICAL, fault)
