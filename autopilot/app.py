@@ -26,7 +26,7 @@ import math
 import time
 from collections import deque
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Literal, Protocol
 
@@ -224,13 +224,20 @@ class ZenohVehicleLink:
 
 
 def open_vehicle_link(
-    spec: str, role: Role, vehicle_id: str, source: tuple[int, int], signing_key: bytes | None = None
+    spec: str,
+    role: Role,
+    vehicle_id: str,
+    source: tuple[int, int],
+    signing_key: bytes | None = None,
+    debug_listen: Sequence[str] = (),
 ) -> VehicleLink:
     """`zenoh:ENDPOINT` (the autopilot connects to it, the SITL listens on it) or a pymavlink connection string.
-    With `signing_key` every frame is signed and unsigned or wrongly signed frames are dropped (counted)."""
+    With `signing_key` every frame is signed and unsigned or wrongly signed frames are dropped (counted).
+    `debug_listen`: extra Zenoh endpoints this end also listens on (debug: lets a test peer inject frames)."""
     if spec.startswith("zenoh:"):
         endpoint = spec.removeprefix("zenoh:")
         listen, connect = ([endpoint], []) if role == "sitl" else ([], [endpoint])
+        listen = [*listen, *debug_listen]
         return ZenohVehicleLink(vehicle_id, role, listen, connect, source, signing_key)
     return MavlinkVehicleLink(spec, *source, signing_key=signing_key)
 
@@ -260,6 +267,28 @@ class FailingSolver:
             self.failed += 1
             return QpResult(np.full_like(f, np.nan), SolveStatus.FAILED, 0, math.nan, 0)
         return self.inner.solve(H, f, lb_box, ub_box, lb_cum, ub_cum, warm)
+
+
+INJECTED_DEADLINE_US = 2000.0
+"""The MPC solve budget (µs) set by --inject-deadline-overrun-every when the settings have none."""
+
+
+class SlowSolver:
+    """A QpSolver whose every `every`-th solve takes longer than `deadline_us` (fault injection: the MPC must
+    see a deadline overrun and fall back). The solution itself is the inner solver's."""
+
+    def __init__(self, inner: QpSolver, every: int, deadline_us: float) -> None:
+        self.inner, self.every, self.deadline_us, self.calls, self.slowed = inner, every, deadline_us, 0, 0
+
+    def solve(
+        self, H: Array, f: Array, lb_box: Array, ub_box: Array, lb_cum: Array, ub_cum: Array, warm: Array | None
+    ) -> QpResult:
+        self.calls += 1
+        result = self.inner.solve(H, f, lb_box, ub_box, lb_cum, ub_cum, warm)
+        if self.calls % self.every == 0:
+            self.slowed += 1
+            time.sleep(1.5e-6 * self.deadline_us)  # 1.5 x the budget
+        return result
 
 
 EST_COLUMNS = tuple(f"est_{c}" for c in ("u", "v", "w", "p", "q", "r", "phi", "theta", "psi", "x", "y", "z"))
@@ -398,6 +427,9 @@ class AppConfig:
     """Clock pacing the 10 Hz streams: wall (a GCS at human speed) or vehicle time (lockstep scripts)."""
     inject_solver_failure_every: int = 0
     """Debug: every Nth QP solve reports FAILED (0: never), to exercise the MPC fallback."""
+    inject_deadline_overrun_every: int = 0
+    """Debug: every Nth QP solve overruns the MPC deadline (0: never; sets a deadline of INJECTED_DEADLINE_US
+    if the settings have none), to exercise the overrun fallback (REMUS_MPC_STATUS DEADLINE_OVERRUN)."""
     log_path: Path | None = None
     """Run log CSV (RUN_LOG_COLUMNS), appended, flushed at least once per second of wall time."""
     link_warning: str | None = None
@@ -505,6 +537,7 @@ class Autopilot:
             "SYS_STATUS": _Stream(1.0, 1.0),
             "ATTITUDE": _Stream(0.1, 0.1),
             "LOCAL_POSITION_NED": _Stream(0.1, 0.1),
+            "ODOMETRY": _Stream(0.1, 0.1),
             "SERVO_OUTPUT_RAW": _Stream(0.1, 0.1),
             "ACTUATOR_OUTPUT_STATUS": _Stream(0.1, 0.1),
             "REMUS_MPC_STATUS": _Stream(0.1, 0.1),
@@ -781,9 +814,7 @@ class Autopilot:
             with contextlib.suppress(ValueError), np.errstate(all="ignore"):
                 self.ekf.predict(u_applied, dt)
             active = (
-                self.armed
-                and self.tick.mode in (Mode.LPV_MPC, Mode.PID)
-                and float(self.ekf.x[U]) >= FIN_MIN_SPEED_M_S
+                self.armed and self.tick.mode in (Mode.LPV_MPC, Mode.PID) and float(self.ekf.x[U]) >= FIN_MIN_SPEED_M_S
             )
             fault = self.fins.observe(gyro[1:] - self.ekf.x[[Q, R]], dt, active)
             if fault is not None:
@@ -1035,6 +1066,13 @@ class Autopilot:
         if every > 0 and isinstance(ctrl.main, MpcController):
             mpc = ctrl.main.mpc
             mpc._solver = FailingSolver(mpc._solver, every)  # debug fault injection only
+        slow = self.cfg.inject_deadline_overrun_every
+        if slow > 0 and isinstance(ctrl.main, MpcController):
+            mpc = ctrl.main.mpc
+            if mpc.settings.deadline_us is None:
+                mpc.settings = replace(mpc.settings, deadline_us=INJECTED_DEADLINE_US)
+            assert mpc.settings.deadline_us is not None
+            mpc._solver = SlowSolver(mpc._solver, slow, mpc.settings.deadline_us)  # debug fault injection only
         return ctrl
 
     # ---------------------------------------------------------------- telemetry
@@ -1122,6 +1160,45 @@ class Autopilot:
             vx=float(v_ned[0]),
             vy=float(v_ned[1]),
             vz=float(v_ned[2]),
+        )
+
+    def _msg_odometry(self) -> Message:
+        """The EKF's estimate with its covariance: pose in LOCAL_NED, velocities in BODY_FRD (the filter's own)."""
+        x, Pm = self.ekf.x, self.ekf.P
+        half = 0.5 * x[PHI : PSI + 1]
+        cr, cp, cy = np.cos(half)
+        sr, sp, sy = np.sin(half)
+        quat = [
+            cr * cp * cy + sr * sp * sy,
+            sr * cp * cy - cr * sp * sy,
+            cr * sp * cy + sr * cp * sy,
+            cr * cp * sy - sr * sp * cy,
+        ]
+        pose_idx, vel_idx = [9, 10, Z, PHI, THETA, PSI], [U, 1, W, P, 4, R]
+
+        def upper(idx: list[int]) -> list[float]:  # row-major upper-right triangle of the 6x6 block (21)
+            return [float(Pm[idx[i], idx[j]]) for i in range(6) for j in range(i, 6)]
+
+        return mav.message(
+            "ODOMETRY",
+            time_usec=self._t_usec(),
+            frame_id=mav.MAV_FRAME_LOCAL_NED,
+            child_frame_id=mav.MAV_FRAME_BODY_FRD,
+            x=float(x[9]),
+            y=float(x[10]),
+            z=float(x[Z]),
+            q=[float(v) for v in quat],
+            vx=float(x[U]),
+            vy=float(x[1]),
+            vz=float(x[W]),
+            rollspeed=float(x[P]),
+            pitchspeed=float(x[4]),
+            yawspeed=float(x[R]),
+            pose_covariance=upper(pose_idx),
+            velocity_covariance=upper(vel_idx),
+            reset_counter=0,
+            estimator_type=8,  # MAV_ESTIMATOR_TYPE_AUTOPILOT
+            quality=100 if self.ekf.healthy else 0,
         )
 
     def _msg_servo_output_raw(self) -> Message:

@@ -92,6 +92,20 @@ def build_parser() -> argparse.ArgumentParser:
         metavar="N",
         help="debug: every Nth QP solve fails (exercises the MPC fallback; counted in REMUS_MPC_STATUS)",
     )
+    p.add_argument(
+        "--inject-deadline-overrun-every",
+        type=int,
+        default=0,
+        metavar="N",
+        help="debug: every Nth QP solve overruns the MPC deadline (2 ms unless set; status DEADLINE_OVERRUN)",
+    )
+    p.add_argument(
+        "--debug-vehicle-listen",
+        action="append",
+        default=[],
+        metavar="ENDPOINT",
+        help="debug: the Zenoh vehicle link also listens on ENDPOINT (a test peer can inject frames)",
+    )
     p.add_argument("--signing-key", metavar="FILE", default=None, help="MAVLink 2 signing key of the GCS link")
     p.add_argument(
         "--vehicle-signing-key", metavar="FILE", default=None, help="signing key of the vehicle link (the SITL's)"
@@ -138,6 +152,7 @@ def main(argv: list[str] | None = None) -> int:
         realtime=args.realtime,
         telemetry_clock=args.telemetry_clock,
         inject_solver_failure_every=max(0, args.inject_solver_failure_every),
+        inject_deadline_overrun_every=max(0, args.inject_deadline_overrun_every),
         log_path=args.log,
     )
     stopping = False
@@ -158,7 +173,9 @@ def main(argv: list[str] | None = None) -> int:
     if gcs_key is not None:
         gcs.enable_signing(gcs_key, GCS_LINK_ID, lambda msg_id: msg_id in SIGNING_ALLOW_UNSIGNED)
     try:
-        link = open_vehicle_link(args.vehicle, "autopilot", args.vehicle_id, source, vehicle_key)
+        link = open_vehicle_link(
+            args.vehicle, "autopilot", args.vehicle_id, source, vehicle_key, args.debug_vehicle_listen
+        )
     except BaseException:
         gcs.close()
         raise

@@ -14,7 +14,8 @@ quantities, so two lockstep runs with the same seed and commands are byte-identi
 
 Fault injection for tests: --dvl-outage T0 T1 (DVL invalid over [T0, T1) s), --stuck-fin FIN:DEG:T0 (the fin
 jams at DEG from T0 s whatever is commanded), --link-faults DROP,DUP,REORDER,SEED (probabilities on the SITL's
-receive path of the vehicle link), --resend-s (lockstep resend period, default 0.5 s). Every REMUS_ACTUATOR
+receive path of the vehicle link), --resend-s (lockstep resend period, default 0.5 s), --debug-events (print each
+HELLO received and, at exit, the HELLO count and real-time steps without a fresh command). Every REMUS_ACTUATOR
 received is checked against the vehicle's limits: the counts of non-finite and out-of-limit commands are
 printed at exit.
 """
@@ -69,6 +70,8 @@ class SimStats:
     """REMUS_ACTUATOR received with a non-finite field (the autopilot must never send one)."""
     out_of_limit_cmds: int = 0
     """REMUS_ACTUATOR received outside the fin / thrust limits (the autopilot must never send one)."""
+    missed: int = 0
+    """Real time: steps integrated without a command answering them (lost or late); printed with --debug-events."""
 
 
 @dataclass
@@ -336,6 +339,8 @@ class SimConfig:
     wait_armed: bool = False
     stuck_fin: StuckFin | None = None
     resend_s: float = RESEND_S
+    debug_events: bool = False
+    """Print each HELLO received (an autopilot start or restart) and, at exit, the HELLO and missed counts."""
 
 
 class VehicleSim:
@@ -382,6 +387,10 @@ class VehicleSim:
         self.k += 1
         self.stats.steps += 1
 
+    def _hello_event(self, m: Message) -> None:
+        if self.cfg.debug_events:
+            print(f"sitl: HELLO seq {int(m.seq)} at step {self.k}", file=sys.stderr, flush=True)
+
     def _on_hello(self) -> None:
         self.stats.hellos += 1
         self._control(mav.REMUS_SIM_COMMAND_HELLO_ACK)
@@ -398,6 +407,7 @@ class VehicleSim:
             for m in self.link.poll(0.005):
                 kind = mav.msg_type(m)
                 if kind == "REMUS_SIM_CONTROL" and m.command == mav.REMUS_SIM_COMMAND_HELLO:
+                    self._hello_event(m)
                     self._on_hello()
                 elif kind == "REMUS_ACTUATOR" and self._started:
                     self._on_actuator(m)
@@ -443,10 +453,12 @@ class VehicleSim:
         deadline = time.monotonic() + DT_S
         self._prepare()
         self._publish()
+        answered = False
         while not stop():
             for m in self.link.poll(max(0.0, min(0.002, deadline - time.monotonic()))):
                 kind = mav.msg_type(m)
                 if kind == "REMUS_SIM_CONTROL" and m.command == mav.REMUS_SIM_COMMAND_HELLO:
+                    self._hello_event(m)
                     self.stats.hellos += 1
                     self._control(mav.REMUS_SIM_COMMAND_HELLO_ACK)
                 elif kind == "REMUS_ACTUATOR":
@@ -454,6 +466,7 @@ class VehicleSim:
                     t = int(m.time_usec)
                     if t < self.k * DT_USEC:
                         self.stats.late += 1
+                    answered = answered or t == self.k * DT_USEC
                     if t > self._cmd_usec:
                         ok = int(m.armed) == 1
                         cmd = np.array([m.stern_rad, m.rudder_rad, m.thrust_n], dtype=float)
@@ -461,6 +474,7 @@ class VehicleSim:
                         self._cmd_usec = t
             if time.monotonic() >= deadline:
                 break
+        self.stats.missed += not answered
         self._advance(self._cmd, True)
         self.log.tick()
 
@@ -484,6 +498,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--stuck-fin", type=parse_stuck_fin, default=None, metavar="FIN:DEG:T0", help="jam a fin")
     p.add_argument("--resend-s", type=float, default=RESEND_S, help="lockstep resend period (wall s)")
     p.add_argument("--link-faults", type=parse_link_faults, default=None, metavar="DROP,DUP,REORDER,SEED")
+    p.add_argument(
+        "--debug-events", action="store_true", help="debug: print each HELLO received, HELLO and missed counts at exit"
+    )
     return p
 
 
@@ -506,6 +523,7 @@ def main_vehicle(argv: list[str] | None = None) -> int:
         wait_armed=args.wait_armed,
         stuck_fin=args.stuck_fin,
         resend_s=args.resend_s,
+        debug_events=args.debug_events,
     )
     try:
         key = load_signing_key(args.signing_key) if args.signing_key else None
@@ -534,6 +552,8 @@ def main_vehicle(argv: list[str] | None = None) -> int:
             file=sys.stderr,
             flush=True,
         )
+        if cfg.debug_events:
+            print(f"sitl: debug: {s.hellos} hellos, {s.missed} steps without a fresh command", file=sys.stderr)
     finally:
         log.close()
         link.close()

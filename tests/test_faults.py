@@ -1,6 +1,7 @@
-"""Faults survived, with real processes on loopback: GCS link loss, DVL outage, injected QP failures, a SITL
-restart mid-run, a lossy/duplicating/reordering lockstep link, a stuck rudder, and logs that lose at most the
-last second when a process is killed (kill -9) or stalls."""
+"""Faults survived, with real processes on loopback: GCS link loss, DVL outage, injected QP failures and deadline
+overruns, a SITL restart and an autopilot restart (kill -9) mid-run, a lossy/duplicating/reordering lockstep link,
+20 % loss in real time, a stuck rudder, and logs that lose at most the last second when a process is killed
+(kill -9) or stalls."""
 
 from __future__ import annotations
 
@@ -226,6 +227,121 @@ def test_a_stuck_rudder_is_detected_and_reported(rig: Rig) -> None:
     over = log["t_s"][np.abs(log["res_r"]) > 0.015]
     assert over.size and over[0] > 2.5
     print(f"stuck rudder at 2.5 s: residual over the limit from {over[0]:.2f} s, reported 1 s later")
+
+
+def test_injected_deadline_overruns_are_counted_and_the_vehicle_stays_controlled(rig: Rig) -> None:
+    rig.start_sitl("--wait-armed", "--duration", "6")
+    rig.start_autopilot("--telemetry-clock", "vehicle", "--inject-deadline-overrun-every", "3")
+    seen = _play_lockstep(rig, timeout_s=60.0)
+    truth, log = _truth(rig.truth), read_run_log(rig.ap_log)
+    mpc = log["mode"] == mav.REMUS_CONTROLLER_LPV_MPC
+    overruns = int(np.sum(log["solver_status"][mpc] == mav.REMUS_SOLVER_STATUS_DEADLINE_OVERRUN))
+    fallbacks = int(np.sum(log["fallback"][mpc]))
+    assert overruns >= 0.3 * np.sum(mpc)  # every 3rd solve is slower than its 2 ms budget
+    assert fallbacks >= overruns  # each overrun is a fallback
+    status = [m for m in seen if mav.msg_type(m) == "REMUS_MPC_STATUS"]
+    reported = [int(m.solver_status) for m in status]
+    assert reported.count(mav.REMUS_SOLVER_STATUS_DEADLINE_OVERRUN) > 0  # reported as DEADLINE_OVERRUN (3)
+    assert max(int(m.fallback_count) for m in status) >= 0.9 * fallbacks  # counted in REMUS_MPC_STATUS
+    t = truth["t_s"]
+    assert np.mean(np.abs(truth["q"][t > 3] - Q_REF)) < math.radians(1.0)
+    assert np.mean(np.abs(truth["r"][t > 3] - R_REF)) < math.radians(1.0)
+    print(
+        f"deadline overruns injected: {overruns} overruns, {fallbacks} fallbacks in {int(np.sum(mpc))} MPC ticks; "
+        f"{reported.count(mav.REMUS_SOLVER_STATUS_DEADLINE_OVERRUN)} of {len(status)} REMUS_MPC_STATUS say overrun"
+    )
+
+
+def _play_until(rig: Rig, t_end_s: float, seen: list[Message], timeout_s: float = 30.0) -> float:
+    """Setpoints once per 0.1 s of vehicle time (ATTITUDE) until vehicle time t_end_s; returns the time reached."""
+    t_s, next_t = 0.0, 0.0
+    deadline = time.monotonic() + timeout_s
+    while t_s < t_end_s:
+        assert time.monotonic() < deadline, f"vehicle time stuck at {t_s:.2f} s"
+        assert rig.procs["sitl"].poll() is None
+        for m in rig.gcs.poll(0.02):
+            seen.append(m)
+            if mav.msg_type(m) == "ATTITUDE" and mav.source(m) == (1, 1):
+                t_s = max(t_s, int(m.time_boot_ms) / 1000)
+                if t_s >= next_t:
+                    next_t = t_s + 0.1
+                    rig.gcs.send(setpoint(Q_REF, R_REF))
+    return t_s
+
+
+def test_autopilot_restart_is_noticed_and_resumes_disarmed_until_rearmed(rig: Rig) -> None:
+    rig.start_sitl("--wait-armed", "--duration", "60", "--debug-events")
+    rig.start_autopilot("--telemetry-clock", "vehicle")
+    rig.arm()
+    seen: list[Message] = []
+    t_kill = _play_until(rig, 3.0, seen)
+    rig.procs["autopilot"].send_signal(signal.SIGKILL)  # mid-run, mid-step: no goodbye
+    rig.procs["autopilot"].wait(5.0)
+    time.sleep(1.2)  # the SITL waits for the answer and resends the step (0.5 s)
+    rig.gcs.texts.clear()
+    rig.start_autopilot("--telemetry-clock", "vehicle")  # the same ports, no manual action on the SITL
+    beat = rig.gcs.wait(lambda m: mav.msg_type(m) == "HEARTBEAT", 30.0)
+    assert beat is not None and not beat.base_mode & mav.MAV_MODE_FLAG_SAFETY_ARMED  # a restart starts disarmed
+    assert rig.gcs.wait_text("vehicle link up", timeout_s=30.0)
+    t_up = _play_until(rig, t_kill + 1.0, seen)  # disarmed: neutral commands, the SITL keeps stepping
+    rig.arm()
+    _play_until(rig, t_up + 5.0, seen)
+    assert stop_process(rig.procs["sitl"]) == 0
+    err = rig.stderr("sitl")
+    hellos = [(int(a), int(b)) for a, b in re.findall(r"HELLO seq (\d+) at step (\d+)", err)]
+    restart_steps = [k for seq, k in hellos if seq == 0 and k > 0]
+    assert restart_steps, err  # the SITL saw a new autopilot (HELLO seq 0) mid-run
+    k_restart = restart_steps[0]
+    resends = int(m.group(1)) if (m := re.search(r"(\d+) resends", err)) else 0
+    assert resends >= 1  # it waited for the dead autopilot's answer, resending
+    truth = _truth(rig.truth)
+    t = truth["t_s"]
+    assert np.allclose(np.diff(t), 0.01)  # physics not reset: no step skipped, none repeated
+    after = t >= k_restart * 0.01
+    armed = truth["armed"][after]
+    first_armed = int(np.argmax(armed == 1))
+    neutral = np.column_stack([truth[c][after][:first_armed] for c in ("cmd_stern_rad", "cmd_rudder_rad")])
+    thrust = truth["cmd_thrust_n"][after][:first_armed]
+    assert first_armed > 50 and np.all(armed[:first_armed] == 0)  # disarmed until the GCS re-armed
+    assert np.all(neutral == 0.0) and np.all(thrust == 0.0)  # neutral commands meanwhile
+    assert np.sum(armed == 1) > 300  # armed again: the run resumed
+    tail = t > t[-1] - 2.0
+    assert np.mean(np.abs(truth["q"][tail] - Q_REF)) < math.radians(1.0)
+    assert np.mean(np.abs(truth["r"][tail] - R_REF)) < math.radians(1.0)
+    print(
+        f"autopilot kill -9 at t={t_kill:.2f} s; new HELLO at step {k_restart} after {resends} resends; "
+        f"{first_armed} neutral steps until re-armed; {int(np.sum(armed == 1))} armed steps after"
+    )
+
+
+def test_realtime_over_a_lossy_vehicle_link_degrades_gracefully(rig: Rig) -> None:
+    rig.start_sitl("--realtime", "--duration", "8", "--link-faults", "0.2,0,0,11", "--debug-events")
+    rig.start_autopilot("--realtime")
+    rig.arm()
+    end = time.monotonic() + 30.0
+    while rig.procs["sitl"].poll() is None:
+        assert time.monotonic() < end, "real-time run did not finish"
+        rig.stream(0.5)
+    assert rig.wait_exit("sitl", 5.0) == 0  # the run completed
+    err = rig.stderr("sitl")
+    found = re.search(r"(\d+) steps, (\d+) resends, (\d+) duplicates, (\d+) late", err)
+    missed = re.search(r"(\d+) steps without a fresh command", err)
+    assert found is not None and missed is not None, err
+    steps, late, n_missed = int(found.group(1)), int(found.group(4)), int(missed.group(1))
+    assert steps == 800
+    assert " 0 non-finite commands, 0 out-of-limit" in err
+    assert 0.1 * steps <= n_missed <= 0.5 * steps  # ~20 % lost (plus a few late), counted
+    truth = _truth(rig.truth)
+    t = truth["t_s"]
+    settled = t > t[-1] - 3.0
+    err_q = float(np.mean(np.abs(truth["q"][settled] - Q_REF)))
+    err_r = float(np.mean(np.abs(truth["r"][settled] - R_REF)))
+    assert np.all(truth["cmd_thrust_n"][settled] > 0.3)  # commanded (the truth log's armed is 1 in real time)
+    assert err_q < math.radians(1.0) and err_r < math.radians(1.0)
+    print(
+        f"real time, 20 % loss: {steps} steps, {n_missed} without a fresh command, {late} late; "
+        f"mean |q - q_ref| {math.degrees(err_q):.2f} deg/s, |r - r_ref| {math.degrees(err_r):.2f} deg/s (last 3 s)"
+    )
 
 
 # ------------------------------------------------------------------------------------------------ logs

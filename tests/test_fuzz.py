@@ -1,12 +1,14 @@
 """Hostile input at every boundary: the codec never raises, the autopilot core never emits a non-finite or
 out-of-limit actuator command whatever arrives, and a running autopilot survives thousands of fuzzed frames on
-its GCS port and on its vehicle link while the SITL runs in real time."""
+its GCS port and on its vehicle link (MAVLink UDP and Zenoh) while the SITL runs in real time."""
 
 from __future__ import annotations
 
 import functools
+import json
 import math
 import re
+import socket
 import subprocess
 import sys
 import time
@@ -16,6 +18,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+import zenoh
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
@@ -31,6 +34,7 @@ from sitl.vehicle_sim import command_within_limits
 
 CI_GCS_FRAMES = 3000
 CI_VEHICLE_FRAMES = 1500
+CI_ZENOH_FRAMES = 1200
 
 
 # ------------------------------------------------------------------------------------------------ codec
@@ -285,3 +289,75 @@ def test_running_autopilot_survives_fuzz_on_both_links(
     assert steps > 200 and nonfinite == 0 and out_of_limit == 0
     print(f"fuzzed {sent_gcs} GCS + {sent_veh} vehicle frames; SYS_STATUS errors_comm={status.errors_comm} "
           f"rejected={status.errors_count2} sensors={status.errors_count3}; sitl {steps} steps")  # fmt: skip
+
+
+def _raw_zenoh_peer(connect: str) -> zenoh.Session:
+    """A bare zenoh session configured like autopilot.transport.zenoh_config (peer, no scouting) but with no
+    liveliness token, so the autopilot does not mistake it for a second SITL."""
+    cfg = {
+        "mode": "peer",
+        "listen": {"endpoints": []},
+        "connect": {"endpoints": [connect]},
+        "scouting": {"multicast": {"enabled": False}, "gossip": {"enabled": False}},
+    }
+    return zenoh.open(zenoh.Config.from_json5(json.dumps(cfg)))
+
+
+@pytest.mark.processes
+def test_running_autopilot_survives_fuzz_on_the_zenoh_vehicle_link(tmp_path: Path) -> None:
+    gcs_port = free_port()
+    sitl_ep, debug_ep = (f"tcp/127.0.0.1:{free_port(socket.SOCK_STREAM)}" for _ in range(2))
+    cmds = {
+        "sitl": [sys.executable, "-m", "sitl.vehicle_sim", "--link", f"zenoh:{sitl_ep}", "--realtime"],
+        "autopilot": [sys.executable, "-m", "autopilot.cli", "--mavlink", f"udp:{gcs_port}", "--realtime"],
+    }
+    cmds["sitl"] += ["--scenario", "paper", "--duration", "120"]
+    # The peers run zenoh's default peer_to_peer routing with gossip off: a third peer connected to the SITL is
+    # not routed to the autopilot, so the fuzzer connects to an extra (debug) endpoint of the autopilot's session.
+    cmds["autopilot"] += ["--vehicle", f"zenoh:{sitl_ep}", "--debug-vehicle-listen", debug_ep, "--ballast-n", "0"]
+    procs: dict[str, subprocess.Popen[bytes]] = {}
+    gcs = RawGcs(gcs_port)
+    session: zenoh.Session | None = None
+    with ExitStack() as files:
+        try:
+            for name, cmd in cmds.items():
+                err = files.enter_context((tmp_path / f"{name}.err").open("wb"))
+                procs[name] = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=err)
+            assert gcs.wait(lambda m: mav.msg_type(m) == "HEARTBEAT", 30.0) is not None
+            arm(gcs)
+            session = _raw_zenoh_peer(debug_ep)
+            fuzz = Fuzzer(2468, VEHICLE_FOCUS)
+            keys = ("sensor", "sensor", "sensor", "control", "truth")
+            sent, next_sp = 0, 0.0
+            while sent < CI_ZENOH_FRAMES:
+                for _ in range(10):
+                    session.put(f"remus/1/{keys[sent % len(keys)]}", fuzz.frame())
+                    sent += 1
+                if time.monotonic() >= next_sp:
+                    next_sp = time.monotonic() + 0.1
+                    gcs.send(setpoint(0.02, -0.03))
+                gcs.poll(0.0)
+                time.sleep(0.02)  # ~400 frames/s: the fuzz spans seconds of real-time control
+                assert procs["autopilot"].poll() is None, "the autopilot died under fuzz"
+            gcs.send(command(mav.MAV_CMD_REQUEST_MESSAGE, 0.0))
+            assert gcs.wait(lambda m: mav.msg_type(m) == "HEARTBEAT", 5.0) is not None
+            gcs.send(command(mav.MAV_CMD_REQUEST_MESSAGE, float(mav.msg_id("SYS_STATUS"))))
+            status = gcs.wait(lambda m: mav.msg_type(m) == "SYS_STATUS", 5.0)
+            assert status is not None and status.errors_comm > 0  # the fuzz arrived and was counted
+            assert procs["autopilot"].poll() is None
+            for p in procs.values():
+                assert stop_process(p) == 0
+        finally:
+            if session is not None:
+                session.close()  # type: ignore[no-untyped-call]
+            for p in procs.values():
+                stop_process(p)
+            gcs.close()
+    assert "Traceback" not in (tmp_path / "autopilot.err").read_text()
+    sitl_err = (tmp_path / "sitl.err").read_text()
+    found = SITL_COUNTS.search(sitl_err)
+    assert found is not None, sitl_err
+    steps, nonfinite, out_of_limit = (int(g) for g in found.groups())
+    assert steps > 200 and nonfinite == 0 and out_of_limit == 0
+    print(f"zenoh fuzz: {sent} payloads {dict(fuzz.counts)}; SYS_STATUS errors_comm={status.errors_comm} "
+          f"sensors={status.errors_count3}; sitl {steps} steps, 0 non-finite, 0 out-of-limit")  # fmt: skip

@@ -157,6 +157,14 @@ def test_gcs_protocol_setpoints_failsafe_and_sigterm(
     hb = gcs.wait(_is("HEARTBEAT"), timeout_s=30.0)
     assert hb.type == mav.MAV_TYPE_SUBMARINE and hb.autopilot == mav.MAV_AUTOPILOT_GENERIC
 
+    # The estimator reports its covariance: ODOMETRY with finite, non-negative variances on the diagonals.
+    odo = gcs.wait(_is("ODOMETRY"), timeout_s=10.0)
+    for cov in (odo.pose_covariance, odo.velocity_covariance):
+        diag = [cov[i] for i in (0, 6, 11, 15, 18, 20)]  # the 6x6 diagonal in the 21-entry upper triangle
+        assert all(math.isfinite(v) for v in cov[:21])
+        assert all(v >= 0.0 for v in diag)
+    assert odo.frame_id == mav.MAV_FRAME_LOCAL_NED and odo.child_frame_id == mav.MAV_FRAME_BODY_FRD
+
     # Parameter list: complete, every name present.
     gcs.send(mav.message("PARAM_REQUEST_LIST", target_system=1, target_component=1))
     seen: dict[str, float] = {}
