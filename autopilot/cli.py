@@ -66,7 +66,12 @@ def build_parser() -> argparse.ArgumentParser:
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
     p.add_argument("--mavlink", default="udp:14550", help="ground-station link (default udp:14550, see below)")
-    p.add_argument("--vehicle", required=True, help="vehicle link: pymavlink string or zenoh:ENDPOINT")
+    p.add_argument(
+        "--vehicle",
+        default="udpout:127.0.0.1:14560",
+        help="vehicle link: pymavlink string or zenoh:ENDPOINT (default udpout:127.0.0.1:14560, where "
+        "`sitl vehicle` listens by default)",
+    )
     p.add_argument("--vehicle-id", default="1", help="Zenoh key namespace remus/<id> (default 1)")
     p.add_argument(
         "--controller",

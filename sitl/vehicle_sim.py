@@ -481,7 +481,12 @@ class VehicleSim:
 
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="sitl vehicle", description="REMUS 100 SITL vehicle (plant + sensors + link)")
-    p.add_argument("--link", required=True, help="pymavlink string (e.g. udpin:127.0.0.1:14560) or zenoh:ENDPOINT")
+    p.add_argument(
+        "--link",
+        default="udpin:127.0.0.1:14560",
+        help="pymavlink string or zenoh:ENDPOINT to listen on (default udpin:127.0.0.1:14560, where the "
+        "autopilot sends by default)",
+    )
     p.add_argument("--vehicle-id", default="1", help="Zenoh key namespace remus/<id>")
     p.add_argument("--scenario", default="paper", help="scenario name or TOML (initial state, current, ballast)")
     p.add_argument("--vehicle-file", default=None)
