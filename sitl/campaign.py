@@ -47,6 +47,7 @@ import numpy as np
 from autopilot.controllers import Kind
 from autopilot.state import PHI, PSI, THETA, P, Q, R, U, V, W
 from autopilot.vehicle import Hydrodynamics, Vehicle, load_vehicle
+from sitl import tomlcheck
 from sitl.scenario import Scenario, ScenarioError, load_scenario
 
 HYDRO_NAMES: tuple[str, ...] = tuple(f.name for f in dataclasses.fields(Hydrodynamics))
@@ -127,26 +128,15 @@ class CampaignSpec:
 
 
 def _num(path: str, where: str, v: object, lo: float = -math.inf) -> float:
-    if isinstance(v, bool) or not isinstance(v, int | float) or not math.isfinite(v) or v < lo:
-        cond = "a finite number" if lo == -math.inf else f"a finite number >= {lo:g}"
-        raise CampaignSpecError(path, where, f"must be {cond}, got {v!r}")
-    return float(v)
+    return tomlcheck.number(CampaignSpecError, path, where, v, lo)
 
 
 def _int(path: str, where: str, v: object, lo: int) -> int:
-    if isinstance(v, bool) or not isinstance(v, int) or v < lo:
-        raise CampaignSpecError(path, where, f"must be an integer >= {lo}, got {v!r}")
-    return v
+    return tomlcheck.integer(CampaignSpecError, path, where, v, lo)
 
 
 def _table(path: str, where: str, v: object, allowed: set[str] | None) -> dict[str, Any]:
-    if not isinstance(v, dict):
-        raise CampaignSpecError(path, where, "must be a table")
-    if allowed is not None:
-        extra = sorted(set(v) - allowed)
-        if extra:
-            raise CampaignSpecError(path, f"{where}.{extra[0]}" if where else extra[0], "unknown field")
-    return v
+    return tomlcheck.table(CampaignSpecError, path, where, v, allowed)
 
 
 def _perturbations(path: str, doc: dict[str, Any]) -> Perturbations:

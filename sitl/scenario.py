@@ -18,6 +18,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from autopilot.state import NX, PHI, PSI, THETA, P, Q, R, U, V, W, Z
+from sitl import tomlcheck
 
 Array = NDArray[np.float64]
 
@@ -111,18 +112,11 @@ _INITIAL = {
 
 
 def _num(path: str, where: str, v: object) -> float:
-    if isinstance(v, bool) or not isinstance(v, int | float) or not math.isfinite(v):
-        raise ScenarioError(path, where, f"must be a finite number, got {v!r}")
-    return float(v)
+    return tomlcheck.number(ScenarioError, path, where, v)
 
 
 def _table(path: str, where: str, v: object, allowed: set[str]) -> dict[str, Any]:
-    if not isinstance(v, dict):
-        raise ScenarioError(path, where, "must be a table")
-    extra = sorted(set(v) - allowed)
-    if extra:
-        raise ScenarioError(path, f"{where}.{extra[0]}" if where else extra[0], "unknown field")
-    return v
+    return tomlcheck.table(ScenarioError, path, where, v, allowed)
 
 
 def _profile(path: str, where: str, v: object) -> Profile:

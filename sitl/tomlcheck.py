@@ -1,0 +1,39 @@
+"""Field-by-field checks of parsed TOML documents, shared by the scenario and campaign file formats.
+
+Every check raises ``err(path, field, message)``, the caller's own error class, so that each format keeps its
+exception type while the rules (and their wording) live in one place.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from typing import Any
+
+ErrorFactory = Callable[[str, str | None, str], Exception]
+
+
+def number(err: ErrorFactory, path: str, where: str, v: object, lo: float = -math.inf) -> float:
+    """A finite int or float (not a bool), at least ``lo``."""
+    if isinstance(v, bool) or not isinstance(v, int | float) or not math.isfinite(v) or v < lo:
+        cond = "a finite number" if lo == -math.inf else f"a finite number >= {lo:g}"
+        raise err(path, where, f"must be {cond}, got {v!r}")
+    return float(v)
+
+
+def integer(err: ErrorFactory, path: str, where: str, v: object, lo: int) -> int:
+    """An int (not a bool), at least ``lo``."""
+    if isinstance(v, bool) or not isinstance(v, int) or v < lo:
+        raise err(path, where, f"must be an integer >= {lo}, got {v!r}")
+    return v
+
+
+def table(err: ErrorFactory, path: str, where: str, v: object, allowed: set[str] | None) -> dict[str, Any]:
+    """A TOML table whose keys are all in ``allowed`` (None: any keys)."""
+    if not isinstance(v, dict):
+        raise err(path, where, "must be a table")
+    if allowed is not None:
+        extra = sorted(set(v) - allowed)
+        if extra:
+            raise err(path, f"{where}.{extra[0]}" if where else extra[0], "unknown field")
+    return v
