@@ -90,7 +90,7 @@ def _a1_b1(x: Array, k: Array, A1: Array, B1: Array) -> None:  # pragma: no cove
 
     cf, sf, ct, st = np.cos(phi), np.sin(phi), np.cos(theta), np.sin(theta)
     # Hydrostatics (dynamics.hydrostatics), divided by u into the u column.
-    us = u if abs(u) >= 0.2 else (0.2 if u >= 0.0 else -0.2)
+    us = u if abs(u) >= U_SCHED_MIN else (U_SCHED_MIN if u >= 0.0 else -U_SCHED_MIN)  # frozen at compile time
     XHS = -(W - B) * st
     YHS = (W - B) * ct * sf
     ZHS = (W - B) * ct * cf

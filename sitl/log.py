@@ -73,17 +73,6 @@ class RunLog:
         self.tick_us[k] = tick_us
         self.k = k + 1
 
-    def trimmed(self) -> RunLog:
-        """The log cut to the ticks actually recorded (a run that stopped early)."""
-        if self.k == self.n:
-            return self
-        out = RunLog(self.k, self.dt_s, self.u_initial, self.k)
-        for name in ("t", "states", "refs", "inputs", "mode", "status", "fallback", "iterations", "cost"):
-            setattr(out, name, getattr(self, name)[: self.k])
-        for name in ("active", "build_us", "solve_us", "tick_us"):
-            setattr(out, name, getattr(self, name)[: self.k])
-        return out
-
     def write_csv(self, path: Path) -> None:
         with path.open("w", newline="") as fh:
             w = csv.writer(fh)
