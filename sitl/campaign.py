@@ -34,7 +34,6 @@ import math
 import os
 import sys
 import time
-import tomllib
 from collections.abc import Callable, Iterator, Sequence
 from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
 from dataclasses import dataclass
@@ -182,21 +181,8 @@ def _perturbations(path: str, doc: dict[str, Any]) -> Perturbations:
 
 def parse_spec(text: str, path: str = "<string>") -> CampaignSpec:
     """Parse and check a campaign spec; errors name the file and the field."""
-    try:
-        doc = tomllib.loads(text)
-    except tomllib.TOMLDecodeError as exc:
-        raise CampaignSpecError(path, None, f"not valid TOML: {exc}") from exc
-    top = _table(
-        path,
-        "",
-        doc,
-        {"name", "description", "seed", "runs", "controllers", "scenarios", "duration_s", "perturb", "stability"},
-    )
-    for key in ("name", "seed", "runs"):
-        if key not in top:
-            raise CampaignSpecError(path, key, "missing field")
-    if not isinstance(top["name"], str) or not top["name"]:
-        raise CampaignSpecError(path, "name", "must be a non-empty string")
+    allowed = {"name", "description", "seed", "runs", "controllers", "scenarios", "duration_s", "perturb", "stability"}
+    top = tomlcheck.document(CampaignSpecError, text, path, allowed, ("name", "seed", "runs"))
     ctrls = top.get("controllers", [Kind.LPV_MPC.value, Kind.PID.value])
     known = [k.value for k in Kind]
     if not isinstance(ctrls, list) or not ctrls:

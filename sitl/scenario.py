@@ -8,7 +8,6 @@ field path (``reference.q_deg_s.doublets[0].width_s``).
 from __future__ import annotations
 
 import math
-import tomllib
 from dataclasses import dataclass, field
 from importlib import resources
 from pathlib import Path
@@ -143,21 +142,8 @@ def _profile(path: str, where: str, v: object) -> Profile:
 
 
 def parse_scenario(text: str, path: str = "<string>") -> Scenario:
-    try:
-        doc = tomllib.loads(text)
-    except tomllib.TOMLDecodeError as exc:
-        raise ScenarioError(path, None, f"not valid TOML: {exc}") from exc
-    top = _table(
-        path,
-        "",
-        doc,
-        {"name", "description", "duration_s", "seed", "reference", "initial", "current", "vehicle", "controller"},
-    )
-    for key in ("name", "duration_s", "reference"):
-        if key not in top:
-            raise ScenarioError(path, key, "missing field")
-    if not isinstance(top["name"], str) or not top["name"]:
-        raise ScenarioError(path, "name", "must be a non-empty string")
+    allowed = {"name", "description", "duration_s", "seed", "reference", "initial", "current", "vehicle", "controller"}
+    top = tomlcheck.document(ScenarioError, text, path, allowed, ("name", "duration_s", "reference"))
     duration = _num(path, "duration_s", top["duration_s"])
     if duration <= 0:
         raise ScenarioError(path, "duration_s", "must be > 0")

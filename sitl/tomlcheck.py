@@ -7,7 +7,8 @@ exception type while the rules (and their wording) live in one place.
 from __future__ import annotations
 
 import math
-from collections.abc import Callable
+import tomllib
+from collections.abc import Callable, Iterable
 from typing import Any
 
 ErrorFactory = Callable[[str, str | None, str], Exception]
@@ -37,3 +38,18 @@ def table(err: ErrorFactory, path: str, where: str, v: object, allowed: set[str]
         if extra:
             raise err(path, f"{where}.{extra[0]}" if where else extra[0], "unknown field")
     return v
+
+
+def document(err: ErrorFactory, text: str, path: str, allowed: set[str], required: Iterable[str]) -> dict[str, Any]:
+    """Parse ``text`` as TOML: only ``allowed`` top-level keys, every ``required`` one, and a non-empty ``name``."""
+    try:
+        doc = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise err(path, None, f"not valid TOML: {exc}") from exc
+    top = table(err, path, "", doc, allowed)
+    for key in required:
+        if key not in top:
+            raise err(path, key, "missing field")
+    if "name" in top and (not isinstance(top["name"], str) or not top["name"]):
+        raise err(path, "name", "must be a non-empty string")
+    return top
