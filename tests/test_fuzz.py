@@ -21,6 +21,7 @@ import pytest
 import zenoh
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
+from proc_pair import realtime_pair as start_realtime_pair
 
 from autopilot.app import AppConfig, Autopilot
 from autopilot.controllers import Kind
@@ -217,24 +218,12 @@ def fuzz_rig(tmp_path: Path) -> Iterator[tuple[RawGcs, UdpRelay, dict[str, subpr
     gcs_port, sitl_port = free_port(), free_port()
     gcs = RawGcs(gcs_port)
     relay = UdpRelay(sitl_port)
-    cmds = {
-        "sitl": [sys.executable, "-m", "sitl.vehicle_sim", "--link", f"udpin:127.0.0.1:{sitl_port}", "--realtime"],
-        "autopilot": [sys.executable, "-m", "autopilot.cli", "--mavlink", f"udp:{gcs_port}", "--realtime"],
-    }
-    cmds["sitl"] += ["--scenario", "paper", "--duration", "120", "--log", str(tmp_path / "truth.csv")]
-    cmds["autopilot"] += ["--vehicle", f"udpout:127.0.0.1:{relay.port}", "--ballast-n", "0"]
-    procs: dict[str, subprocess.Popen[bytes]] = {}
-    with ExitStack() as files:
-        try:
-            for name, cmd in cmds.items():
-                err = files.enter_context((tmp_path / f"{name}.err").open("wb"))
-                procs[name] = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=err)
+    try:
+        with start_realtime_pair(tmp_path, gcs_port, sitl_port, relay.port, 120.0) as procs:
             yield gcs, relay, procs
-        finally:
-            for p in procs.values():
-                stop_process(p)
-            relay.close()
-            gcs.close()
+    finally:
+        relay.close()
+        gcs.close()
 
 
 def arm(gcs: RawGcs, timeout_s: float = 30.0) -> None:

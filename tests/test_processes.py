@@ -6,21 +6,20 @@ from __future__ import annotations
 import math
 import signal
 import subprocess
-import sys
 import time
 from collections import deque
 from collections.abc import Callable, Iterator
-from contextlib import ExitStack
 from pathlib import Path
 
 import numpy as np
 import pytest
+from proc_pair import realtime_pair as start_realtime_pair
 
 from autopilot.controllers import Kind
 from autopilot.params import SPECS
 from messages import mav
 from messages.mav import Message
-from sitl.procrun import command, free_port, run_processes, setpoint, stop_process
+from sitl.procrun import command, free_port, run_processes, setpoint
 from sitl.scenario import load_scenario
 
 pytestmark = pytest.mark.processes
@@ -131,23 +130,11 @@ def _is(kind: str, **fields: object) -> Callable[[Message], bool]:
 def realtime_pair(tmp_path: Path) -> Iterator[tuple[Gcs, dict[str, subprocess.Popen[bytes]]]]:
     gcs_port, veh_port = free_port(), free_port()
     gcs = Gcs(gcs_port)
-    cmds = {
-        "sitl": [sys.executable, "-m", "sitl.vehicle_sim", "--link", f"udpin:127.0.0.1:{veh_port}", "--realtime"],
-        "autopilot": [sys.executable, "-m", "autopilot.cli", "--mavlink", f"udp:{gcs_port}", "--realtime"],
-    }
-    cmds["sitl"] += ["--scenario", "paper", "--duration", "60", "--log", str(tmp_path / "truth.csv")]
-    cmds["autopilot"] += ["--vehicle", f"udpout:127.0.0.1:{veh_port}", "--ballast-n", "0"]
-    procs: dict[str, subprocess.Popen[bytes]] = {}
-    with ExitStack() as files:
-        try:
-            for name, cmd in cmds.items():
-                err = files.enter_context((tmp_path / f"{name}.err").open("wb"))
-                procs[name] = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=err)
+    try:
+        with start_realtime_pair(tmp_path, gcs_port, veh_port, veh_port, 60.0) as procs:
             yield gcs, procs
-        finally:
-            for p in procs.values():
-                stop_process(p)
-            gcs.close()
+    finally:
+        gcs.close()
 
 
 def test_gcs_protocol_setpoints_failsafe_and_sigterm(
