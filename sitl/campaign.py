@@ -65,11 +65,8 @@ TIMING_SUFFIXES = ("_us", "wall_s")  # columns that measure the machine, not the
 RESULTS_JSONL = "results.jsonl"
 
 
-class CampaignSpecError(ValueError):
-    def __init__(self, path: str, field_name: str | None, message: str) -> None:
-        super().__init__(f"{path}: {field_name}: {message}" if field_name else f"{path}: {message}")
-        self.path = path
-        self.field_name = field_name
+class CampaignSpecError(tomlcheck.FieldError):
+    """A campaign spec error (see tomlcheck.FieldError)."""
 
 
 # ------------------------------------------------------------------------------------------------------ spec

@@ -22,11 +22,8 @@ from sitl import tomlcheck
 Array = NDArray[np.float64]
 
 
-class ScenarioError(ValueError):
-    def __init__(self, path: str, field_name: str | None, message: str) -> None:
-        super().__init__(f"{path}: {field_name}: {message}" if field_name else f"{path}: {message}")
-        self.path = path
-        self.field_name = field_name
+class ScenarioError(tomlcheck.FieldError):
+    """A scenario file error (see tomlcheck.FieldError)."""
 
 
 @dataclass(frozen=True)

@@ -14,6 +14,15 @@ from typing import Any
 ErrorFactory = Callable[[str, str | None, str], Exception]
 
 
+class FieldError(ValueError):
+    """A file is unreadable or a field in it is wrong; the message names the file and the field path."""
+
+    def __init__(self, path: str, field_name: str | None, message: str) -> None:
+        super().__init__(f"{path}: {field_name}: {message}" if field_name else f"{path}: {message}")
+        self.path = path
+        self.field_name = field_name
+
+
 def number(err: ErrorFactory, path: str, where: str, v: object, lo: float = -math.inf) -> float:
     """A finite int or float (not a bool), at least ``lo``."""
     if isinstance(v, bool) or not isinstance(v, int | float) or not math.isfinite(v) or v < lo:
