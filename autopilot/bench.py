@@ -138,7 +138,8 @@ class CompareCase:
 
 
 def default_cases(with_nmpc: bool = True) -> list[CompareCase]:
-    cases = [CompareCase(Kind.LPV_MPC, b) for b in (Backend.DAQP, Backend.OSQP, Backend.ANALYTIC)]
+    order = (Backend.GI, Backend.DAQP, Backend.OSQP, Backend.ANALYTIC)
+    cases = [CompareCase(Kind.LPV_MPC, b) for b in order]
     return [*cases, *([CompareCase(Kind.NMPC)] if with_nmpc else []), CompareCase(Kind.PID)]
 
 

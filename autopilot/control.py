@@ -40,7 +40,7 @@ class Status(enum.IntEnum):
     NOT_RUN = 4
 
 
-@dataclass(frozen=True)
+@dataclass(slots=True)  # not frozen: a frozen dataclass's __init__ costs ~1 µs more, per tick
 class Tick:
     u: Array  # applied command [stern rad, rudder rad, thrust N]
     mode: Mode

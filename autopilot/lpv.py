@@ -26,9 +26,22 @@ from numba import njit
 from numpy.typing import NDArray
 
 from autopilot.dynamics import mass_matrix_inv
+from autopilot.mpc import (
+    F_C0,
+    F_COST,
+    I_ACTIVE,
+    I_FLAG,
+    I_SOLVED,
+    TickBuffers,
+    condense_kernel,
+    finish_tick,
+    prepare_tick,
+)
+from autopilot.qp import gi_solve
 from autopilot.vehicle import Vehicle
 
 Array = NDArray[np.float64]
+IntArray = NDArray[np.int64]
 
 U_SCHED_MIN = 0.2  # m/s: the factorisation is exact for |u| >= this
 
@@ -256,3 +269,72 @@ class RemusLpv:
             Ad,
             Bd,
         )
+
+    def compiled_tick(self, b: TickBuffers, dt: float, iterations: int, iter_limit: int, finish: bool) -> None:
+        """One LPV-MPC tick in one compiled call (autopilot.mpc.CompiledLpvModel)."""
+        qp = b.qp
+        _compiled_tick(
+            self._k, self._Minv, self._A1, self._B1, b.x_aug, b.r, b.Ad, b.Bd, b.plans, b.vec_nu, b.vec_m,
+            b.gi_mats, b.gi_active, b.ints, b.floats, qp._tracked, qp._Q_stage, qp._Q_diag, qp._R, qp.Gamma, qp.H,
+            qp.f, qp.y_free, qp._Z, qp._QG, qp._xf, dt, iterations, iter_limit, finish,
+        )  # fmt: skip
+
+
+@njit(cache=True)
+def _compiled_tick(
+    k: Array,
+    Minv: Array,
+    A1: Array,
+    B1: Array,
+    x_aug: Array,
+    r: Array,
+    Ad: Array,
+    Bd: Array,
+    plans: Array,
+    vec_nu: Array,
+    vec_m: Array,
+    gi_mats: Array,
+    gi_active: IntArray,
+    ints: IntArray,
+    floats: Array,
+    tracked: IntArray,
+    Q_stage: Array,
+    Q_diag: bool,
+    R: Array,
+    Gamma: Array,
+    H: Array,
+    f: Array,
+    y_free: Array,
+    Z: Array,
+    QG: Array,
+    xf: Array,
+    dt: float,
+    iterations: int,
+    iter_limit: int,
+    finish: bool,
+) -> None:  # pragma: no cover - compiled
+    """LpvMpc's generic tick with the GI backend (prepare, schedule, condense, solve, finish), compiled as one
+    function: the same kernels in the same order, so the results are the generic path's to the last bit."""
+    nx, nu = Bd.shape[1], Bd.shape[2]
+    u_prev = x_aug[nx:]
+    lb_box, ub_box, lb_cum, ub_cum, x_qp = vec_m[0], vec_m[1], vec_m[2], vec_m[3], vec_m[4]
+    guess = plans[2]
+    prepare_tick(plans, u_prev, vec_nu, lb_cum, ub_cum)
+    solved = False
+    for _ in range(iterations):
+        _schedule(x_aug[:nx], u_prev, guess, dt, k, Minv, A1, B1, Ad, Bd)
+        floats[F_C0] = condense_kernel(Ad, Bd, tracked, Q_stage, Q_diag, R, x_aug, r, Gamma, H, f, y_free, Z, QG, xf)
+        flag = gi_solve(
+            H, f, lb_box, ub_box, lb_cum, ub_cum, nu, iter_limit, gi_mats[0], gi_mats[1], gi_mats[2], x_qp,
+            vec_m[5:], gi_active, ints[I_FLAG + 1 : I_ACTIVE + 1], floats[F_COST : F_COST + 1],
+        )  # fmt: skip
+        ints[I_FLAG] = flag
+        solved = flag == 0 and np.isfinite(np.sum(x_qp))
+        if not solved:
+            break
+        for i in range(guess.shape[0]):
+            for j in range(nu):
+                guess[i, j] = x_qp[i * nu + j]
+    ints[I_SOLVED] = solved
+    if finish:
+        finish_tick(not solved, plans, u_prev, vec_nu, ints)

@@ -21,14 +21,14 @@ import math
 import time
 from collections.abc import Sequence
 from dataclasses import dataclass, field
-from typing import Protocol
+from typing import Protocol, runtime_checkable
 
 import numpy as np
 import scipy.linalg
 from numba import njit
 from numpy.typing import NDArray
 
-from autopilot.qp import AnalyticSolver, DaqpSolver, OsqpSolver, QpSolver, SolveStatus
+from autopilot.qp import AnalyticSolver, DaqpSolver, GiSolver, OsqpSolver, QpSolver, SolveStatus
 
 Array = NDArray[np.float64]
 IntArray = NDArray[np.int64]
@@ -61,6 +61,7 @@ class Backend(enum.Enum):
     OSQP = "osqp"
     DAQP = "daqp"
     ANALYTIC = "analytic"  # unconstrained eq. 31; the applied command is then clipped to the limits
+    GI = "gi"  # Goldfarb-Idnani dual active set, compiled for eq. 32's rows (autopilot.qp.GiSolver)
 
 
 def weight_matrix(name: str, spec: WeightSpec) -> Array:
@@ -102,13 +103,15 @@ class MpcSettings:
     """Input-increment weight on Δu (m×m, or its diagonal; m = number of inputs)."""
     du_max: tuple[float, ...] = (math.radians(1.6), math.radians(1.6), 0.48)
     """Largest |Δu| per step, one per input (rad, rad, N for REMUS)."""
-    backend: Backend = Backend.DAQP
-    """QP backend. DAQP is the default: exact on active constraints and fast for these small dense QPs."""
+    backend: Backend = Backend.GI
+    """QP backend. GI (compiled Goldfarb-Idnani) is the default: exact on the active set, and with a model that
+    implements CompiledLpvModel (REMUS) the whole tick is one compiled call. DAQP gives the same solutions."""
     schedule_iterations: int = 1
     """Schedule/solve passes per tick; 1 = the paper (schedule from the previous plan shifted), more passes
     re-schedule along the plan just solved before accepting it."""
     deadline_us: float | None = None
-    """Solve wall-time budget (µs); a slower solve is treated as an overrun and the fallback is applied."""
+    """Wall-time budget (µs) of schedule + condense + solve; a slower tick is an overrun and the fallback is
+    applied."""
     osqp_eps: float = 1e-5
     """OSQP absolute and relative tolerance."""
     osqp_max_iter: int = 200
@@ -217,133 +220,160 @@ def condense_reference(
 # so the same inputs gave results differing in the last bit between processes (campaign executors, lockstep
 # reruns). Contraction (FMA) is deterministic. No-NaN/no-inf flags stay off so bad data propagates.
 @njit(cache=True, fastmath={"contract"})
-def _condense_kernel(
+def condense_kernel(
     Ad: Array,
     Bd: Array,
     tracked: IntArray,
     Q_stage: Array,
+    Q_diag: bool,
     R: Array,
     x_aug: Array,
     r: Array,
-    Phi: Array,
     Gamma: Array,
     H: Array,
     f: Array,
+    y_free: Array,
     Z: Array,
     QG: Array,
-    e: Array,
+    xf: Array,
 ) -> float:
-    """Fill Φ, Γ, H, f in place (eqs. 27-30) and return c0; Z (2,nx,nx+Nm), QG (Np,Nm), e (N,p) are scratch.
+    """Fill Γ, H, f and the free response y_free = Φ x̃_k in place (eqs. 27-30) and return c0; Z (2,nx,Nm),
+    QG (Np,Nm), xf (2,nx) are scratch. Q_diag: every Q_stage[i] is diagonal (skips the Q̄Γ product). Only the
+    block lower triangle of Γ is written: its strictly upper blocks (j > i) must be zero on entry and stay so.
 
-    Forward recursion on the x-rows of the products in Â and B̂ (eq. 28), Z_i = [Ad_i…Ad_0 | G_i0 … G_ii]:
-        Z_i = Ad_i Z_{i-1} + [0 | Bd_i … Bd_i],  G_ii = Bd_i,
-    because Ã_{k+i}[G; I] = [Ad_i G + Bd_i; I] (eq. 22). Then Φ_i = C̃ Ã_{k+i}…Ã_k = [C Ad_i…Ad_0, C G_i0]
-    and Γ_ij = C G_ij. O(N²) stage products, no matrix powers; inner loops run along contiguous rows.
+    Forward recursion on the x-rows of the products in B̂ (eq. 28), Z_i = [G_i0 … G_ii]:
+        Z_i = Ad_i Z_{i-1} + [Bd_i … Bd_i],  G_ii = Bd_i,
+    because Ã_{k+i}[G; I] = [Ad_i G + Bd_i; I] (eq. 22); Γ_ij = C G_ij. The free response (ΔU = 0, u held at
+    u_{k-1}) is stepped directly, x_{i+1} = Ad_i x_i + Bd_i u_{k-1}, instead of forming Φ's state block (the
+    products Ad_i…Ad_0): the tick needs only Φ x̃_k. O(N²) stage products, no matrix powers; inner loops run
+    along contiguous rows.
     """
     N, nx, nu = Bd.shape
     p = tracked.shape[0]
     m = N * nu
-    Z[0, :, :] = 0.0
-    for k in range(nx):
-        Z[0, k, k] = 1.0
-    Gamma[:, :] = 0.0
+    u_prev = x_aug[nx:]
+    xo, xn = xf[0], xf[1]
+    xo[:] = x_aug[:nx]
     for i in range(N):
         Zo, Zn = Z[i % 2], Z[(i + 1) % 2]
-        width = nx + i * nu  # the columns of Z_{i-1} in use
+        width = i * nu  # the columns of Z_{i-1}
         for row in range(nx):
-            Zn[row, :width] = 0.0
+            s = 0.0
             for k in range(nx):
-                a = Ad[i, row, k]
-                if a != 0.0:  # Ad is sparse in its kinematic rows and yaw column
-                    for q in range(width):
-                        Zn[row, q] += a * Zo[k, q]
-            for j in range(i + 1):
+                s += Ad[i, row, k] * xo[k]
+            for b in range(nu):
+                s += Bd[i, row, b] * u_prev[b]
+            xn[row] = s
+            Zn[row, :width] = 0.0
+            # Three rows of Z_{i-1} per pass over the columns: a third of the loads and stores of Zn.
+            for k in range(0, nx - 2, 3):
+                a0, a1, a2 = Ad[i, row, k], Ad[i, row, k + 1], Ad[i, row, k + 2]
+                for q in range(width):
+                    Zn[row, q] += a0 * Zo[k, q] + a1 * Zo[k + 1, q] + a2 * Zo[k + 2, q]
+            for k in range(nx - nx % 3, nx):
+                a0 = Ad[i, row, k]
+                for q in range(width):
+                    Zn[row, q] += a0 * Zo[k, q]
+            for j in range(i):
                 for b in range(nu):
-                    q = nx + j * nu + b
-                    Zn[row, q] = Zn[row, q] + Bd[i, row, b] if j < i else Bd[i, row, b]
+                    Zn[row, j * nu + b] += Bd[i, row, b]
+            for b in range(nu):
+                Zn[row, width + b] = Bd[i, row, b]
+        xo[:] = xn
         for c in range(p):
-            src, dst = Zn[tracked[c]], i * p + c
-            Phi[dst, :nx] = src[:nx]
-            Phi[dst, nx:] = src[nx : nx + nu]
-            Gamma[dst, : (i + 1) * nu] = src[nx : nx + (i + 1) * nu]
-    # Free-response error e_i = Φ_i x̃ − r_i, c0 = ½ Σ e_iᵀ Q_i e_i and QG = Q̄ Γ (Q_stage: Q, …, Q, S).
+            Gamma[i * p + c, : width + nu] = Zn[tracked[c], : width + nu]
+            y_free[i * p + c] = xn[tracked[c]]
+    # e_i = Φ_i x̃ − r_i, c0 = ½ Σ e_iᵀ Q_i e_i; H = Γᵀ Q̄ Γ + R̄ (eq. 30) as a sum of row outer products, upper
+    # triangle first (Γ_ij = 0 for j > i); f = (Q̄Γ)ᵀ e. Q̄ = blockdiag(Q_stage).
     c0 = 0.0
+    H[:, :] = 0.0
+    f[:] = 0.0
     for i in range(N):
-        width = (i + 1) * nu  # Γ_ij = 0 for j > i
+        width = (i + 1) * nu
         for c in range(p):
-            s = -r[i, c]
-            for k in range(nx + nu):
-                s += Phi[i * p + c, k] * x_aug[k]
-            e[i, c] = s
+            for d in range(p):
+                c0 += 0.5 * (y_free[i * p + c] - r[i, c]) * Q_stage[i, c, d] * (y_free[i * p + d] - r[i, d])
+        if Q_diag and p == 3:
+            # Diagonal Q and three outputs (REMUS: u, q, r): the weighted rows are formed on the fly, no Q̄Γ.
+            r0 = i * p
+            w0, w1, w2 = Q_stage[i, 0, 0], Q_stage[i, 1, 1], Q_stage[i, 2, 2]
+            e0, e1, e2 = y_free[r0] - r[i, 0], y_free[r0 + 1] - r[i, 1], y_free[r0 + 2] - r[i, 2]
+            for q1 in range(width):
+                g0, g1, g2 = w0 * Gamma[r0, q1], w1 * Gamma[r0 + 1, q1], w2 * Gamma[r0 + 2, q1]
+                f[q1] += g0 * e0 + g1 * e1 + g2 * e2
+                for q2 in range(q1, width):
+                    H[q1, q2] += g0 * Gamma[r0, q2] + g1 * Gamma[r0 + 1, q2] + g2 * Gamma[r0 + 2, q2]
+            continue
         for c in range(p):
             row = i * p + c
             QG[row, :width] = 0.0
             for d in range(p):
-                c0 += 0.5 * e[i, c] * Q_stage[i, c, d] * e[i, d]
                 w = Q_stage[i, c, d]
                 for q in range(width):
                     QG[row, q] += w * Gamma[i * p + d, q]
-    # H = Γᵀ Q̄ Γ + R̄ (eq. 30) as a sum of row outer products, upper triangle first; f = (Q̄Γ)ᵀ e.
-    H[:, :] = 0.0
-    f[:] = 0.0
-    for row in range(N * p):
-        width = (row // p + 1) * nu
-        for q1 in range(width):
-            g = Gamma[row, q1]
-            for q2 in range(q1, width):
-                H[q1, q2] += g * QG[row, q2]
-            f[q1] += QG[row, q1] * e[row // p, row % p]
+        for c in range(p):
+            row = i * p + c
+            ec = y_free[row] - r[i, c]
+            for q1 in range(width):
+                f[q1] += QG[row, q1] * ec
+        # Three output rows per pass over H's upper triangle (a third of its loads and stores).
+        for c in range(0, p - 2, 3):
+            r0 = i * p + c
+            for q1 in range(width):
+                g0, g1, g2 = Gamma[r0, q1], Gamma[r0 + 1, q1], Gamma[r0 + 2, q1]
+                for q2 in range(q1, width):
+                    H[q1, q2] += g0 * QG[r0, q2] + g1 * QG[r0 + 1, q2] + g2 * QG[r0 + 2, q2]
+        for c in range(p - p % 3, p):
+            r0 = i * p + c
+            for q1 in range(width):
+                g0 = Gamma[r0, q1]
+                for q2 in range(q1, width):
+                    H[q1, q2] += g0 * QG[r0, q2]
     for q1 in range(m):
         for q2 in range(q1):
             H[q1, q2] = H[q2, q1]
     for j in range(N):
-        H[j * nu : (j + 1) * nu, j * nu : (j + 1) * nu] += R
+        for a in range(nu):
+            for b in range(nu):
+                H[j * nu + a, j * nu + b] += R[a, b]
     return c0
 
 
 class CondensedQp:
-    """Preallocated buffers Φ, Γ, H, f of eq. 30, filled each tick by the compiled kernel (no allocation)."""
+    """Preallocated buffers Γ, H, f and the free response of eq. 30, filled each tick by the compiled kernel
+    (no allocation)."""
 
     def __init__(self, horizon: int, nx: int, nu: int, tracked: Sequence[int], Q: Array, S: Array, R: Array) -> None:
         N, p = horizon, len(tracked)
-        self.Phi = np.zeros((N * p, nx + nu))
         self.Gamma = np.zeros((N * p, N * nu))
         self.H = np.zeros((N * nu, N * nu))
         self.f = np.zeros(N * nu)
+        self.y_free = np.zeros(N * p)
+        """Φ x̃_k: the tracked outputs y_{k+1..k+N} with ΔU = 0 (stacked)."""
         self._tracked = np.array(tracked, dtype=np.int64)
         self._Q_stage = np.array([Q] * (N - 1) + [S], dtype=np.float64)
+        self._Q_diag = bool(np.all(self._Q_stage == self._Q_stage * np.eye(p)))
         self._R = np.array(R, dtype=np.float64)
-        self._Z = np.zeros((2, nx, nx + N * nu))
+        self._Z = np.zeros((2, nx, N * nu))
         self._QG = np.zeros((N * p, N * nu))
-        self._e = np.zeros((N, p))
+        self._xf = np.zeros((2, nx))
 
     def build(self, Ad: Array, Bd: Array, x_aug: Array, r: Array) -> float:
-        """Fill Φ, Γ, H, f for stages Ad (N,nx,nx), Bd (N,nx,m), x̃_k and r (N,p); return c0 (see Condensed)."""
+        """Fill Γ, H, f, y_free for stages Ad (N,nx,nx), Bd (N,nx,m), x̃_k and r (N,p); return c0 (see
+        Condensed)."""
         return float(
-            _condense_kernel(
-                Ad,
-                Bd,
-                self._tracked,
-                self._Q_stage,
-                self._R,
-                x_aug,
-                r,
-                self.Phi,
-                self.Gamma,
-                self.H,
-                self.f,
-                self._Z,
-                self._QG,
-                self._e,
+            condense_kernel(
+                Ad, Bd, self._tracked, self._Q_stage, self._Q_diag, self._R, x_aug, r,
+                self.Gamma, self.H, self.f, self.y_free, self._Z, self._QG, self._xf,
             )
-        )
+        )  # fmt: skip
 
 
 # ----------------------------------------------------------------------------------------------------------
 # Controller
 
 
-@dataclass
+@dataclass(slots=True)
 class MpcOutput:
     """One controller tick. ``u``/``du`` are what to apply: finite, within u_min/u_max and |Δu| ≤ Δu_max."""
 
@@ -378,16 +408,63 @@ def make_solver(settings: MpcSettings, nu: int) -> QpSolver:
         return OsqpSolver(nu, N, eps_abs=settings.osqp_eps, eps_rel=settings.osqp_eps, max_iter=settings.osqp_max_iter)
     if settings.backend is Backend.DAQP:
         return DaqpSolver(nu, N)
+    if settings.backend is Backend.GI:
+        return GiSolver(nu, N)
     return AnalyticSolver(nu, N)
+
+
+class TickBuffers:
+    """Every array one LPV-MPC tick reads or writes, preallocated and grouped by shape so that the compiled tick
+    (``CompiledLpvModel.compiled_tick``) takes few arguments: a compiled call costs ~60 ns per array argument.
+    The named attributes are views into the groups."""
+
+    def __init__(self, horizon: int, nx: int, nu: int, qp: CondensedQp) -> None:
+        N, m = horizon, horizon * nu
+        self.qp = qp
+        self.x_aug = np.zeros(nx + nu)  # x̃_k = [x_k; u_{k-1}] (eq. 22)
+        self.r = np.zeros((N, qp.y_free.size // N))
+        self.Ad = np.zeros((N, nx, nx))
+        self.Bd = np.zeros((N, nx, nu))
+        self.plans = np.zeros((3, N, nu))
+        self.plan, self.shifted, self.guess = self.plans  # ΔU held; the last one shifted (schedule, warm start,
+        # fallback); the plan the model is scheduled along
+        self.vec_nu = np.zeros((5, nu))
+        self.u_min, self.u_max, self.du_max, self.u_out, self.du_out = self.vec_nu
+        self.vec_m = np.zeros((9, m))
+        self.lb_box, self.ub_box, self.lb_cum, self.ub_cum, self.x_qp = self.vec_m[:5]
+        self.gi_work = self.vec_m[5:]  # d, z, r, λ of the compiled QP
+        self.gi_mats = np.zeros((3, m, m))  # L, J, R of the compiled QP
+        self.gi_active = np.zeros((2, m), dtype=np.int64)
+        self.ints = np.zeros(6, dtype=np.int64)  # QP flag, iterations, active rows, solved, has_plan, clipped
+        self.floats = np.zeros(2)  # c0, QP cost
+
+
+# TickBuffers.ints / .floats fields
+I_FLAG, I_ITERATIONS, I_ACTIVE, I_SOLVED, I_HAS_PLAN, I_CLIPPED = range(6)
+F_C0, F_COST = range(2)
+
+
+@runtime_checkable
+class CompiledLpvModel(LpvModel, Protocol):
+    """An LpvModel that also runs a whole tick with the compiled Goldfarb-Idnani QP in one call."""
+
+    def compiled_tick(self, b: TickBuffers, dt: float, iterations: int, iter_limit: int, finish: bool) -> None:
+        """Prepare, schedule + condense + solve (``iterations`` passes) and, if ``finish``, accept the plan or
+        fall back and apply the increment (finish_tick): the same arithmetic as LpvMpc's generic path with
+        the GI backend, results in b.ints / b.floats / b.u_out / b.du_out."""
+        ...
 
 
 class LpvMpc:
     """The LPV-MPC controller: schedule → condense → solve → apply Δu_k, with a bounded fallback.
 
     Counters: ``fallbacks`` (ticks that did not apply a fresh solution), ``failures`` (solves that failed,
-    were inaccurate or non-finite), ``overruns`` (solves beyond the deadline), ``clipped`` (ticks whose
-    command the final clip moved by more than 0.1 % of du_max: a constraint violation by the solution or, with
-    the ANALYTIC backend, a saturation).
+    were inaccurate or non-finite), ``overruns`` (schedule + condense + solve beyond the deadline), ``clipped``
+    (ticks whose command the final clip moved by more than 0.1 % of du_max: a constraint violation by the
+    solution or, with the ANALYTIC backend, a saturation).
+
+    With the GI backend and a model that implements CompiledLpvModel, a tick is one compiled call (two with
+    a deadline); its time is reported as ``solve_us`` (``build_us`` = 0).
     """
 
     def __init__(
@@ -409,31 +486,24 @@ class LpvMpc:
         self.tracked = tracked
         self._model = model
         self._solver = solver if solver is not None else make_solver(settings, nu)
+        # The compiled tick; isinstance on a Protocol is slow, so it is decided once here.
+        compiled = solver is None and settings.backend is Backend.GI and isinstance(model, CompiledLpvModel)
+        self._compiled: CompiledLpvModel | None = model if compiled else None  # type: ignore[assignment]
+        self._gi_iter_limit = 8 * N * nu
         self._qp = CondensedQp(N, nx, nu, tracked, Q, S, R)
+        self._b = b = TickBuffers(N, nx, nu, self._qp)
         self._nx, self._nu = nx, nu
-        self._Ad = np.zeros((N, nx, nx))
-        self._Bd = np.zeros((N, nx, nu))
-        self._x_aug = np.zeros(nx + nu)  # x̃_k = [x_k; u_{k-1}] (eq. 22)
-        self._x = self._x_aug[:nx]
-        self._u_prev = self._x_aug[nx:]
-        self._r = np.zeros((N, len(tracked)))
-        self._u_min = np.array(settings.u_min)
-        self._u_max = np.array(settings.u_max)
-        self._du_max = np.array(settings.du_max)
-        self._ub_box = np.tile(self._du_max, N)
-        self._lb_box = -self._ub_box
-        self._lb_cum = np.zeros(N * nu)
-        self._ub_cum = np.zeros(N * nu)
-        self._plan = np.zeros((N, nu))  # ΔU of the last tick
-        self._shifted = np.zeros((N, nu))  # that plan one stage on: the schedule, warm start and fallback
-        self._guess = np.zeros((N, nu))  # the plan the model is scheduled along
-        self._guess_flat = self._guess.reshape(-1)
-        self._has_plan = False
+        self._x = b.x_aug[:nx]
+        self._u_prev = b.x_aug[nx:]
+        self._guess_flat = b.guess.reshape(-1)
+        b.u_min[:], b.u_max[:], b.du_max[:] = settings.u_min, settings.u_max, settings.du_max
+        b.ub_box[:] = np.tile(b.du_max, N)
+        b.lb_box[:] = -b.ub_box
         self.fallbacks = 0
         self.failures = 0
         self.overruns = 0
         self.clipped = 0
-        self.reset(np.clip(np.zeros(nu), self._u_min, self._u_max))
+        self.reset(np.clip(np.zeros(nu), b.u_min, b.u_max))
 
     @property
     def u_prev(self) -> Array:
@@ -445,91 +515,89 @@ class LpvMpc:
         u = np.asarray(u_prev, dtype=np.float64)
         if u.shape != (self._nu,) or not np.all(np.isfinite(u)):
             raise ValueError(f"u_prev must be {self._nu} finite values, got {u_prev!r}")
-        self._u_prev[:] = np.clip(u, self._u_min, self._u_max)
-        self._plan[:] = 0.0
-        self._has_plan = False
+        self._u_prev[:] = np.clip(u, self._b.u_min, self._b.u_max)
+        self._b.plan[:] = 0.0
+        self._b.ints[I_HAS_PLAN] = 0
 
     def step(self, x: Array, ref: Array, *, with_plan: bool = False) -> MpcOutput:
         """One tick from the state x (nx,) towards ref: (p,) held over the horizon or (N, p) r_{k+1..k+N}."""
-        s, qp, guess = self.settings, self._qp, self._guess
+        b = self._b
         self._x[:] = x
-        self._r[:] = ref
-        _prepare_tick(
-            self._plan, self._shifted, guess, self._u_prev, self._u_min, self._u_max, self._lb_cum, self._ub_cum
+        b.r[:] = ref
+        if self._compiled is not None:
+            status, solved, build_ns, solve_ns = self._solve_compiled()
+        else:
+            status, solved, build_ns, solve_ns = self._solve_generic()
+        deadline = self.settings.deadline_us
+        overrun = deadline is not None and build_ns + solve_ns > 1e3 * deadline
+        fallback = overrun or not solved
+        if self._compiled is None or deadline is not None:
+            finish_tick(fallback, b.plans, self._u_prev, b.vec_nu, b.ints)
+        self.failures += status is not SolveStatus.OK
+        self.overruns += overrun
+        self.fallbacks += fallback
+        ints = b.ints.tolist()
+        self.clipped += ints[I_CLIPPED]
+        return MpcOutput(
+            u=b.u_out.copy(),
+            du=b.du_out.copy(),
+            status=status,
+            fallback=fallback,
+            overrun=overrun,
+            iterations=ints[I_ITERATIONS],
+            cost=float(b.floats[F_COST] + b.floats[F_C0]) if solved else math.nan,
+            active_constraints=ints[I_ACTIVE],
+            build_us=build_ns * 1e-3,
+            solve_us=solve_ns * 1e-3,
+            plan=b.plan.copy() if with_plan else None,
         )
-        warm = self._guess_flat if self._has_plan else None
+
+    def _solve_compiled(self) -> tuple[SolveStatus, bool, int, int]:
+        """The whole tick in one compiled call (finish included when there is no deadline to check first)."""
+        s, b, model = self.settings, self._b, self._compiled
+        assert model is not None
+        t0 = time.perf_counter_ns()
+        model.compiled_tick(b, s.dt_s, s.schedule_iterations, self._gi_iter_limit, s.deadline_us is None)
+        solve_ns = time.perf_counter_ns() - t0
+        solved = b.ints[I_SOLVED] != 0
+        return (SolveStatus.OK if solved else SolveStatus.FAILED), solved, 0, solve_ns
+
+    def _solve_generic(self) -> tuple[SolveStatus, bool, int, int]:
+        """Schedule, condense and solve with the settings' QP backend (a Python call per stage)."""
+        s, qp, b = self.settings, self._qp, self._b
+        prepare_tick(b.plans, self._u_prev, b.vec_nu, b.lb_cum, b.ub_cum)
+        warm = self._guess_flat if b.ints[I_HAS_PLAN] else None
         build_ns = solve_ns = 0
-        solved = failed = False
-        c0 = math.nan
+        solved = False
+        status = SolveStatus.FAILED
         for _ in range(s.schedule_iterations):
             t0 = time.perf_counter_ns()
-            self._model.schedule(self._x, self._u_prev, guess, s.dt_s, self._Ad, self._Bd)
-            c0 = qp.build(self._Ad, self._Bd, self._x_aug, self._r)
+            self._model.schedule(self._x, self._u_prev, b.guess, s.dt_s, b.Ad, b.Bd)
+            b.floats[F_C0] = qp.build(b.Ad, b.Bd, b.x_aug, b.r)
             t1 = time.perf_counter_ns()
-            result = self._solver.solve(qp.H, qp.f, self._lb_box, self._ub_box, self._lb_cum, self._ub_cum, warm)
+            result = self._solver.solve(qp.H, qp.f, b.lb_box, b.ub_box, b.lb_cum, b.ub_cum, warm)
             t2 = time.perf_counter_ns()
             build_ns += t1 - t0
             solve_ns += t2 - t1
-            failed = result.status is not SolveStatus.OK or not _all_finite(result.x)
-            if failed:
+            status = result.status
+            if status is SolveStatus.OK and not _all_finite(result.x):
+                status = SolveStatus.FAILED
+            b.ints[I_ITERATIONS], b.ints[I_ACTIVE] = result.iterations, result.active_constraints
+            b.floats[F_COST] = result.cost
+            solved = status is SolveStatus.OK
+            if not solved:
                 break
             self._guess_flat[:] = result.x  # re-schedule along this plan on the next pass
             warm = self._guess_flat
-            solved = True
-        overrun = s.deadline_us is not None and solve_ns > 1e3 * s.deadline_us
-        fallback = overrun or not solved
-        self.failures += failed
-        self.overruns += overrun
-        if not fallback:
-            self._plan[:] = guess
-            self._has_plan = True
-        else:
-            self.fallbacks += 1
-            if self._has_plan and self._admissible(self._shifted[0]):
-                self._plan[:] = self._shifted  # keep following the previous plan
-            else:
-                self._plan[:] = 0.0  # hold the last command
-                self._has_plan = False
-        u, du = np.empty(self._nu), np.empty(self._nu)
-        if _apply_increment(self._plan[0], self._u_prev, self._u_min, self._u_max, self._du_max, u, du):
-            self.clipped += 1
-        return MpcOutput(
-            u=u,
-            du=du,
-            status=SolveStatus.FAILED if failed and result.status is SolveStatus.OK else result.status,
-            fallback=fallback,
-            overrun=overrun,
-            iterations=result.iterations,
-            cost=result.cost + c0 if solved else math.nan,
-            active_constraints=result.active_constraints,
-            build_us=build_ns * 1e-3,
-            solve_us=solve_ns * 1e-3,
-            plan=self._plan.copy() if with_plan else None,
-        )
-
-    def _admissible(self, du: Array) -> bool:
-        """Δu within the limits up to the clip tolerance (the final clip removes the rest)."""
-        tol = _CLIP_FRACTION * self._du_max
-        u = self._u_prev + du
-        return bool(
-            np.all(np.abs(du) <= self._du_max + tol)
-            and np.all(u >= self._u_min - tol)
-            and np.all(u <= self._u_max + tol)
-        )
+        return status, solved, build_ns, solve_ns
 
 
 @njit(cache=True)
-def _prepare_tick(
-    plan: Array,
-    shifted: Array,
-    guess: Array,
-    u_prev: Array,
-    u_min: Array,
-    u_max: Array,
-    lb_cum: Array,
-    ub_cum: Array,
-) -> None:
-    """shifted = guess = the last plan one stage on (last stage Δu = 0); the cumulative bounds of eq. 32."""
+def prepare_tick(plans: Array, u_prev: Array, vec_nu: Array, lb_cum: Array, ub_cum: Array) -> None:
+    """shifted = guess = the last plan one stage on (last stage Δu = 0); the cumulative bounds of eq. 32.
+    plans = (plan, shifted, guess), vec_nu = (u_min, u_max, ...) (TickBuffers)."""
+    plan, shifted, guess = plans[0], plans[1], plans[2]
+    u_min, u_max = vec_nu[0], vec_nu[1]
     N, nu = plan.shape
     for i in range(N):
         for b in range(nu):
@@ -544,6 +612,37 @@ def _prepare_tick(
 def _all_finite(x: Array) -> bool:
     """No NaN or ±inf in x (a sum of finite entries can only overflow beyond ~1e308, also rejected)."""
     return bool(np.isfinite(np.sum(x)))
+
+
+@njit(cache=True)
+def finish_tick(fallback: bool, plans: Array, u_prev: Array, vec_nu: Array, ints: IntArray) -> None:
+    """Accept the solved plan (guess) or fall back, then apply its first increment (eq. 24 with clips).
+
+    Fallback: keep following the previous plan shifted if its next increment is admissible, else hold the
+    last command (plan cleared). Writes u_out, du_out (vec_nu rows 3, 4), ints[I_HAS_PLAN], ints[I_CLIPPED].
+    """
+    plan, shifted, guess = plans[0], plans[1], plans[2]
+    u_min, u_max, du_max, u, du = vec_nu[0], vec_nu[1], vec_nu[2], vec_nu[3], vec_nu[4]
+    if not fallback:
+        plan[:, :] = guess
+        ints[I_HAS_PLAN] = 1
+    elif ints[I_HAS_PLAN] and _admissible(shifted[0], u_prev, u_min, u_max, du_max):
+        plan[:, :] = shifted
+    else:
+        plan[:, :] = 0.0
+        ints[I_HAS_PLAN] = 0
+    ints[I_CLIPPED] = _apply_increment(plan[0], u_prev, u_min, u_max, du_max, u, du)
+
+
+@njit(cache=True)
+def _admissible(du: Array, u_prev: Array, u_min: Array, u_max: Array, du_max: Array) -> bool:
+    """Δu within the limits up to the clip tolerance (the final clip removes the rest)."""
+    for b in range(du.size):
+        tol = _CLIP_FRACTION * du_max[b]
+        u = u_prev[b] + du[b]
+        if not (abs(du[b]) <= du_max[b] + tol and u_min[b] - tol <= u <= u_max[b] + tol):
+            return False
+    return True
 
 
 @njit(cache=True)

@@ -26,6 +26,7 @@ from numpy.typing import NDArray
 from scipy.linalg.lapack import dposv
 
 Array = NDArray[np.float64]
+IntArray = NDArray[np.int64]
 
 # A row counts as active when its constraint value lies within this distance of a bound (or beyond it).
 _ACTIVE_TOL = 1e-6
@@ -39,7 +40,7 @@ class SolveStatus(enum.Enum):
     FAILED = "failed"
 
 
-@dataclass
+@dataclass(slots=True)
 class QpResult:
     """One QP solution.
 
@@ -236,3 +237,292 @@ class AnalyticSolver:
         cost = 0.5 * float(f @ x)  # at the optimum ½xᵀHx = −½fᵀx
         active = count_active(x, self._nu, lb_box, ub_box, lb_cum, ub_cum)
         return QpResult(x, SolveStatus.OK, 1, cost, active)
+
+
+# ----------------------------------------------------------------------------------------------------------
+# Goldfarb-Idnani dual active set, compiled
+
+_GI_OK, _GI_NOT_PD, _GI_INFEASIBLE, _GI_ITER_LIMIT = 0, 1, 2, 3
+_GI_VIOLATION_TOL = 1e-9  # a row counts as violated beyond this distance from its bound (per unit ‖a‖)
+_GI_DEPENDENT_TOL = 1e-12  # zᵀn below this: the new row lies in the span of the active ones (dual step only)
+
+
+class GiSolver:
+    """The Goldfarb-Idnani dual active-set method (Math. Programming 27, 1983), compiled for the structure of
+    eq. 32: the rows are the 2·Nm simple bounds and cumulative sums, never formed as a matrix.
+
+    It starts from the unconstrained optimum −H⁻¹f (Cholesky) and adds the most violated row until none is
+    violated, so a tick with no active constraint costs one factorisation and two triangular solves, and the
+    result is exact on the active set (a KKT point to rounding). The cumulative row of the first stage equals
+    the simple bound of that stage; the two are merged (intersection of bounds). ``warm`` is not used: the
+    method needs no starting point and every tick's problem is solved from scratch.
+    """
+
+    def __init__(self, nu: int, horizon: int, *, iter_limit: int = 0) -> None:
+        n = nu * horizon
+        self._nu = nu
+        self._iter_limit = iter_limit if iter_limit > 0 else 8 * n
+        self._L = np.zeros((n, n))
+        self._J = np.zeros((n, n))
+        self._R = np.zeros((n, n))
+        self._x = np.zeros(n)
+        self._work = np.zeros((4, n))  # d, z, r (dual direction), λ of the active rows
+        self._active = np.zeros((2, n), dtype=np.int64)  # row index, side (+1 lower bound, −1 upper bound)
+        self._counts = np.zeros(2, dtype=np.int64)  # iterations, active rows
+        self._cost = np.zeros(1)
+
+    def solve(
+        self,
+        H: Array,
+        f: Array,
+        lb_box: Array,
+        ub_box: Array,
+        lb_cum: Array,
+        ub_cum: Array,
+        warm: Array | None,
+    ) -> QpResult:
+        flag = gi_solve(
+            H, f, lb_box, ub_box, lb_cum, ub_cum, self._nu, self._iter_limit,
+            self._L, self._J, self._R, self._x, self._work, self._active, self._counts, self._cost,
+        )  # fmt: skip
+        if flag != _GI_OK:
+            return QpResult(np.full(f.size, np.nan), SolveStatus.FAILED, int(self._counts[0]), math.nan, 0)
+        return QpResult(self._x, SolveStatus.OK, int(self._counts[0]), float(self._cost[0]), int(self._counts[1]))
+
+
+@njit(cache=True)
+def _row_bounds(
+    r: int, n: int, nu: int, lb_box: Array, ub_box: Array, lb_cum: Array, ub_cum: Array
+) -> tuple[float, float]:
+    """(lower, upper) of row r: a simple bound (r < n; merged with the identical first-stage cumulative row)
+    or the cumulative row r − n."""
+    if r < n:
+        if r < nu:
+            return max(lb_box[r], lb_cum[r]), min(ub_box[r], ub_cum[r])
+        return lb_box[r], ub_box[r]
+    return lb_cum[r - n], ub_cum[r - n]
+
+
+@njit(cache=True)
+def _row_dot_J(r: int, n: int, nu: int, J: Array, d: Array, sign: float) -> None:
+    """d = Jᵀ n_r with n_r = sign·a_r: a_r = e_r (simple bound) or Σ_{j ≤ c, j ≡ c mod nu} e_j (cumulative c)."""
+    d[:] = 0.0
+    if r < n:
+        for k in range(n):
+            d[k] = sign * J[r, k]
+        return
+    c = r - n
+    for i in range(c % nu, c + 1, nu):
+        for k in range(n):
+            d[k] += J[i, k]
+    for k in range(n):
+        d[k] *= sign
+
+
+@njit(cache=True)
+def _row_value(r: int, n: int, nu: int, x: Array) -> float:
+    """a_rᵀ x."""
+    if r < n:
+        return float(x[r])
+    c = r - n
+    s = 0.0
+    for i in range(c % nu, c + 1, nu):
+        s += x[i]
+    return s
+
+
+@njit(cache=True)
+def _most_violated(
+    x: Array, nu: int, lb_box: Array, ub_box: Array, lb_cum: Array, ub_cum: Array, active: IntArray, q: int
+) -> tuple[int, int]:
+    """(row, side) of the row most violated per unit ‖a_r‖, side +1 for its lower bound; (−1, 0) if none is
+    violated by more than _GI_VIOLATION_TOL. Rows in the active set are skipped."""
+    n = x.size
+    best, row, side = -_GI_VIOLATION_TOL, -1, 0
+    for r in range(2 * n):
+        if n <= r < n + nu:
+            continue  # merged into the simple bound r − n
+        skip = False
+        for j in range(q):
+            if active[0, j] == r:
+                skip = True
+                break
+        if skip:
+            continue
+        lo, hi = _row_bounds(r, n, nu, lb_box, ub_box, lb_cum, ub_cum)
+        v = _row_value(r, n, nu, x)
+        scale = 1.0 if r < n else 1.0 / math.sqrt((r - n) // nu + 1.0)
+        if (v - lo) * scale < best:
+            best, row, side = (v - lo) * scale, r, 1
+        if (hi - v) * scale < best:
+            best, row, side = (hi - v) * scale, r, -1
+    return row, side
+
+
+@njit(cache=True)
+def _givens(a: float, b: float) -> tuple[float, float, float]:
+    """(c, s, h) with [c s; −s c] [a; b] = [h; 0]."""
+    h = math.hypot(a, b)
+    if h == 0.0:
+        return 1.0, 0.0, 0.0
+    return a / h, b / h, h
+
+
+@njit(cache=True)
+def _rotate_columns(J: Array, k: int, c: float, s: float) -> None:
+    """Columns k, k+1 of J ← (c J_k + s J_{k+1}, −s J_k + c J_{k+1})."""
+    for i in range(J.shape[0]):
+        a, b = J[i, k], J[i, k + 1]
+        J[i, k] = c * a + s * b
+        J[i, k + 1] = -s * a + c * b
+
+
+@njit(cache=True)
+def _drop(l: int, q: int, J: Array, R: Array, lam: Array, active: IntArray) -> None:
+    """Remove active row l of q: delete column l of R, restore its triangle by Givens rotations (applied to J's
+    columns too, keeping Jᵀ N = [R; 0] for the active normals N)."""
+    for j in range(l, q - 1):
+        for i in range(j + 2):
+            R[i, j] = R[i, j + 1]
+        lam[j] = lam[j + 1]
+        active[0, j], active[1, j] = active[0, j + 1], active[1, j + 1]
+    for k in range(l, q - 1):
+        c, s, h = _givens(R[k, k], R[k + 1, k])
+        R[k, k], R[k + 1, k] = h, 0.0
+        for j in range(k + 1, q - 1):
+            a, b = R[k, j], R[k + 1, j]
+            R[k, j] = c * a + s * b
+            R[k + 1, j] = -s * a + c * b
+        _rotate_columns(J, k, c, s)
+    for i in range(q):
+        R[i, q - 1] = 0.0
+
+
+@njit(cache=True)
+def gi_solve(
+    H: Array,
+    f: Array,
+    lb_box: Array,
+    ub_box: Array,
+    lb_cum: Array,
+    ub_cum: Array,
+    nu: int,
+    iter_limit: int,
+    L: Array,
+    J: Array,
+    R: Array,
+    x: Array,
+    work: Array,
+    active: IntArray,
+    counts: IntArray,
+    cost: Array,
+) -> int:
+    """Solve the QP of this module into x; counts = (add/drop steps, active rows), cost[0] = ½xᵀHx + fᵀx.
+    Returns a _GI_* flag.
+
+    Invariants (Goldfarb-Idnani): J Jᵀ = H⁻¹ and Jᵀ N = [R; 0] for the q active normals N (columns n_r =
+    side·a_r), the active rows hold with equality, their multipliers λ ≥ 0.
+    """
+    n = f.size
+    d, z, rv, lam = work[0], work[1], work[2], work[3]
+    counts[0] = counts[1] = 0
+    # H = L Lᵀ (the dot products run along contiguous rows of L); a non-positive (or NaN) pivot means H is
+    # not positive definite.
+    for j in range(n):
+        s = H[j, j]
+        for k in range(j):
+            s -= L[j, k] * L[j, k]
+        if not s > 0.0:
+            return _GI_NOT_PD
+        L[j, j] = math.sqrt(s)
+        inv = 1.0 / L[j, j]
+        for i in range(j + 1, n):
+            t = H[i, j]
+            for k in range(j):
+                t -= L[i, k] * L[j, k]
+            L[i, j] = t * inv
+    # x = −H⁻¹ f: L y = −f by rows, then Lᵀ x = y by columns of Lᵀ (rows of L) so both run contiguously.
+    for i in range(n):
+        t = -f[i]
+        for k in range(i):
+            t -= L[i, k] * x[k]
+        x[i] = t / L[i, i]
+    for i in range(n - 1, -1, -1):
+        x[i] /= L[i, i]
+        xi = x[i]
+        for k in range(i):
+            x[k] -= L[i, k] * xi
+    if not np.isfinite(np.sum(x)):
+        return _GI_NOT_PD
+    q = 0
+    have_J = False
+    while True:
+        p, side = _most_violated(x, nu, lb_box, ub_box, lb_cum, ub_cum, active, q)
+        if p < 0:
+            counts[1] = q
+            # KKT: Hx + f = N λ and N_jᵀx = b_j on the active rows, so ½xᵀHx + fᵀx = ½(fᵀx + Σ λ_j b_j).
+            c = 0.0
+            for i in range(n):
+                c += f[i] * x[i]
+            for j in range(q):
+                lo, hi = _row_bounds(active[0, j], n, nu, lb_box, ub_box, lb_cum, ub_cum)
+                c += lam[j] * (lo if active[1, j] > 0 else -hi)
+            cost[0] = 0.5 * c
+            return _GI_OK
+        if not have_J:  # J = L⁻ᵀ, only once some row is violated
+            J[:, :] = 0.0
+            for c in range(n):  # row c of L⁻ᵀ = column c of L⁻¹: L w = e_c by forward substitution
+                J[c, c] = 1.0 / L[c, c]
+                for i in range(c + 1, n):
+                    t = 0.0
+                    for k in range(c, i):
+                        t -= L[i, k] * J[c, k]
+                    J[c, i] = t / L[i, i]
+            have_J = True
+        lo, hi = _row_bounds(p, n, nu, lb_box, ub_box, lb_cum, ub_cum)
+        sign = float(side)
+        b_p = lo if side > 0 else -hi  # the row as n_pᵀ x ≥ b_p
+        lam_p = 0.0
+        while True:
+            counts[0] += 1
+            if counts[0] > iter_limit:
+                return _GI_ITER_LIMIT
+            _row_dot_J(p, n, nu, J, d, sign)
+            z[:] = 0.0
+            for k in range(q, n):
+                dk = d[k]
+                for i in range(n):
+                    z[i] += J[i, k] * dk
+            for i in range(q - 1, -1, -1):  # r = R⁻¹ d[:q]
+                t = d[i]
+                for k in range(i + 1, q):
+                    t -= R[i, k] * rv[k]
+                rv[i] = t / R[i, i]
+            t1, l = math.inf, -1  # partial step: the first multiplier to reach zero
+            for j in range(q):
+                if rv[j] > 0.0 and lam[j] / rv[j] < t1:
+                    t1, l = lam[j] / rv[j], j
+            zn = sign * _row_value(p, n, nu, z)
+            t2 = (b_p - sign * _row_value(p, n, nu, x)) / zn if zn > _GI_DEPENDENT_TOL else math.inf
+            if t2 == math.inf and t1 == math.inf:
+                return _GI_INFEASIBLE
+            t = min(t1, t2)
+            for j in range(q):
+                lam[j] -= t * rv[j]
+            lam_p += t
+            if t2 < math.inf:
+                for i in range(n):
+                    x[i] += t * z[i]
+            if t == t2:  # full step: p joins the active set
+                for k in range(n - 1, q, -1):
+                    c, s, h = _givens(d[k - 1], d[k])
+                    d[k - 1], d[k] = h, 0.0
+                    _rotate_columns(J, k - 1, c, s)
+                for i in range(q + 1):
+                    R[i, q] = d[i]
+                lam[q] = lam_p
+                active[0, q], active[1, q] = p, side
+                q += 1
+                break
+            _drop(l, q, J, R, lam, active)  # partial step: row l leaves, then retry p
+            q -= 1

@@ -139,11 +139,11 @@ def nmpc_scaling(plan: Plan, vehicle: Vehicle, states: np.ndarray, refs: np.ndar
 
 
 def fleet_scaling(plan: Plan, vehicle: Vehicle, states: np.ndarray, refs: np.ndarray) -> list[dict[str, Any]]:
-    """K LpvMpc instances (DAQP, N = 10) ticked in one loop, each on its own stretch of the replayed states."""
+    """K LpvMpc instances (GI, N = 10) ticked in one loop, each on its own stretch of the replayed states."""
     rows = []
     n = plan.fleet_ticks
     for count in plan.fleet:
-        settings = mpc_settings(vehicle, {"backend": Backend.DAQP})
+        settings = mpc_settings(vehicle, {"backend": Backend.GI})
         fleet = [LpvMpc(RemusLpv(vehicle), settings, TRACKED) for _ in range(count)]
         offsets = [(37 * j) % max(len(states) - n, 1) for j in range(count)]
         for mpc in fleet:
@@ -245,10 +245,10 @@ def nmpc_tolerance(plan: Plan) -> list[dict[str, Any]]:
 
 
 def gc_study(plan: Plan) -> list[dict[str, Any]]:
-    """The LPV-MPC (DAQP) paper run with the collector as is, frozen after warm-up, and off."""
+    """The LPV-MPC (GI) paper run with the collector as is, frozen after warm-up, and off."""
     rows = []
     for mode in ("default", "freeze", "off"):
-        r = compare_one(CompareCase(Kind.LPV_MPC, Backend.DAQP), plan.gc_s, mode)
+        r = compare_one(CompareCase(Kind.LPV_MPC, Backend.GI), plan.gc_s, mode)
         rows.append({"gc_mode": mode, **{k: r[k] for k in ("p50_us", "p99_us", "p999_us", "max_us")}, "gc": r["gc"]})
         print(f"  gc {mode}: {r['gc']['count']} collections, max {r['gc']['max_us']:.0f} µs", file=sys.stderr)
     return rows
@@ -302,7 +302,7 @@ def plot_fleet_and_throughput(fleet: list[dict[str, Any]], inproc: list[dict[str
     a1.plot(k, [r["p99_us"] for r in fleet], "x:", label="loop p99")
     a1.axhline(DEADLINE_US, color="r", ls="--", lw=0.8, label="10 ms deadline")
     a1.set(xscale="log", yscale="log", xlabel="LpvMpc instances in one loop", ylabel="loop time per tick (µs)")
-    a1.set_title("Vehicles per process (DAQP, N = 10)")
+    a1.set_title("Vehicles per process (GI, N = 10)")
     a1.grid(True, which="both", alpha=0.3)
     a1.legend(fontsize=8)
     s = [r["sim_s"] for r in inproc]
@@ -422,15 +422,15 @@ def _horizon_section(rows: list[dict[str, Any]], nmpc_rows: list[dict[str, Any]]
     nm = {r["N"]: r for r in nmpc_rows}
     for n in sorted({r["N"] for r in rows}):
         sel = {r["backend"]: r for r in rows if r["N"] == n}
-        cells = [str(n), str(sel[Backend.DAQP.value]["ticks"])]
+        cells = [str(n), str(sel[Backend.GI.value]["ticks"])]
         cells += [f"{sel[b.value]['p50_us']:.0f} | {sel[b.value]['p99_us']:.0f}" for b in Backend]
         cells.append(f"{nm[n]['p50_us']:.0f} | {nm[n]['p99_us']:.0f}" if n in nm else "– | –")
         out.append("| " + " | ".join(cells) + " |")
-    growth = [r for r in rows if r["backend"] == Backend.DAQP.value]
+    growth = [r for r in rows if r["backend"] == Backend.GI.value]
     if len(growth) >= 2:
         a, b = growth[0], growth[-1]
         expo = math.log(b["p50_us"] / a["p50_us"]) / math.log(b["N"] / a["N"])
-        out += ["", f"DAQP p50 grows like N^{expo:.2f} between N = {a['N']} and N = {b['N']}."]
+        out += ["", f"GI p50 grows like N^{expo:.2f} between N = {a['N']} and N = {b['N']}."]
     over = [r for r in rows if r["p50_us"] > DEADLINE_US]
     if over:
         first = min(r["N"] for r in over)
@@ -442,7 +442,7 @@ def _fleet_section(rows: list[dict[str, Any]], ticks: int) -> list[str]:
     out = [
         "## Vehicles controlled in one process",
         "",
-        f"K LpvMpc instances (DAQP, N = 10), each on its own stretch of the replayed states, ticked one after the "
+        f"K LpvMpc instances (GI, N = 10), each on its own stretch of the replayed states, ticked one after the "
         f"other in one Python loop, {ticks} loop iterations; loop time per tick (µs), collector as is.",
         "",
         "| vehicles | loop p50 | loop p99 | loop p99.9 | loop max | per vehicle p50 | misses > 10 ms |",
@@ -527,7 +527,7 @@ def _gc_section(
         )
     out += [
         "",
-        "The LPV-MPC (DAQP) run with the collector as is, frozen after the warm-up (`gc.freeze()`) and disabled "
+        "The LPV-MPC (GI) run with the collector as is, frozen after the warm-up (`gc.freeze()`) and disabled "
         "(`autopilot bench --compare --gc freeze|off`):",
         "",
         "| collector | collections | longest pause (µs) | tick p50 | tick p99 | tick p99.9 | tick max |",
@@ -576,7 +576,7 @@ def write_report(out_dir: Path, data: dict[str, Any], plan: Plan, elapsed_s: flo
         *_horizon_section(data["horizon"], data["nmpc_horizon"]),
         *_fleet_section(data["fleet"], plan.fleet_ticks),
         *_throughput_section(data["inproc"], data["procs"]),
-        *_gc_section(data["gc"], data["compare"], data["memory"], f"{duration}; DAQP study over {gc_duration}"),
+        *_gc_section(data["gc"], data["compare"], data["memory"], f"{duration}; GI study over {gc_duration}"),
     ]
     (out_dir / "performance.md").write_text("\n".join(lines))
 

@@ -37,7 +37,7 @@ def test_compare_json_schema(capsys: pytest.CaptureFixture[str]) -> None:
     captured = capsys.readouterr()
     rows = json.loads(captured.out)
     assert "2.0 s (200 ticks" in captured.err
-    want = [("lpv-mpc", "daqp"), ("lpv-mpc", "osqp"), ("lpv-mpc", "analytic")]
+    want = [("lpv-mpc", "gi"), ("lpv-mpc", "daqp"), ("lpv-mpc", "osqp"), ("lpv-mpc", "analytic")]
     want += [("nmpc", None)] if HAS_CASADI else []
     want += [("pid", None)]
     assert [(r["controller"], r["backend"]) for r in rows] == want

@@ -162,26 +162,32 @@ def rollout(Ad: Array, Bd: Array, tracked: tuple[int, ...], x_aug: Array, dU: Ar
     return np.concatenate(ys)
 
 
+@pytest.mark.parametrize("diagonal_q", [False, True])
 @pytest.mark.parametrize(("N", "nx", "nu", "tracked"), [(1, 3, 2, (0, 2)), (7, 4, 2, (3, 1, 0)), (12, 9, 3, (0, 4, 5))])
-def test_kernel_equals_reference_equals_rollout(N: int, nx: int, nu: int, tracked: tuple[int, ...]) -> None:
+def test_kernel_equals_reference_equals_rollout(
+    N: int, nx: int, nu: int, tracked: tuple[int, ...], diagonal_q: bool
+) -> None:
     rng = np.random.default_rng(N)
     Ad, Bd = random_stages(N, nx, nu, seed=N)
     p = len(tracked)
     L = rng.normal(size=(p, p))
     Q, S, R = L @ L.T + np.eye(p), np.diag(rng.uniform(1, 5, p)), np.diag(rng.uniform(0.1, 1, nu))
+    if diagonal_q:
+        Q = np.diag(np.diag(Q))
     x_aug, r = rng.normal(size=nx + nu), rng.normal(size=(N, p))
 
     ref = condense_reference(Ad, Bd, tracked, Q, S, R, x_aug, r)
     qp = CondensedQp(N, nx, nu, tracked, Q, S, R)
     c0 = qp.build(Ad, Bd, x_aug, r)
-    for name in ("Phi", "Gamma", "H", "f"):
+    for name in ("Gamma", "H", "f"):
         np.testing.assert_allclose(getattr(qp, name), getattr(ref, name), rtol=0, atol=1e-10, err_msg=name)
+    np.testing.assert_allclose(qp.y_free, ref.Phi @ x_aug, rtol=0, atol=1e-10)
     assert c0 == pytest.approx(ref.c0, rel=1e-12)
 
     zero = np.zeros(N * nu)
     Phi = np.column_stack([rollout(Ad, Bd, tracked, e, zero) for e in np.eye(nx + nu)])
     Gamma = np.column_stack([rollout(Ad, Bd, tracked, np.zeros(nx + nu), e) for e in np.eye(N * nu)])
-    np.testing.assert_allclose(qp.Phi, Phi, atol=1e-10)
+    np.testing.assert_allclose(ref.Phi, Phi, atol=1e-10)
     np.testing.assert_allclose(qp.Gamma, Gamma, atol=1e-10)
 
     # J of eq. 21 from the rollout equals the condensed quadratic ½ΔUᵀHΔU + fᵀΔU + c0.
@@ -209,7 +215,7 @@ def test_count_active_matches_dense_rows(x: list[float]) -> None:
 # -- backends ------------------------------------------------------------------------------------------------
 
 
-@pytest.mark.parametrize("backend", [Backend.OSQP, Backend.DAQP])
+@pytest.mark.parametrize("backend", [Backend.OSQP, Backend.DAQP, Backend.GI])
 def test_qp_backends_match_analytic_when_unconstrained(backend: Backend) -> None:
     x0 = np.array([0.3, 0.1, 0.0])
     ref = np.array([0.32, 0.01])  # a small step: no limit is reached
@@ -250,7 +256,7 @@ def test_limits_never_violated(backend: Backend, u0: tuple[float, float], refs: 
         assert np.all(np.isfinite(out.u)) and np.all(np.abs(out.du) <= du_max + 1e-12)
         assert np.all(out.u >= u_min) and np.all(out.u <= u_max)
         np.testing.assert_allclose(out.u - u_prev, out.du, atol=1e-15)
-        if backend is Backend.DAQP:  # active set: feasible to its primal tolerance, never needs a fallback
+        if backend in (Backend.DAQP, Backend.GI):  # active set: feasible to its tolerance, never falls back
             assert out.status is SolveStatus.OK and not out.fallback
             assert_plan_feasible(out.plan, u_prev, s, tol=1e-6)
         elif backend is Backend.OSQP and not out.fallback:  # ADMM: feasible to eps_abs + eps_rel·‖z‖∞

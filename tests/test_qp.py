@@ -1,0 +1,125 @@
+"""The compiled Goldfarb-Idnani QP (autopilot.qp.GiSolver) against DAQP, and the compiled LPV-MPC tick against
+the generic path it replaces."""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from autopilot.controllers import mpc_settings
+from autopilot.lpv import RemusLpv
+from autopilot.mpc import Backend, LpvMpc
+from autopilot.qp import DaqpSolver, GiSolver, SolveStatus, cumulative_matrix
+from autopilot.state import TRACKED
+from autopilot.vehicle import load_vehicle
+
+Array = np.ndarray[Any, np.dtype[np.float64]]
+
+
+def random_problem(seed: int, nu: int, horizon: int) -> tuple[Array, ...]:
+    """A strictly convex QP with the rows of eq. 32 around a feasible origin: |ΔU| ≤ Δu_max, cumulative sums
+    within [u_min − u_prev, u_max − u_prev], and a linear term large enough to push many rows active."""
+    rng = np.random.default_rng(seed)
+    n = nu * horizon
+    M = rng.normal(size=(n, n))
+    H = M @ M.T / n + rng.uniform(0.01, 1.0) * np.eye(n)
+    f = rng.normal(size=n) * 10.0 ** rng.uniform(-2, 1.5)
+    du = rng.uniform(0.05, 1.0, nu)
+    lo, hi = -rng.uniform(0.0, 2.0, nu), rng.uniform(0.0, 2.0, nu)  # u_prev may sit on a limit
+    return H, f, -np.tile(du, horizon), np.tile(du, horizon), np.tile(lo, horizon), np.tile(hi, horizon)
+
+
+@settings(max_examples=200, deadline=None)
+@given(seed=st.integers(0, 2**32 - 1), nu=st.integers(1, 4), horizon=st.integers(1, 12))
+def test_gi_equals_daqp_feasible_and_cost_exact(seed: int, nu: int, horizon: int) -> None:
+    H, f, lb_box, ub_box, lb_cum, ub_cum = problem = random_problem(seed, nu, horizon)
+    gi = GiSolver(nu, horizon).solve(*problem, None)
+    ref = DaqpSolver(nu, horizon).solve(*problem, None)
+    assert gi.status is SolveStatus.OK and ref.status is SolveStatus.OK
+    x = gi.x
+    T = cumulative_matrix(nu, horizon)
+    assert np.all(x >= lb_box - 1e-9) and np.all(x <= ub_box + 1e-9)
+    assert np.all(T @ x >= lb_cum - 1e-9) and np.all(T @ x <= ub_cum + 1e-9)
+    # Unique optimum of a strictly convex QP: both methods find it (DAQP to its 1e-6 primal tolerance).
+    np.testing.assert_allclose(x, ref.x, atol=1e-6 * (1.0 + np.max(np.abs(ref.x))))
+    assert gi.cost == pytest.approx(0.5 * x @ H @ x + f @ x, rel=1e-9, abs=1e-12)
+    assert gi.cost <= ref.cost + 1e-9 * (1.0 + abs(ref.cost))
+
+
+def test_gi_unconstrained_is_the_analytic_optimum_with_no_iteration() -> None:
+    H, f, lb_box, ub_box, lb_cum, ub_cum = random_problem(3, 3, 10)
+    f *= 1e-6  # optimum deep inside the bounds
+    res = GiSolver(3, 10).solve(H, f, lb_box, ub_box, lb_cum, ub_cum, None)
+    np.testing.assert_allclose(res.x, -np.linalg.solve(H, f), rtol=1e-12, atol=1e-18)
+    assert (res.iterations, res.active_constraints) == (0, 0)
+
+
+@pytest.mark.parametrize("bad", ["indefinite", "nan"])
+def test_gi_fails_cleanly_on_a_bad_hessian(bad: str) -> None:
+    H, f, *bounds = random_problem(5, 2, 4)
+    H = H - 10.0 * np.eye(8) if bad == "indefinite" else np.where(np.eye(8) > 0, np.nan, H)
+    res = GiSolver(2, 4).solve(H, f, *bounds, None)
+    assert res.status is SolveStatus.FAILED and np.all(np.isnan(res.x))
+
+
+# -- the compiled tick ----------------------------------------------------------------------------------------
+
+
+def remus_pair(**overrides: Any) -> tuple[LpvMpc, LpvMpc]:
+    """The same GI controller twice: compiled tick, and the generic Python path (an explicit solver object
+    disables the compiled tick)."""
+    vehicle = load_vehicle().with_ballast(0.0)
+    s = mpc_settings(vehicle, {"backend": Backend.GI, **overrides})
+    compiled = LpvMpc(RemusLpv(vehicle), s, TRACKED)
+    generic = LpvMpc(RemusLpv(vehicle), s, TRACKED, solver=GiSolver(3, s.horizon))
+    assert compiled._compiled is not None and generic._compiled is None
+    return compiled, generic
+
+
+@pytest.mark.parametrize("iterations", [1, 2])
+def test_compiled_tick_equals_generic_path_bit_for_bit(iterations: int) -> None:
+    compiled, generic = remus_pair(schedule_iterations=iterations)
+    rng = np.random.default_rng(iterations)
+    x = np.zeros(9)
+    x[0] = 1.5
+    for mpc in (compiled, generic):
+        mpc.reset(np.array([0.0, 0.0, 3.9]))
+    for k in range(60):
+        # References that saturate now and then (turns beyond the fins' authority, speed steps).
+        ref = np.array([1.5 + 0.5 * np.sin(k / 7), 0.2 * rng.normal(), 0.3 * np.sign(np.sin(k / 11))])
+        a, b = compiled.step(x, ref, with_plan=True), generic.step(x, ref, with_plan=True)
+        assert a.plan is not None and b.plan is not None
+        np.testing.assert_array_equal(a.u, b.u)
+        np.testing.assert_array_equal(a.plan, b.plan)
+        assert (a.status, a.fallback, a.iterations, a.active_constraints) == (
+            b.status,
+            b.fallback,
+            b.iterations,
+            b.active_constraints,
+        )
+        assert a.cost == b.cost
+        x = x + 0.01 * np.r_[0.0, 0.0, 0.0, 0.0, ref[1:], 0.0, 0.0, 0.0]  # move the schedule a little
+    assert compiled.clipped == generic.clipped == 0
+
+
+def test_compiled_tick_falls_back_on_non_finite_state_and_overrun() -> None:
+    compiled, _ = remus_pair()
+    compiled.reset(np.array([0.01, 0.0, 3.0]))
+    x = np.zeros(9)
+    x[0] = np.nan
+    out = compiled.step(x, np.array([1.5, 0.0, 0.0]))
+    assert out.fallback and out.status is SolveStatus.FAILED and compiled.failures == 1
+    np.testing.assert_array_equal(out.u, [0.01, 0.0, 3.0])  # no plan yet: the last command is held
+
+    late, _ = remus_pair(deadline_us=1e-3)  # every tick overruns: the plan is computed but not applied
+    late.reset(np.array([0.01, 0.0, 3.0]))
+    x[0] = 1.5
+    for _ in range(3):
+        out = late.step(x, np.array([1.5, 0.01, 0.02]))
+        assert out.overrun and out.fallback and out.status is SolveStatus.OK
+        np.testing.assert_array_equal(out.du, 0.0)
+    assert (late.fallbacks, late.overruns, late.failures) == (3, 3, 0)
