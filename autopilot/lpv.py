@@ -21,6 +21,9 @@ The kernels are numba-compiled: the MPC evaluates them N times per 10 ms tick.
 
 from __future__ import annotations
 
+import functools
+from collections.abc import Callable
+
 import numpy as np
 from numba import njit
 from numpy.typing import NDArray
@@ -270,14 +273,15 @@ class RemusLpv:
             Bd,
         )
 
-    def compiled_tick(self, b: TickBuffers, dt: float, iterations: int, iter_limit: int, finish: bool) -> None:
-        """One LPV-MPC tick in one compiled call (autopilot.mpc.CompiledLpvModel)."""
+    def bind_compiled_tick(self, b: TickBuffers) -> Callable[[float, int, int, bool], None]:
+        """One LPV-MPC tick in one compiled call on the buffers b (autopilot.mpc.CompiledLpvModel)."""
         qp = b.qp
-        _compiled_tick(
+        arrays = (
             self._k, self._Minv, self._A1, self._B1, b.x_aug, b.r, b.Ad, b.Bd, b.plans, b.vec_nu, b.vec_m,
             b.gi_mats, b.gi_active, b.ints, b.floats, qp._tracked, qp._Q_stage, qp._Q_diag, qp._R, qp.Gamma, qp.H,
-            qp.f, qp.y_free, qp._Z, qp._QG, qp._xf, dt, iterations, iter_limit, finish,
+            qp.f, qp.y_free, qp._Z, qp._QG, qp._xf,
         )  # fmt: skip
+        return functools.partial(_compiled_tick, *arrays)
 
 
 @njit(cache=True)

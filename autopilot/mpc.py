@@ -19,7 +19,7 @@ from __future__ import annotations
 import enum
 import math
 import time
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from typing import Protocol, runtime_checkable
 
@@ -264,10 +264,16 @@ def condense_kernel(
             for b in range(nu):
                 s += Bd[i, row, b] * u_prev[b]
             xn[row] = s
+        last = i == N - 1  # the last Z_i is read only in the tracked rows
+        for rr in range(p if last else nx):
+            row = tracked[rr] if last else rr
             Zn[row, :width] = 0.0
-            # Three rows of Z_{i-1} per pass over the columns: a third of the loads and stores of Zn.
+            # Three rows of Z_{i-1} per pass over the columns: a third of the loads and stores of Zn; the
+            # kinematic rows of Ad are zero on the linear velocities, a whole group skipped.
             for k in range(0, nx - 2, 3):
                 a0, a1, a2 = Ad[i, row, k], Ad[i, row, k + 1], Ad[i, row, k + 2]
+                if a0 == 0.0 and a1 == 0.0 and a2 == 0.0:
+                    continue
                 for q in range(width):
                     Zn[row, q] += a0 * Zo[k, q] + a1 * Zo[k + 1, q] + a2 * Zo[k + 2, q]
             for k in range(nx - nx % 3, nx):
@@ -415,7 +421,7 @@ def make_solver(settings: MpcSettings, nu: int) -> QpSolver:
 
 class TickBuffers:
     """Every array one LPV-MPC tick reads or writes, preallocated and grouped by shape so that the compiled tick
-    (``CompiledLpvModel.compiled_tick``) takes few arguments: a compiled call costs ~60 ns per array argument.
+    (``CompiledLpvModel.bind_compiled_tick``) takes few arguments: a compiled call costs ~60 ns per array argument.
     The named attributes are views into the groups."""
 
     def __init__(self, horizon: int, nx: int, nu: int, qp: CondensedQp) -> None:
@@ -448,10 +454,11 @@ F_C0, F_COST = range(2)
 class CompiledLpvModel(LpvModel, Protocol):
     """An LpvModel that also runs a whole tick with the compiled Goldfarb-Idnani QP in one call."""
 
-    def compiled_tick(self, b: TickBuffers, dt: float, iterations: int, iter_limit: int, finish: bool) -> None:
-        """Prepare, schedule + condense + solve (``iterations`` passes) and, if ``finish``, accept the plan or
-        fall back and apply the increment (finish_tick): the same arithmetic as LpvMpc's generic path with
-        the GI backend, results in b.ints / b.floats / b.u_out / b.du_out."""
+    def bind_compiled_tick(self, b: TickBuffers) -> Callable[[float, int, int, bool], None]:
+        """tick(dt, iterations, iter_limit, finish) on the buffers b: prepare, schedule + condense + solve
+        (``iterations`` passes) and, if ``finish``, accept the plan or fall back and apply the increment
+        (finish_tick). The same arithmetic as LpvMpc's generic path with the GI backend; results in b.ints,
+        b.floats, b.u_out, b.du_out. Bound once, so that a tick does not look up its ~30 arrays again."""
         ...
 
 
@@ -486,12 +493,11 @@ class LpvMpc:
         self.tracked = tracked
         self._model = model
         self._solver = solver if solver is not None else make_solver(settings, nu)
-        # The compiled tick; isinstance on a Protocol is slow, so it is decided once here.
-        compiled = solver is None and settings.backend is Backend.GI and isinstance(model, CompiledLpvModel)
-        self._compiled: CompiledLpvModel | None = model if compiled else None  # type: ignore[assignment]
         self._gi_iter_limit = 8 * N * nu
         self._qp = CondensedQp(N, nx, nu, tracked, Q, S, R)
         self._b = b = TickBuffers(N, nx, nu, self._qp)
+        compiled = solver is None and settings.backend is Backend.GI and isinstance(model, CompiledLpvModel)
+        self._compiled = model.bind_compiled_tick(b) if compiled else None  # type: ignore[attr-defined]
         self._nx, self._nu = nx, nu
         self._x = b.x_aug[:nx]
         self._u_prev = b.x_aug[nx:]
@@ -521,17 +527,23 @@ class LpvMpc:
 
     def step(self, x: Array, ref: Array, *, with_plan: bool = False) -> MpcOutput:
         """One tick from the state x (nx,) towards ref: (p,) held over the horizon or (N, p) r_{k+1..k+N}."""
-        b = self._b
+        b, s = self._b, self.settings
         self._x[:] = x
         b.r[:] = ref
-        if self._compiled is not None:
-            status, solved, build_ns, solve_ns = self._solve_compiled()
+        tick, deadline = self._compiled, s.deadline_us
+        build_ns = 0
+        if tick is not None:
+            # The whole tick in one compiled call, finish included unless a deadline must be checked first.
+            t0 = time.perf_counter_ns()
+            tick(s.dt_s, s.schedule_iterations, self._gi_iter_limit, deadline is None)
+            solve_ns = time.perf_counter_ns() - t0
+            solved = b.ints[I_SOLVED] != 0
+            status = SolveStatus.OK if solved else SolveStatus.FAILED
         else:
             status, solved, build_ns, solve_ns = self._solve_generic()
-        deadline = self.settings.deadline_us
         overrun = deadline is not None and build_ns + solve_ns > 1e3 * deadline
         fallback = overrun or not solved
-        if self._compiled is None or deadline is not None:
+        if tick is None or deadline is not None:
             finish_tick(fallback, b.plans, self._u_prev, b.vec_nu, b.ints)
         self.failures += status is not SolveStatus.OK
         self.overruns += overrun
@@ -545,22 +557,12 @@ class LpvMpc:
             fallback=fallback,
             overrun=overrun,
             iterations=ints[I_ITERATIONS],
-            cost=float(b.floats[F_COST] + b.floats[F_C0]) if solved else math.nan,
+            cost=sum(b.floats.tolist()) if solved else math.nan,  # QP cost + c0
             active_constraints=ints[I_ACTIVE],
             build_us=build_ns * 1e-3,
             solve_us=solve_ns * 1e-3,
             plan=b.plan.copy() if with_plan else None,
         )
-
-    def _solve_compiled(self) -> tuple[SolveStatus, bool, int, int]:
-        """The whole tick in one compiled call (finish included when there is no deadline to check first)."""
-        s, b, model = self.settings, self._b, self._compiled
-        assert model is not None
-        t0 = time.perf_counter_ns()
-        model.compiled_tick(b, s.dt_s, s.schedule_iterations, self._gi_iter_limit, s.deadline_us is None)
-        solve_ns = time.perf_counter_ns() - t0
-        solved = b.ints[I_SOLVED] != 0
-        return (SolveStatus.OK if solved else SolveStatus.FAILED), solved, 0, solve_ns
 
     def _solve_generic(self) -> tuple[SolveStatus, bool, int, int]:
         """Schedule, condense and solve with the settings' QP backend (a Python call per stage)."""

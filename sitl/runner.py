@@ -93,8 +93,9 @@ def run_in_process(
     if feedback_noise is not None:
         noise[:, [0, 4, 5]] = rng.normal(0.0, 1.0, (n, 3)) * np.asarray(feedback_noise)
     for k in range(n):
+        measured, ref = x + noise[k], refs[k]  # the sensor model, not the controller: outside the timing
         t0 = time.perf_counter_ns()
-        tick = ctrl.step(x + noise[k], refs[k])
+        tick = ctrl.step(measured, ref)
         tick_us = (time.perf_counter_ns() - t0) / 1e3
         log.record(float(t_grid[k]), x, refs[k], tick, tick_us)
         Uk = saturate(tick.u, plant_vehicle)
