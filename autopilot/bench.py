@@ -322,8 +322,12 @@ def main_bench(argv: Sequence[str] | None = None) -> int:
     print(f"LPV-MPC tick over {len(states)} ticks of the paper scenario (all constraints; µs)")
     print(f"{'backend':<9} {'N':>3} {'p50':>8} {'p99':>8} {'max':>8} {'build p50':>10} {'solve p50':>10} {'fail':>5}")
     for r in rows:
+        one_call = r["backend"] == Backend.GI.value
+        build = f"{'–':>10}" if one_call else f"{r['build_p50_us']:>10.1f}"
         print(
             f"{r['backend']:<9} {r['N']:>3} {r['p50_us']:>8.1f} {r['p99_us']:>8.1f} {r['max_us']:>8.1f} "
-            f"{r['build_p50_us']:>10.1f} {r['solve_p50_us']:>10.1f} {r['failures']:>5}"
+            f"{build} {r['solve_p50_us']:>10.1f} {r['failures']:>5}"
         )
+    if any(r["backend"] == Backend.GI.value for r in rows):
+        print("gi: schedule, condensing and solve run as one compiled call, timed as the solve")
     return 0
