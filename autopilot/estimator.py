@@ -9,7 +9,12 @@ Measurements, each with its own R and a chi-square innovation gate:
 
 A measurement whose normalised innovation squared (NIS = y^T S^-1 y) exceeds the gate, or that is not finite,
 is rejected and counted, and leaves state and covariance untouched. Yaw is kept in (-pi, pi].
-Pure: no clocks, no I/O; the caller passes dt and calls the update of each sensor that has a sample.
+The measurements of one instant go into one filterpy update (`update`): the rows of H, the block of R and the
+gate stay each sensor's own, every sensor is gated against the same prior, and since every H here is a constant
+selection with a block-diagonal R the result equals the sensor-by-sensor updates (up to rounding).
+Pure: no clocks, no I/O; the caller passes dt and calls the update with each sensor that has a sample.
+`prepare_predict` lets a caller compute the next predict ahead of time (off its critical path) without changing
+the estimate; the `predict` with the same arguments then only installs it.
 """
 
 from __future__ import annotations
@@ -17,11 +22,12 @@ from __future__ import annotations
 import dataclasses
 import enum
 import math
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 
 import numpy as np
 from filterpy.kalman import ExtendedKalmanFilter
+from numba import njit
 from numpy.typing import NDArray
 from scipy.stats import chi2
 
@@ -163,7 +169,8 @@ def _angle_residual(z: Array, hx: Array) -> Array:
 
 @dataclass(frozen=True)
 class _Channel:
-    """A measurement that selects the contiguous state slice [first, first + dim): H is constant."""
+    """A measurement that selects the contiguous state slice [first, first + dim): H is constant. Applied
+    through `_Stacked`, alone or with the other channels of the same instant."""
 
     sensor: Sensor
     first: int
@@ -182,13 +189,97 @@ class _Channel:
     def dim(self) -> int:
         return int(self.R.shape[0])
 
+
+@njit(cache=True)
+def _block_nis(S: Array, y: Array, bounds: NDArray[np.int64], out: Array) -> None:  # pragma: no cover (numba)
+    """out[b] = y_b^T S_bb^-1 y_b for the diagonal blocks [bounds[b], bounds[b + 1]) of S (Cholesky of each
+    block); NaN for a block that is not positive definite (the gate then rejects it)."""
+    for b in range(bounds.shape[0] - 1):
+        a, n = bounds[b], bounds[b + 1] - bounds[b]
+        L = np.zeros((n, n))
+        v = np.empty(n)
+        ok = True
+        for i in range(n):
+            for j in range(i + 1):
+                acc = S[a + i, a + j]
+                for k in range(j):
+                    acc -= L[i, k] * L[j, k]
+                if i == j:
+                    if not acc > 0.0:
+                        ok = False
+                        break
+                    L[i, i] = math.sqrt(acc)
+                else:
+                    L[i, j] = acc / L[j, j]
+            if not ok:
+                break
+        if not ok:
+            out[b] = math.nan
+            continue
+        nis = 0.0
+        for i in range(n):  # forward substitution L v = y_b; NIS = |v|^2
+            acc = y[a + i]
+            for k in range(i):
+                acc -= L[i, k] * v[k]
+            v[i] = acc / L[i, i]
+            nis += v[i] * v[i]
+        out[b] = nis
+
+
+@dataclass(frozen=True)
+class _Stacked:
+    """Several channels as one measurement: H and R stacked block by block, each channel keeping its rows."""
+
+    channels: tuple[_Channel, ...]
+    H_const: Array
+    R: Array
+    index: NDArray[np.intp]
+    """State index of each measurement row (h(x) = x[index])."""
+    angle_rows: NDArray[np.intp]
+    """Rows whose residual is wrapped to [-pi, pi]."""
+    bounds: NDArray[np.int64]
+    """Row ranges [bounds[i], bounds[i + 1]) of channel i."""
+
+    @classmethod
+    def of(cls, channels: tuple[_Channel, ...]) -> _Stacked:
+        H = np.vstack([ch.H_const for ch in channels])
+        H.setflags(write=False)
+        m = H.shape[0]
+        R = np.zeros((m, m))
+        bounds = np.zeros(len(channels) + 1, dtype=np.int64)
+        angle: list[int] = []
+        for i, ch in enumerate(channels):
+            a = int(bounds[i])
+            bounds[i + 1] = a + ch.dim
+            R[a : a + ch.dim, a : a + ch.dim] = ch.R
+            if ch.residual is _angle_residual:
+                angle += range(a, a + ch.dim)
+        index = np.concatenate([np.arange(ch.first, ch.first + ch.dim) for ch in channels])
+        return cls(channels, H, R, index, np.array(angle, dtype=np.intp), bounds)
+
     def H(self, x: Array) -> Array:
         """filterpy's HJacobian: constant."""
         return self.H_const
 
     def hx(self, x: Array) -> Array:
-        """filterpy's Hx: the selected state slice."""
-        return x[self.first : self.first + self.dim]
+        """filterpy's Hx: the selected states."""
+        return x[self.index]
+
+    def residual(self, z: Array, hx: Array) -> Array:
+        """z - h(x), the angle rows wrapped (filterpy ``residual``)."""
+        d = z - hx
+        if self.angle_rows.size:
+            d[self.angle_rows] = (d[self.angle_rows] + np.pi) % (2.0 * np.pi) - np.pi
+        return d
+
+
+@dataclass(frozen=True)
+class _Prediction:
+    """A predict computed ahead by `prepare_predict`: its arguments and the prior it gives."""
+
+    key: tuple[bytes, float, bytes]
+    x: Array
+    P: Array
 
 
 class _PlantEkf(ExtendedKalmanFilter):  # type: ignore[misc]  # filterpy is untyped
@@ -222,6 +313,10 @@ class Estimator:
         self._attitude = channel(Sensor.ATTITUDE, PHI, [rp, rp, s.yaw_std_rad], _angle_residual)
         self._dvl = channel(Sensor.DVL, U, [d, d, d], np.subtract)
         self._depth = channel(Sensor.DEPTH, Z, [s.depth_std_m], np.subtract)
+        self._channels = {ch.sensor: ch for ch in (self._gyro, self._attitude, self._dvl, self._depth)}
+        self._stacked: dict[tuple[int, ...], _Stacked] = {}
+        self._nis = np.zeros(len(Sensor))
+        self._pending: _Prediction | None = None
         self._ekf = _PlantEkf(dim_x=NA, dim_z=3)
         self._stats: dict[Sensor, UpdateStats] = {}
         self._fault: str | None = None
@@ -237,14 +332,41 @@ class Estimator:
         self._ekf.P = np.diag(np.square(self.settings.std0()))
         self._stats = {sensor: UpdateStats() for sensor in Sensor}
         self._fault = None
+        self._pending = None
 
     def predict(self, U_applied: Array, dt: float, current_ned: Array | None = None) -> None:
         """Propagate state and covariance over dt (s) with the inputs U_applied = [delta_s, delta_r, X_prop] held.
 
         ``current_ned``: a known ocean current (3,) m/s NED to use in the model; None assumes still water.
         Raises ValueError (state unchanged) for non-finite inputs or dt <= 0. At the Euler singularity the state
-        is left unchanged and the filter reports itself unhealthy until reset.
+        is left unchanged and the filter reports itself unhealthy until reset. If `prepare_predict` was called
+        with the same arguments since the last update or reset, its result is installed (the same numbers).
         """
+        key, Ua, c = self._predict_args(U_applied, dt, current_ned)
+        pending, self._pending = self._pending, None
+        ekf = self._ekf
+        if pending is not None and pending.key == key:
+            ekf.x, ekf.P = pending.x, pending.P
+            ekf.x_prior, ekf.P_prior = pending.x.copy(), pending.P.copy()
+            return
+        if not self._propagate(Ua, dt, c):
+            self._fault = f"pitch {math.degrees(float(ekf.x[THETA])):.2f} deg reached the Euler singularity"
+
+    def prepare_predict(self, U_applied: Array, dt: float, current_ned: Array | None = None) -> None:
+        """Compute what `predict(U_applied, dt, current_ned)` will do, leaving the estimate (x, P, health) as it
+        is; that predict then only installs the result, unless an update or reset came in between. Same
+        ValueError as predict; at the Euler singularity nothing is prepared (predict reports it)."""
+        key, Ua, c = self._predict_args(U_applied, dt, current_ned)
+        ekf = self._ekf
+        self._pending = None
+        saved = ekf.x, ekf.P, ekf.x_prior, ekf.P_prior  # filterpy's predict rebinds these, never mutates them
+        if self._propagate(Ua, dt, c):
+            self._pending = _Prediction(key, ekf.x, ekf.P)
+        ekf.x, ekf.P, ekf.x_prior, ekf.P_prior = saved
+
+    def _predict_args(
+        self, U_applied: Array, dt: float, current_ned: Array | None
+    ) -> tuple[tuple[bytes, float, bytes], Array, Array]:
         Ua = np.array(U_applied, dtype=np.float64)
         if Ua.shape != (NU_IN,) or not np.isfinite(Ua).all():
             raise ValueError(f"U must be a finite (3,) vector, got {U_applied!r}")
@@ -253,15 +375,19 @@ class Estimator:
             raise ValueError(f"current_ned must be a finite (3,) vector, got {current_ned!r}")
         if not (math.isfinite(dt) and dt > 0.0):
             raise ValueError(f"dt must be finite and > 0, got {dt}")
+        return (Ua.tobytes(), float(dt), c.tobytes()), Ua, c
+
+    def _propagate(self, Ua: Array, dt: float, c_known: Array) -> bool:
+        """filterpy's predict with the plant's RK4 step and its Jacobian; False (nothing changed) at the Euler
+        singularity."""
         ekf = self._ekf
         x12 = np.ascontiguousarray(ekf.x[:NX])
         # The model's current: the known one if given, else the estimated horizontal current (states 12, 13).
-        c = c + np.array([ekf.x[NX], ekf.x[NX + 1], 0.0])
+        c = c_known + np.array([ekf.x[NX], ekf.x[NX + 1], 0.0])
         x_next, Phi = np.zeros(NA), np.eye(NA)
         x12_next, Phi12 = np.empty(NX), np.empty((NX, NX))
         if not rk4_linearised_into(x12, Ua, self._plant.params, self._plant.Minv, c, dt, x12_next, Phi12):
-            self._fault = f"pitch {math.degrees(float(ekf.x[THETA])):.2f} deg reached the Euler singularity"
-            return
+            return False
         x_next[:NX], x_next[NX:] = x12_next, ekf.x[NX:]
         Phi[:NX, :NX] = Phi12
         # d x_next / d current by central differences of the compiled RK4 step (4 small kernel calls).
@@ -279,47 +405,85 @@ class Estimator:
         ekf.x_next, ekf.F, ekf.Q = x_next, Phi, self._Q
         ekf.predict()
         ekf.P = 0.5 * (ekf.P + ekf.P.T)  # keep P symmetric against rounding drift
+        return True
 
     def update_gyro(self, z: Array) -> bool:
         """Apply body rates [p q r] (rad/s). True when applied, False when rejected (non-finite or gated out)."""
-        return self._update(self._gyro, z)
+        return self.update({Sensor.GYRO: z})[Sensor.GYRO]
 
     def update_attitude(self, z: Array) -> bool:
         """Apply AHRS Euler angles [phi theta psi] (rad; any yaw branch). True when applied."""
-        return self._update(self._attitude, z)
+        return self.update({Sensor.ATTITUDE: z})[Sensor.ATTITUDE]
 
     def update_dvl(self, z: Array) -> bool:
         """Apply DVL body velocity over ground [u v w] (m/s). True when applied."""
-        return self._update(self._dvl, z)
+        return self.update({Sensor.DVL: z})[Sensor.DVL]
 
     def update_depth(self, z: float | Array) -> bool:
         """Apply depth z (m, positive down). True when applied."""
-        return self._update(self._depth, z)
+        return self.update({Sensor.DEPTH: z})[Sensor.DEPTH]
 
-    def _update(self, ch: _Channel, z: float | Array) -> bool:
-        za = np.array(z, dtype=np.float64).reshape(-1)
-        if za.shape != (ch.dim,):
-            raise ValueError(f"{ch.sensor.value} measurement must have {ch.dim} values, got {za.shape}")
-        stats = self._stats[ch.sensor]
-        if not np.isfinite(za).all():
-            stats.nonfinite += 1
-            return False
+    def update(self, measurements: Mapping[Sensor, float | Array]) -> dict[Sensor, bool]:
+        """Apply the measurements of one instant (units as in the update_* methods) in one filterpy update.
+
+        Each sensor keeps its own rows of H, its own R block and its own NIS gate, all evaluated against the
+        prior of this call: a non-finite or gated-out sensor is left out and counted, the others are applied.
+        Returns, per sensor given, True when applied. Raises ValueError (nothing changed) for a wrong length.
+        """
+        values: list[tuple[_Channel, Array]] = []
+        for sensor, z in measurements.items():
+            ch = self._channels[sensor]
+            za = np.array(z, dtype=np.float64).reshape(-1)
+            if za.shape != (ch.dim,):
+                raise ValueError(f"{ch.sensor.value} measurement must have {ch.dim} values, got {za.shape}")
+            values.append((ch, za))
+        self._pending = None
+        result = {sensor: False for sensor in measurements}
+        usable: list[tuple[_Channel, Array]] = []
+        for ch, za in values:
+            if np.isfinite(za).all():
+                usable.append((ch, za))
+            else:
+                self._stats[ch.sensor].nonfinite += 1
+        usable.sort(key=lambda item: item[0].first)  # one fixed row order per sensor set
+        if not usable:
+            return result
         ekf = self._ekf
-        # Update, then gate on filterpy's own y and S^-1 and roll back if rejected: the common (accepted) path
-        # then computes S and its inverse once.
-        x_prior, P_prior = ekf.x.copy(), ekf.P.copy()
-        ekf.update(za, ch.H, ch.hx, R=ch.R, residual=ch.residual)
-        nis = float(ekf.y @ ekf.SI @ ekf.y)
-        stats.last_nis = nis
-        if not nis <= ch.gate:  # also rejects NaN
+        # Update, then gate each sensor on filterpy's own y and S (its block) and redo without the rejected
+        # ones: the common (all accepted) path computes S and its inverse once. filterpy rebinds x and P, never
+        # writes into them, so the prior needs no copy.
+        x_prior, P_prior = ekf.x, ekf.P
+        model = self._model(tuple(ch for ch, _ in usable))
+        ekf.update(np.concatenate([za for _, za in usable]), model.H, model.hx, R=model.R, residual=model.residual)
+        nis = self._nis[: len(usable)]
+        _block_nis(ekf.S, np.asarray(ekf.y, dtype=np.float64), model.bounds, nis)
+        accepted = [bool(nis[i] <= ch.gate) for i, (ch, _) in enumerate(usable)]  # also rejects NaN
+        for i, (ch, _) in enumerate(usable):
+            stats = self._stats[ch.sensor]
+            stats.last_nis = float(nis[i])
+            if accepted[i]:
+                stats.accepted += 1
+                stats.streak = 0
+                result[ch.sensor] = True
+            else:
+                stats.outliers += 1
+                stats.streak += 1
+        if not all(accepted):
             ekf.x, ekf.P = x_prior, P_prior
-            stats.outliers += 1
-            stats.streak += 1
-            return False
+            kept = [item for item, ok in zip(usable, accepted, strict=True) if ok]
+            if not kept:
+                return result
+            model = self._model(tuple(ch for ch, _ in kept))
+            ekf.update(np.concatenate([za for _, za in kept]), model.H, model.hx, R=model.R, residual=model.residual)
         ekf.x[PSI] = wrap_pi(float(ekf.x[PSI]))
-        stats.accepted += 1
-        stats.streak = 0
-        return True
+        return result
+
+    def _model(self, channels: tuple[_Channel, ...]) -> _Stacked:
+        key = tuple(ch.first for ch in channels)  # ints: cheaper to hash than the Sensor members
+        model = self._stacked.get(key)
+        if model is None:
+            model = self._stacked[key] = _Stacked.of(channels)
+        return model
 
     @property
     def x(self) -> Array:
@@ -350,10 +514,11 @@ class Estimator:
         if self._fault is not None:
             return self._fault
         x, Pm = self._ekf.x, self._ekf.P
-        if not np.all(np.isfinite(x)):
-            return "state is not finite"
-        if not np.all(np.isfinite(Pm)):
-            return "covariance is not finite"
+        if not math.isfinite(float(x.sum()) + float(Pm.sum())):  # one cheap test for the common, finite case
+            if not np.all(np.isfinite(x)):
+                return "state is not finite"
+            if not np.all(np.isfinite(Pm)):
+                return "covariance is not finite"
         trace = float(np.trace(Pm) - Pm[X, X] - Pm[Y, Y])  # x, y are dead-reckoned: their variance grows freely
         if trace > self.settings.max_cov_trace:
             return f"covariance trace {trace:.3g} above {self.settings.max_cov_trace:.3g}"

@@ -215,3 +215,62 @@ def test_unknown_ocean_current_is_estimated() -> None:
         x = plant.rk4_step(x, U, 0.01, current_ned=current)
     assert est.healthy, est.reason
     assert np.allclose(est.current_ned[:2], current[:2], atol=0.02)
+
+
+def _measurements(est: Estimator, seed: int = 5) -> dict[Sensor, float | np.ndarray]:
+    """One instant's gyro, attitude, DVL and depth samples near the filter's own estimate."""
+    rng = np.random.default_rng(seed)
+    x = est.x
+    return {
+        Sensor.GYRO: x[3:6] + rng.normal(0.0, 0.02, 3),
+        Sensor.ATTITUDE: x[6:9] + rng.normal(0.0, 0.005, 3),
+        Sensor.DVL: x[U : W + 1] + rng.normal(0.0, 0.01, 3),
+        Sensor.DEPTH: float(x[Z] + rng.normal(0.0, 0.02)),
+    }
+
+
+def test_one_stacked_update_equals_the_sensor_by_sensor_updates() -> None:
+    stacked, sequential = _converged(), _converged()
+    z = _measurements(stacked)
+    assert all(stacked.update(z).values())
+    for sensor, value in z.items():
+        assert sequential.update({sensor: value})[sensor]
+    assert np.allclose(stacked.x, sequential.x, rtol=0.0, atol=1e-12)
+    assert np.allclose(stacked.P, sequential.P, rtol=0.0, atol=1e-12)
+    assert all(stacked.stats(s).accepted == sequential.stats(s).accepted for s in Sensor)
+
+
+def test_a_gated_out_sensor_leaves_the_others_of_its_instant_applied() -> None:
+    est, without = _converged(), _converged()
+    z = _measurements(est)
+    bad = dict(z)
+    bad[Sensor.ATTITUDE] = est.x[6:9] + np.array([0.0, 0.5, 0.0])
+    bad[Sensor.DVL] = np.full(3, np.nan)
+    outliers, nonfinite = est.stats(Sensor.ATTITUDE).outliers, est.stats(Sensor.DVL).nonfinite
+    result = est.update(bad)
+    assert result == {Sensor.GYRO: True, Sensor.ATTITUDE: False, Sensor.DVL: False, Sensor.DEPTH: True}
+    assert est.stats(Sensor.ATTITUDE).outliers == outliers + 1 and est.stats(Sensor.DVL).nonfinite == nonfinite + 1
+    without.update({Sensor.GYRO: z[Sensor.GYRO], Sensor.DEPTH: z[Sensor.DEPTH]})
+    assert np.allclose(est.x, without.x, rtol=0.0, atol=1e-12) and np.allclose(est.P, without.P, rtol=0.0, atol=1e-12)
+
+
+def test_prepared_predict_is_the_same_predict_and_leaves_the_estimate_alone() -> None:
+    est, plain = _converged(), _converged()
+    U_in, x, P = np.array([0.05, -0.02, 3.5]), est.x, est.P
+    est.prepare_predict(U_in, DT)
+    assert np.array_equal(est.x, x) and np.array_equal(est.P, P) and est.healthy
+    est.predict(U_in, DT)
+    plain.predict(U_in, DT)
+    assert np.array_equal(est.x, plain.x) and np.array_equal(est.P, plain.P)
+    # Other arguments, or an update in between: predicted afresh from the current estimate.
+    est.prepare_predict(U_in, DT)
+    est.predict(U_in, 2 * DT)
+    plain.predict(U_in, 2 * DT)
+    assert np.array_equal(est.x, plain.x) and np.array_equal(est.P, plain.P)
+    z = _measurements(est)
+    est.prepare_predict(U_in, DT)
+    est.update(z)
+    plain.update(z)
+    est.predict(U_in, DT)
+    plain.predict(U_in, DT)
+    assert np.array_equal(est.x, plain.x) and np.array_equal(est.P, plain.P)
