@@ -34,7 +34,7 @@ import numpy as np
 
 from autopilot.control import Array, Mode, Status, Supervisor, Tick
 from autopilot.controllers import MpcController, build_controller
-from autopilot.estimator import EkfSettings, Estimator
+from autopilot.estimator import EkfSettings, Estimator, Sensor
 from autopilot.params import CONTROLLER_PARAMS, ParamError, ParamTable
 from autopilot.qp import QpResult, QpSolver, SolveStatus
 from autopilot.state import PHI, PSI, THETA, P, Q, R, U, W, Z
@@ -516,6 +516,8 @@ class Autopilot:
         self._frames = _Frames()
         self._last_step: _Step | None = None
         self._t_vehicle_usec: int | None = None
+        self._step_usec = 10_000
+        """Vehicle time between the last two sensor steps (µs): the dt the next predict is prepared for."""
         self._last_setpoint_s = 0.0
         self._ekf_needs_init = True
         self._link_up = False
@@ -548,8 +550,9 @@ class Autopilot:
         x = np.zeros(12)
         x[U] = 1.0
         self.ekf.reset(x)
+        self.ekf.prepare_predict(np.zeros(3), 0.01)
         self.ekf.predict(np.zeros(3), 0.01)
-        self.ekf.update_gyro(np.zeros(3))
+        self.ekf.update({Sensor.GYRO: x[P : R + 1], Sensor.DEPTH: 0.0, Sensor.ATTITUDE: np.zeros(3)})
         self.ekf.reset()
         self.ctrl.reset(np.zeros(3))
         for _ in range(2):
@@ -592,9 +595,7 @@ class Autopilot:
             self._log.tick()
         self._stream_due("HEARTBEAT", wall)
         if self.cfg.telemetry_clock == "wall":
-            for name in self._streams:
-                if name != "HEARTBEAT":
-                    self._stream_due(name, wall)
+            self._send_streams(wall)
 
     def signing_rejections(self) -> int:
         """GCS-link frames dropped by signing: unsigned (not allowed), wrongly signed or replayed."""
@@ -624,13 +625,31 @@ class Autopilot:
             self._reject_pending = 0
 
     def _stream_due(self, name: str, now: float) -> None:
+        if self._take_due(name, now):
+            self.send_message(name)
+
+    def _take_due(self, name: str, now: float) -> bool:
+        """True when stream `name` is due at `now` (its clock's time, s); it is then scheduled for its next slot."""
         s = self._streams[name]
         if now < s.due - 2 * s.interval_s:
             s.due = now  # the clock went back (vehicle restart)
         if s.interval_s <= 0 or now < s.due:
-            return
+            return False
         s.due = max(s.due + s.interval_s, now) if s.due > 0 else now + s.interval_s
-        self.send_message(name)
+        return True
+
+    def _send_streams(self, now: float) -> None:
+        """The telemetry streams (all but HEARTBEAT) due at `now`, in one datagram: one write, so one wake-up of
+        the ground station instead of one per message (a GCS parses every frame of a datagram)."""
+        due = [name for name in self._streams if name != "HEARTBEAT" and self._take_due(name, now)]
+        if len(due) == 1:
+            self.send_message(due[0])
+        elif due:
+            try:
+                self.gcs.send_many([getattr(self, f"_msg_{name.lower()}")() for name in due])
+            except ValueError:  # a field out of its wire range (a bug): one by one, so only that one is lost
+                for name in due:
+                    self.send_message(name)
 
     def _send_hello(self) -> None:
         self._hello_wall = time.monotonic()
@@ -714,6 +733,8 @@ class Autopilot:
         if fresh and m is not None:
             if prev is not None and t_usec - prev > 10_000:
                 self.count.gaps += 1
+            if prev is not None and t_usec > prev:
+                self._step_usec = t_usec - prev
             self._estimate(m, t_usec, prev)
             self._t_vehicle_usec = t_usec
             self._check_setpoint_timeout(t_s)
@@ -747,12 +768,12 @@ class Autopilot:
         self.link.send(act)
         self._last_step = _Step(t_usec, self.armed, act)
         self.count.steps += 1
+        # Everything below is off the lockstep's critical path: the vehicle is already integrating the step.
+        self._predict_ahead()
         if self._log is not None and fresh:
             self._log_row(t_s, u, armed_cmd)
         if self.cfg.telemetry_clock == "vehicle" and fresh:
-            for name in self._streams:
-                if name != "HEARTBEAT":
-                    self._stream_due(name, t_s)
+            self._send_streams(t_s)
 
     def _log_row(self, t_s: float, u: Array, armed: bool) -> None:
         assert self._log is not None
@@ -773,14 +794,14 @@ class Autopilot:
         """The last word before REMUS_ACTUATOR: non-finite -> neutral (0), then clipped to the vehicle's limits.
         Counted when it changed anything (a controller bug or bad input got this far)."""
         lim = self.cfg.vehicle.limits
-        lo = np.array([-lim.fin_max_rad, -lim.fin_max_rad, lim.thrust_min_n])
-        hi = np.array([lim.fin_max_rad, lim.fin_max_rad, lim.thrust_max_n])
-        raw = np.asarray(u, dtype=float).reshape(3)
-        safe = np.clip(np.where(np.isfinite(raw), raw, 0.0), lo, hi)
-        if not np.array_equal(safe, raw):
+        fin = lim.fin_max_rad
+        raw = [float(v) for v in np.asarray(u, dtype=float).reshape(3)]
+        bounds = ((-fin, fin), (-fin, fin), (lim.thrust_min_n, lim.thrust_max_n))
+        safe = [min(max(v if math.isfinite(v) else 0.0, lo), hi) for v, (lo, hi) in zip(raw, bounds, strict=True)]
+        if safe != raw:  # NaN != 0.0: a replaced non-finite value counts too
             self.count.actuator_guard += 1
             self._reject("actuator command guarded")
-        return safe
+        return np.array(safe)
 
     def _estimate(self, m: Message, t_usec: int, prev: int | None) -> None:
         att, dvl = self._frames.attitude, self._frames.dvl
@@ -806,27 +827,23 @@ class Autopilot:
             if dt > MAX_PREDICT_DT_S:  # a jump in vehicle time: start the estimate again from the sensors
                 self._estimator_failed("vehicle time jumped")
                 return
-            # The thruster does not follow its command at once: predict with the first-order lag of the
-            # vehicle file (the fins' rate limit is the controllers' own per-tick limit, so they need none).
-            tau = self.cfg.vehicle.limits.thrust_time_constant_s
-            self._thrust_applied += (self.u_last[2] - self._thrust_applied) * min(1.0, max(dt, 0.0) / tau)
-            u_applied = np.array([self.u_last[0], self.u_last[1], self._thrust_applied])
+            self._thrust_applied, u_applied = self._applied_input(dt)
             with contextlib.suppress(ValueError), np.errstate(all="ignore"):
-                self.ekf.predict(u_applied, dt)
+                self.ekf.predict(u_applied, dt)  # installs the prediction made ahead when dt and inputs match
             active = (
                 self.armed and self.tick.mode in (Mode.LPV_MPC, Mode.PID) and float(self.ekf.x[U]) >= FIN_MIN_SPEED_M_S
             )
             fault = self.fins.observe(gyro[1:] - self.ekf.x[[Q, R]], dt, active)
             if fault is not None:
                 self.statustext(mav.MAV_SEVERITY_CRITICAL, fault)
+        measurements: dict[Sensor, float | Array] = {Sensor.GYRO: gyro, Sensor.DEPTH: depth}
+        if att_ok and att is not None:
+            measurements[Sensor.ATTITUDE] = np.array([att.roll, att.pitch, att.yaw], dtype=float)
+        if dvl_ok and dvl is not None:
+            measurements[Sensor.DVL] = np.array([dvl.vx, dvl.vy, dvl.vz], dtype=float)
         try:
             with np.errstate(all="ignore"):  # a diverging filter is reported below, not by numpy warnings
-                self.ekf.update_gyro(gyro)
-                self.ekf.update_depth(depth)
-                if att_ok and att is not None:
-                    self.ekf.update_attitude(np.array([att.roll, att.pitch, att.yaw], dtype=float))
-                if dvl_ok and dvl is not None:
-                    self.ekf.update_dvl(np.array([dvl.vx, dvl.vy, dvl.vz], dtype=float))
+                self.ekf.update(measurements)  # one filterpy update; each sensor keeps its own model and gate
         except (ValueError, np.linalg.LinAlgError):
             self._estimator_failed("update failed")
             return
@@ -837,6 +854,23 @@ class Autopilot:
             self.fs.estimator = False
             self.ctrl.reset(self.u_last)
             self.statustext(mav.MAV_SEVERITY_NOTICE, "failsafe cleared: estimator healthy")
+
+    def _applied_input(self, dt: float) -> tuple[float, Array]:
+        """The thrust the propeller reaches after dt (s) of the command last sent, and the inputs the EKF predicts
+        with. The thruster does not follow its command at once: the first-order lag of the vehicle file (the
+        fins' rate limit is the controllers' own per-tick limit, so they need none)."""
+        tau = self.cfg.vehicle.limits.thrust_time_constant_s
+        thrust = self._thrust_applied + (self.u_last[2] - self._thrust_applied) * min(1.0, max(dt, 0.0) / tau)
+        return thrust, np.array([self.u_last[0], self.u_last[1], thrust])
+
+    def _predict_ahead(self) -> None:
+        """Prepare the EKF predict of the next step, assuming it comes one step period (the last one) later with
+        the command just sent: the next HIL_SENSOR then only installs it (a different dt is predicted afresh)."""
+        if self._ekf_needs_init or self._t_vehicle_usec is None:
+            return
+        dt = self._step_usec * 1e-6
+        with contextlib.suppress(ValueError), np.errstate(all="ignore"):
+            self.ekf.prepare_predict(self._applied_input(dt)[1], dt)
 
     def _estimator_failed(self, reason: str) -> None:
         self._ekf_needs_init = True
@@ -1065,14 +1099,15 @@ class Autopilot:
         every = self.cfg.inject_solver_failure_every
         if every > 0 and isinstance(ctrl.main, MpcController):
             mpc = ctrl.main.mpc
-            mpc._solver = FailingSolver(mpc._solver, every)  # debug fault injection only
+            mpc.wrap_solver(lambda inner: FailingSolver(inner, every))  # debug fault injection only
         slow = self.cfg.inject_deadline_overrun_every
         if slow > 0 and isinstance(ctrl.main, MpcController):
             mpc = ctrl.main.mpc
             if mpc.settings.deadline_us is None:
                 mpc.settings = replace(mpc.settings, deadline_us=INJECTED_DEADLINE_US)
             assert mpc.settings.deadline_us is not None
-            mpc._solver = SlowSolver(mpc._solver, slow, mpc.settings.deadline_us)  # debug fault injection only
+            budget = mpc.settings.deadline_us
+            mpc.wrap_solver(lambda inner: SlowSolver(inner, slow, budget))  # debug fault injection only
         return ctrl
 
     # ---------------------------------------------------------------- telemetry

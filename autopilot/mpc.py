@@ -511,6 +511,12 @@ class LpvMpc:
         self.clipped = 0
         self.reset(np.clip(np.zeros(nu), b.u_min, b.u_max))
 
+    def wrap_solver(self, wrap: Callable[[QpSolver], QpSolver]) -> None:
+        """Replace the QP backend by ``wrap(backend)`` (fault injection, instrumentation). The tick then runs
+        the generic path, so that every solve goes through the wrapper."""
+        self._solver = wrap(self._solver)
+        self._compiled = None
+
     @property
     def u_prev(self) -> Array:
         """u_{k-1}: the last applied command (a copy)."""

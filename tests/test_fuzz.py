@@ -82,6 +82,10 @@ class _FakeGcs:
         self.codec.encode(m)
         self.sent.append(m)
 
+    def send_many(self, msgs: list[Message]) -> None:
+        for m in msgs:
+            self.send(m)
+
     def poll(self, _timeout_s: float = 0.0) -> list[Message]:
         return []
 
