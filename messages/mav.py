@@ -112,14 +112,23 @@ REMUS_SIM_COMMAND_STOP: Final[int] = _r.REMUS_SIM_COMMAND_STOP
 
 _SIGNING_EPOCH_S: Final = 1420070400  # MAVLink 2 signing timestamps count 10 us units since 2015-01-01 UTC
 _MAX_READ: Final = 65535
+_MIN_FRAME: Final = _r.HEADER_LEN_V2 + 2  # MAVLink 2 header + CRC: a frame is this plus payload (plus signature)
+_SIGNATURE_LEN: Final = _r.MAVLINK_SIGNATURE_BLOCK_LEN
 
 
 # --- messages ----------------------------------------------------------------------------------------------
+@functools.cache
 def _message_class(name: str) -> Any:
     cls = getattr(_r, f"MAVLink_{name.lower()}_message", None)
     if cls is None or getattr(cls, "msgname", None) != name:
         raise ValueError(f"unknown MAVLink message {name!r} (not in the remus dialect)")
     return cls
+
+
+@functools.cache
+def _char_fields(name: str) -> frozenset[str]:
+    cls = _message_class(name)
+    return frozenset(n for n, t in zip(cls.fieldnames, cls.fieldtypes, strict=True) if t == "char")
 
 
 def message(name: str, /, **fields: FieldValue) -> Message:
@@ -129,12 +138,13 @@ def message(name: str, /, **fields: FieldValue) -> Message:
     Raises ValueError for an unknown message name, TypeError for unknown or missing fields.
     """
     cls = _message_class(name)
-    char_fields = {n for n, t in zip(cls.fieldnames, cls.fieldtypes, strict=True) if t == "char"}
-    args = {
-        k: v.encode("ascii", errors="replace") if k in char_fields and isinstance(v, str) else v
-        for k, v in fields.items()
-    }
-    msg: Message = cls(**args)
+    char_fields = _char_fields(name)
+    if char_fields:
+        fields = {
+            k: v.encode("ascii", errors="replace") if k in char_fields and isinstance(v, str) else v
+            for k, v in fields.items()
+        }
+    msg: Message = cls(**fields)
     return msg
 
 
@@ -224,8 +234,8 @@ class Codec:
     def decode(self, data: bytes) -> list[Message]:
         """Every valid message in `data`, in order; invalid frames are skipped and counted, never raised."""
         out: list[Message] = []
-        chunk = data
-        while True:
+        chunk = data if self._stream else self._decode_whole_frames(data, out)
+        while chunk or self._mav.buf_len() or self._stream:
             try:
                 m = self._mav.parse_char(chunk)
             except Exception:  # robust parsing should make this unreachable; a bad frame must never escape
@@ -241,6 +251,32 @@ class Codec:
             self.bad_frames += 1  # truncated frame at the end of a datagram
             self._reset()
         return out
+
+    def _decode_whole_frames(self, data: bytes, out: list[Message]) -> bytes:
+        """Datagram fast path: hand each complete MAVLink 2 frame at the front of `data` straight to pymavlink's
+        `decode` (CRC, signature, unpack: the very checks `parse_char` runs on it, without its per-frame buffer
+        handling); returns the rest (from the first byte that does not start such a frame) for `parse_char`."""
+        mav = self._mav
+        i, n = 0, len(data)
+        while n - i >= _MIN_FRAME:
+            if data[i] != _r.PROTOCOL_MARKER_V2 or data[i + 2] & ~_r.MAVLINK_IFLAG_SIGNED:
+                break
+            end = i + data[i + 1] + _MIN_FRAME + (_SIGNATURE_LEN if data[i + 2] & _r.MAVLINK_IFLAG_SIGNED else 0)
+            if end > n:
+                break
+            frame = bytearray(data[i:end])
+            try:
+                m = mav.decode(frame)
+            except _r.MAVError as exc:
+                m = _r.MAVLink_bad_data(frame, exc.message)
+                mav.total_receive_errors += 1
+            else:
+                mav.total_packets_received += 1
+            mav.total_bytes_received += end - i
+            if self._accept(m):
+                out.append(m)
+            i = end
+        return data[i:] if i else data
 
     def enable_signing(self, key: bytes, link_id: int, allow_unsigned: Callable[[int], bool] | None = None) -> None:
         """Sign outgoing frames with the 32-byte `key` on `link_id` (0..255) and reject incoming frames not

@@ -276,3 +276,52 @@ def test_importing_mavutil_leaves_environment_alone() -> None:
     env = {k: v for k, v in os.environ.items() if "MAVLINK" not in k}
     out = subprocess.run([sys.executable, "-c", code], check=True, capture_output=True, text=True, env=env)
     assert out.stdout.strip() == "[]"
+
+
+def _decode_by_parse_char(data: bytes) -> tuple[list[tuple[str, bytes]], int]:
+    """Reference datagram decode: pymavlink's parse_char frame by frame (what Codec.decode did before its fast
+    path). Returns (type, frame bytes) of every delivered message and the bad-frame count."""
+    codec = mav.Codec(255, 190)
+    out: list[mav.Message] = []
+    chunk = data
+    while True:
+        m = codec._mav.parse_char(chunk)
+        chunk = b""
+        if m is None:
+            break
+        if codec._accept(m):
+            out.append(m)
+    bad = codec.bad_frames + (1 if codec._mav.buf_len() > 0 else 0)
+    return [(mav.msg_type(m), bytes(m.get_msgbuf())) for m in out], bad
+
+
+_PIECES = st.one_of(
+    st.binary(max_size=40),
+    st.just(mav.Codec(1, 25).encode(heartbeat())),
+    st.just(mav.Codec(1, 25).encode(mpc_status())),
+    st.builds(lambda n: mav.Codec(1, 25).encode(mpc_status())[:n], st.integers(1, 20)),  # truncated
+    st.builds(lambda b: bytes([0xFD, b]) + bytes(20), st.integers(0, 255)),  # a marker with a wrong length
+)
+
+
+@given(pieces=st.lists(_PIECES, max_size=8))
+def test_datagram_fast_path_decodes_like_parse_char(pieces: list[bytes]) -> None:
+    """Codec.decode hands whole frames straight to pymavlink's decode: the same messages and bad-frame count as
+    parsing the datagram byte stream with parse_char."""
+    data = b"".join(pieces)
+    codec = mav.Codec(255, 190)
+    got = [(mav.msg_type(m), bytes(m.get_msgbuf())) for m in codec.decode(data)]
+    want, bad = _decode_by_parse_char(data)
+    assert got == want
+    assert codec.bad_frames == bad
+
+
+def test_datagram_fast_path_checks_signatures() -> None:
+    signer = mav.Codec(1, 25)
+    signer.enable_signing(KEY, 1)
+    decoder = mav.Codec(255, 190)
+    decoder.enable_signing(KEY, 1)
+    plain = mav.Codec(1, 25).encode(mpc_status())
+    frames = signer.encode(heartbeat()) + plain + signer.encode(mpc_status())
+    assert [mav.msg_type(m) for m in decoder.decode(frames)] == ["HEARTBEAT", "REMUS_MPC_STATUS"]
+    assert decoder.good_signatures == 2 and decoder.unsigned_rejected == 1
