@@ -327,6 +327,10 @@ class TruthLog:
             self._fh = None
 
 
+_LogRow = tuple[float, Array, Array, bool, Array]
+"""TruthLog.row's arguments: t (s), true state, command received, armed, inputs applied."""
+
+
 @dataclass
 class SimConfig:
     vehicle: Vehicle
@@ -375,17 +379,20 @@ class VehicleSim:
         self.link.send_many(self._frames)  # one datagram (or one payload per channel) per step
         self._sent_wall = time.monotonic()
 
-    def _advance(self, command: Array, armed: bool) -> None:
+    def _advance(self, command: Array, armed: bool) -> _LogRow:
+        """Integrate step k with `command` and move to k + 1; returns step k's truth-log row, for the caller to
+        write once the next step's frames are out (off the lockstep's critical path)."""
         cmd = command if armed and np.all(np.isfinite(command)) else np.zeros(3)
         applied = self.act.apply(cmd, DT_S)
         jam = self.cfg.stuck_fin
         if jam is not None and self.k * DT_S >= jam.t0_s:
             applied[jam.index] = jam.angle_rad
             self.act.position[jam.index] = jam.angle_rad
-        self.log.row(self.k * DT_S, self.x, command if np.all(np.isfinite(command)) else cmd, armed, applied)
+        row = (self.k * DT_S, self.x, command if np.all(np.isfinite(command)) else cmd, armed, applied)
         self.x = self.plant.rk4_step(self.x, applied, DT_S, self.cfg.current_ned)
         self.k += 1
         self.stats.steps += 1
+        return row
 
     def _hello_event(self, m: Message) -> None:
         if self.cfg.debug_events:
@@ -444,10 +451,11 @@ class VehicleSim:
             armed = False
         if self.cfg.wait_armed and self.k == 0 and not armed:
             return  # hold at step 0 until the autopilot is armed
-        self._advance(cmd, armed)
+        row = self._advance(cmd, armed)
         if self.k < self.cfg.n_steps:
             self._prepare()
             self._publish()
+        self.log.row(*row)
 
     def _realtime_step(self, stop: Callable[[], bool]) -> None:
         deadline = time.monotonic() + DT_S
@@ -475,7 +483,7 @@ class VehicleSim:
             if time.monotonic() >= deadline:
                 break
         self.stats.missed += not answered
-        self._advance(self._cmd, True)
+        self.log.row(*self._advance(self._cmd, True))
         self.log.tick()
 
 
