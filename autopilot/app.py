@@ -50,6 +50,10 @@ MAX_SPEED_M_S = 2.5
 MAX_RATE_RAD_S = 0.35
 """Setpoint envelope: |q|, |r| above this are rejected."""
 FORCE_MAGIC = 21196
+MAX_TIMED_SETPOINTS = 512
+"""REMUS_TIMED_SETPOINTs held for later (10 s of a 50 Hz profile); a full schedule rejects the newest."""
+MAX_TIMED_AHEAD_S = 60.0
+"""A REMUS_TIMED_SETPOINT further ahead of the vehicle clock than this is rejected (a clock mix-up)."""
 STATUS_HISTORY = 100
 MAX_PREDICT_DT_S = 1.0
 """A larger step in vehicle time between sensor frames re-initialises the EKF instead of predicting across it."""
@@ -73,7 +77,7 @@ REJECT_TEXT_PERIOD_S = 1.0
 MIN_PASSPHRASE_CHARS = 8
 _TELEMETRY_COMMANDS = frozenset({mav.MAV_CMD_SET_MESSAGE_INTERVAL, mav.MAV_CMD_REQUEST_MESSAGE})
 """Commands any GCS may send while another one owns the vehicle (they change no motion)."""
-_CONTROL_MESSAGES = frozenset({"COMMAND_LONG", "SET_ATTITUDE_TARGET", "PARAM_SET"})
+_CONTROL_MESSAGES = frozenset({"COMMAND_LONG", "SET_ATTITUDE_TARGET", "REMUS_TIMED_SETPOINT", "PARAM_SET"})
 
 _SENSOR_TYPES = {"ATTITUDE": "sensor", "REMUS_DVL": "sensor", "HIL_SENSOR": "sensor"}
 _CHANNEL_OF: dict[str, Channel] = {
@@ -478,6 +482,8 @@ class Counters:
     restarts: int = 0
     fallbacks: int = 0
     rejected_setpoints: int = 0
+    late_setpoints: int = 0
+    """REMUS_TIMED_SETPOINTs that arrived, while armed, after their vehicle time had come (applied at once)."""
     rejected_commands: int = 0
     rejected_params: int = 0
     foreign: int = 0
@@ -519,6 +525,8 @@ class Autopilot:
         self._step_usec = 10_000
         """Vehicle time between the last two sensor steps (µs): the dt the next predict is prepared for."""
         self._last_setpoint_s = 0.0
+        self._timed: deque[tuple[int, float, float, float]] = deque()
+        """Pending REMUS_TIMED_SETPOINTs (time_usec, u, q, r), in time order."""
         self._ekf_needs_init = True
         self._link_up = False
         self._sensor_wall = time.monotonic()
@@ -724,6 +732,7 @@ class Autopilot:
         self._ekf_needs_init = True
         self.u_last = np.zeros(3)
         self.ctrl.reset(self.u_last)
+        self._cancel_timed("vehicle clock restarted")
         self.statustext(mav.MAV_SEVERITY_WARNING, f"peer restart: {why}")
 
     def _step(self, m: Message | None, t_usec: int) -> None:
@@ -737,6 +746,7 @@ class Autopilot:
                 self._step_usec = t_usec - prev
             self._estimate(m, t_usec, prev)
             self._t_vehicle_usec = t_usec
+            self._apply_timed_setpoints(t_usec)
             self._check_setpoint_timeout(t_s)
         u, armed_cmd = np.zeros(3), False
         # A repeated time steps the controller only if the earlier answer did not (it was disarmed).
@@ -893,6 +903,7 @@ class Autopilot:
         handler = {
             "COMMAND_LONG": self._on_command,
             "SET_ATTITUDE_TARGET": self._on_setpoint,
+            "REMUS_TIMED_SETPOINT": self._on_timed_setpoint,
             "PARAM_REQUEST_LIST": self._on_param_list,
             "PARAM_REQUEST_READ": self._on_param_read,
             "PARAM_SET": self._on_param_set,
@@ -946,11 +957,65 @@ class Autopilot:
             self.count.rejected_setpoints += 1
             self._reject("setpoint rejected: rate out of envelope")
             return
+        self._cancel_timed("live setpoint")
         self.ref[1], self.ref[2] = q, r
-        self._last_setpoint_s = self.vehicle_time_s()
+        self._setpoint_received(self.vehicle_time_s())
+
+    def _setpoint_received(self, t_s: float) -> None:
+        """A rate setpoint took effect at vehicle time t_s: the setpoint timeout restarts from there."""
+        self._last_setpoint_s = t_s
         if self.fs.setpoint:
             self.fs.setpoint = False
             self.statustext(mav.MAV_SEVERITY_NOTICE, "failsafe cleared: setpoint received")
+
+    def _on_timed_setpoint(self, m: Message) -> None:
+        """Hold a REMUS_TIMED_SETPOINT until the vehicle clock reaches its time_usec (wire spec: timed setpoints).
+        Same envelope as the live setpoints; one for a time already held replaces it; one whose time has come
+        takes effect at once (counted late while armed)."""
+        t_usec, u, q, r = int(m.time_usec), float(m.speed_m_s), float(m.pitch_rate_rad_s), float(m.yaw_rate_rad_s)
+        why = None
+        if not _finite(u, q, r):
+            why = "non-finite field"
+        elif not (0.0 <= u <= MAX_SPEED_M_S and max(abs(q), abs(r)) <= MAX_RATE_RAD_S):
+            why = "out of envelope"
+        elif t_usec > (self._t_vehicle_usec or 0) + MAX_TIMED_AHEAD_S * 1e6:
+            why = f"more than {MAX_TIMED_AHEAD_S:.0f} s ahead of the vehicle clock"
+        elif len(self._timed) >= MAX_TIMED_SETPOINTS and t_usec > self._timed[-1][0]:
+            why = "schedule full"
+        if why is not None:
+            self.count.rejected_setpoints += 1
+            self._reject(f"timed setpoint rejected: {why}")
+            return
+        now = self._t_vehicle_usec
+        if now is not None and t_usec <= now:  # due already: in force from now on
+            if self.armed:  # (before arming, the profile's first setpoint is due at the vehicle's t = 0)
+                self.count.late_setpoints += 1
+                self._reject("timed setpoint arrived late")
+            self.ref[:] = (u, q, r)
+            self._setpoint_received(now * 1e-6)
+            return
+        entry = (t_usec, u, q, r)
+        timed = self._timed
+        if not timed or t_usec > timed[-1][0]:
+            timed.append(entry)  # the usual case: a profile sent in time order
+            return
+        items = [e for e in timed if e[0] != t_usec] + [entry]
+        items.sort(key=lambda e: e[0])
+        timed.clear()
+        timed.extend(items[-MAX_TIMED_SETPOINTS:])
+
+    def _apply_timed_setpoints(self, t_usec: int) -> None:
+        """Every held timed setpoint due by vehicle time t_usec takes effect now, in time order."""
+        timed = self._timed
+        while timed and timed[0][0] <= t_usec:
+            due, u, q, r = timed.popleft()
+            self.ref[:] = (u, q, r)
+            self._setpoint_received(due * 1e-6)
+
+    def _cancel_timed(self, why: str) -> None:
+        if self._timed:
+            self._timed.clear()
+            self.statustext(mav.MAV_SEVERITY_NOTICE, f"timed setpoints cancelled: {why}")
 
     def _ack(self, m: Message, result: int) -> None:
         src_sys, src_comp = mav.source(m)
@@ -990,6 +1055,7 @@ class Autopilot:
             if speed == -1.0:
                 self._ack(m, mav.MAV_RESULT_ACCEPTED)
             elif speed == -2.0 or (math.isfinite(speed) and 0.0 <= speed <= MAX_SPEED_M_S):
+                self._cancel_timed("live speed setpoint")
                 self.ref[0] = DEFAULT_SPEED_M_S if speed == -2.0 else speed
                 self._ack(m, mav.MAV_RESULT_ACCEPTED)
             else:
@@ -1035,6 +1101,7 @@ class Autopilot:
             self.statustext(mav.MAV_SEVERITY_INFO, f"controller {self.params.kind.value} engaged")
         else:
             self.fs.setpoint = False
+            self._cancel_timed("disarmed")
             self.statustext(mav.MAV_SEVERITY_INFO, "disarmed")
         # Answer the step in hand again with the new arming state: a vehicle holding for arming moves on now.
         last = self._last_step

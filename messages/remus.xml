@@ -94,5 +94,14 @@
       <field type="uint8_t" name="command" enum="REMUS_SIM_COMMAND">Control command.</field>
       <field type="uint32_t" name="seq">Sender's sequence number of this control message, incremented per message.</field>
     </message>
+    <message id="42004" name="REMUS_TIMED_SETPOINT">
+      <description>GCS to autopilot: forward speed, pitch rate and yaw rate that take effect at a given vehicle time. SET_ATTITUDE_TARGET and MAV_CMD_DO_CHANGE_SPEED take effect on arrival, so a ground station that is not in lockstep with a faster-than-real-time simulation cannot place a reference profile on the vehicle's clock; repeatable scripted runs need that. Its time_boot_ms fields are the sender's clock, not a schedule.</description>
+      <field type="uint64_t" name="time_usec" units="us">Vehicle time at which the setpoint takes effect: the clock of the autopilot's telemetry (time_boot_ms x 1000; the lockstep clock in simulation).</field>
+      <field type="uint8_t" name="target_system">System ID</field>
+      <field type="uint8_t" name="target_component">Component ID</field>
+      <field type="float" name="speed_m_s" units="m/s">Forward speed u (body x).</field>
+      <field type="float" name="pitch_rate_rad_s" units="rad/s">Body pitch rate q.</field>
+      <field type="float" name="yaw_rate_rad_s" units="rad/s">Body yaw rate r.</field>
+    </message>
   </messages>
 </mavlink>

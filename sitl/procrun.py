@@ -1,12 +1,13 @@
 """A closed loop through real processes: the SITL vehicle and the autopilot as subprocesses, this process the GCS.
 
 `run_processes` picks free loopback ports, starts `python -m sitl.vehicle_sim` and `python -m autopilot.cli`,
-arms the autopilot over MAVLink and plays the scenario's references as setpoints (DO_CHANGE_SPEED for speed,
-SET_ATTITUDE_TARGET for the rates) in vehicle time, read from the autopilot's ATTITUDE.time_boot_ms. In lockstep
-the SITL holds at step 0 until the autopilot is armed (--wait-armed) and the autopilot paces its 10 Hz telemetry
-in vehicle time, so one setpoint goes out per 0.1 s of vehicle time whatever the speed-up. It returns the SITL
-truth log as a RunLog (states, scenario references, the autopilot's commands; solver timing forward-filled from
-REMUS_MPC_STATUS at 10 Hz). Both processes are always stopped (SIGTERM, then SIGKILL after 5 s).
+sets the scenario's controller parameters, arms the autopilot over MAVLink and plays the scenario's references.
+In lockstep the SITL holds at step 0 until the autopilot is armed (--wait-armed), the autopilot paces its
+telemetry in vehicle time, and the references go out as REMUS_TIMED_SETPOINTs on the vehicle clock, 2 s ahead of
+it (paced by ATTITUDE.time_boot_ms), so a run is repeatable byte for byte whatever the speed-up. In real time
+they go out as live setpoints (DO_CHANGE_SPEED for speed, SET_ATTITUDE_TARGET for the rates, 50 Hz). It returns
+the SITL truth log as a RunLog (states, scenario references, the autopilot's commands; solver timing forward-
+filled from REMUS_MPC_STATUS). Both processes are always stopped (SIGTERM, then SIGKILL after 5 s).
 """
 
 from __future__ import annotations
@@ -34,6 +35,9 @@ from sitl.vehicle_sim import CMD_COLUMNS, DT_S, STATE_COLUMNS
 SETPOINT_PERIOD_S = 0.02  # 50 Hz rate setpoints (ATTITUDE requested at 50 Hz to pace them)
 SETPOINT_LEAD_S = 0.01  # half a period: centres the autopilot's zero-order hold on the profile
 """Setpoints carry the reference half a period ahead, which centres the zero-order hold on the profile."""
+TIMED_AHEAD_S = 2.0
+"""In lockstep the profile goes out as REMUS_TIMED_SETPOINTs this far ahead of the vehicle clock (100 setpoints
+held by the autopilot), so each one is there before its time whatever the speed-up: the run is repeatable."""
 GCS_SYSID, GCS_COMPID = 255, 190
 STOP_GRACE_S = 5.0
 _RATE_MASK = 0x81 | 0x40  # BODY_ROLL_RATE_IGNORE | ATTITUDE_IGNORE | THROTTLE_IGNORE
@@ -152,7 +156,7 @@ def run_processes(
             out: IO[bytes] = (out_dir / f"{name}.log").open("wb")
             files.append(out)
             procs[name] = subprocess.Popen(cmd, stdout=out, stderr=subprocess.STDOUT)
-        player = _Player(gcs, scenario)
+        player = _Player(gcs, scenario, timed=not realtime)
         wall_s = player.play(procs["sitl"], procs["autopilot"], limit)
         returncodes: dict[str, int | None] = {"sitl": procs["sitl"].poll()}
     finally:
@@ -211,10 +215,16 @@ def scenario_params(scenario: Scenario) -> dict[str, float]:
 
 
 class _Player:
-    """The in-process GCS: sets the scenario's parameters, arms, then sends the references in vehicle time."""
+    """The in-process GCS: sets the scenario's parameters, arms, then sends the references in vehicle time.
 
-    def __init__(self, gcs: mav.Connection, scenario: Scenario) -> None:
-        self.gcs, self.scenario = gcs, scenario
+    ``timed`` (lockstep): the references go out as REMUS_TIMED_SETPOINTs on the vehicle clock, TIMED_AHEAD_S
+    ahead of it, so where each takes effect does not depend on how fast this process runs; otherwise (real
+    time) as live setpoints (DO_CHANGE_SPEED, SET_ATTITUDE_TARGET) when ATTITUDE says their time has come.
+    """
+
+    def __init__(self, gcs: mav.Connection, scenario: Scenario, *, timed: bool = False) -> None:
+        self.gcs, self.scenario, self.timed = gcs, scenario, timed
+        self._next_timed = 0  # index of the next timed setpoint on the SETPOINT_PERIOD_S grid
         self.params = scenario_params(scenario)
         self._confirmed: set[str] = set()
         self.statustexts: list[str] = []
@@ -227,7 +237,30 @@ class _Player:
         r = self.scenario.references(np.array([t_s]))[0]
         return float(r[0]), float(r[1]), float(r[2])
 
+    def _send_timed(self, until_s: float) -> None:
+        """REMUS_TIMED_SETPOINTs for the grid times up to until_s (and the scenario's end) not yet sent."""
+        period_us = round(SETPOINT_PERIOD_S * 1e6)
+        last = min(until_s, self.scenario.duration_s)
+        while self._next_timed * period_us <= last * 1e6:
+            t_usec = self._next_timed * period_us
+            u, q, r = self._ref(t_usec * 1e-6 + SETPOINT_LEAD_S)
+            self.gcs.send(
+                mav.message(
+                    "REMUS_TIMED_SETPOINT",
+                    time_usec=t_usec,
+                    target_system=1,
+                    target_component=1,
+                    speed_m_s=u,
+                    pitch_rate_rad_s=q,
+                    yaw_rate_rad_s=r,
+                )
+            )
+            self._next_timed += 1
+
     def _send_refs(self, t_s: float) -> None:
+        if self.timed:
+            self._send_timed(t_s + TIMED_AHEAD_S)
+            return
         u, q, r = self._ref(t_s + SETPOINT_LEAD_S)
         if abs(u - self._speed_sent) > 1e-4 or math.isnan(self._speed_sent):
             self.gcs.send(command(mav.MAV_CMD_DO_CHANGE_SPEED, 1.0, u, -1.0))

@@ -6367,6 +6367,7 @@ MAVLINK_MSG_ID_REMUS_MPC_STATUS = 42000
 MAVLINK_MSG_ID_REMUS_DVL = 42001
 MAVLINK_MSG_ID_REMUS_ACTUATOR = 42002
 MAVLINK_MSG_ID_REMUS_SIM_CONTROL = 42003
+MAVLINK_MSG_ID_REMUS_TIMED_SETPOINT = 42004
 MAVLINK_MSG_ID_SYS_STATUS = 1
 MAVLINK_MSG_ID_SYSTEM_TIME = 2
 MAVLINK_MSG_ID_PING = 4
@@ -6758,6 +6759,55 @@ class MAVLink_remus_sim_control_message(MAVLink_message):
 # Define name on the class for backwards compatibility (it is now msgname).
 # Done with setattr to hide the class variable from mypy.
 setattr(MAVLink_remus_sim_control_message, "name", mavlink_msg_deprecated_name_property())
+
+
+class MAVLink_remus_timed_setpoint_message(MAVLink_message):
+    """
+    GCS to autopilot: forward speed, pitch rate and yaw rate that take
+    effect at a given vehicle time. SET_ATTITUDE_TARGET and
+    MAV_CMD_DO_CHANGE_SPEED take effect on arrival, so a ground
+    station that is not in lockstep with a faster-than-real-time
+    simulation cannot place a reference profile on the vehicle's
+    clock; repeatable scripted runs need that. Its time_boot_ms fields
+    are the sender's clock, not a schedule.
+    """
+
+    id = MAVLINK_MSG_ID_REMUS_TIMED_SETPOINT
+    msgname = "REMUS_TIMED_SETPOINT"
+    fieldnames = ["time_usec", "target_system", "target_component", "speed_m_s", "pitch_rate_rad_s", "yaw_rate_rad_s"]
+    ordered_fieldnames = ["time_usec", "speed_m_s", "pitch_rate_rad_s", "yaw_rate_rad_s", "target_system", "target_component"]
+    fieldtypes = ["uint64_t", "uint8_t", "uint8_t", "float", "float", "float"]
+    fielddisplays_by_name: Dict[str, str] = {}
+    fieldenums_by_name: Dict[str, str] = {}
+    fieldunits_by_name: Dict[str, str] = {"time_usec": "us", "speed_m_s": "m/s", "pitch_rate_rad_s": "rad/s", "yaw_rate_rad_s": "rad/s"}
+    native_format = bytearray(b"<QfffBB")
+    orders = [0, 4, 5, 1, 2, 3]
+    lengths = [1, 1, 1, 1, 1, 1]
+    array_lengths = [0, 0, 0, 0, 0, 0]
+    crc_extra = 117
+    unpacker = struct.Struct("<QfffBB")
+    instance_field = None
+    instance_offset = -1
+
+    def __init__(self, time_usec: int, target_system: int, target_component: int, speed_m_s: float, pitch_rate_rad_s: float, yaw_rate_rad_s: float):
+        MAVLink_message.__init__(self, MAVLink_remus_timed_setpoint_message.id, MAVLink_remus_timed_setpoint_message.msgname)
+        self._fieldnames = MAVLink_remus_timed_setpoint_message.fieldnames
+        self._instance_field = MAVLink_remus_timed_setpoint_message.instance_field
+        self._instance_offset = MAVLink_remus_timed_setpoint_message.instance_offset
+        self.time_usec = time_usec
+        self.target_system = target_system
+        self.target_component = target_component
+        self.speed_m_s = speed_m_s
+        self.pitch_rate_rad_s = pitch_rate_rad_s
+        self.yaw_rate_rad_s = yaw_rate_rad_s
+
+    def pack(self, mav: "MAVLink", force_mavlink1: bool = False) -> bytes:
+        return self._pack(mav, self.crc_extra, self.unpacker.pack(self.time_usec, self.speed_m_s, self.pitch_rate_rad_s, self.yaw_rate_rad_s, self.target_system, self.target_component), force_mavlink1=force_mavlink1)
+
+
+# Define name on the class for backwards compatibility (it is now msgname).
+# Done with setattr to hide the class variable from mypy.
+setattr(MAVLink_remus_timed_setpoint_message, "name", mavlink_msg_deprecated_name_property())
 
 
 class MAVLink_sys_status_message(MAVLink_message):
@@ -16837,6 +16887,7 @@ mavlink_map: Dict[int, Type[MAVLink_message]] = {
     MAVLINK_MSG_ID_REMUS_DVL: MAVLink_remus_dvl_message,
     MAVLINK_MSG_ID_REMUS_ACTUATOR: MAVLink_remus_actuator_message,
     MAVLINK_MSG_ID_REMUS_SIM_CONTROL: MAVLink_remus_sim_control_message,
+    MAVLINK_MSG_ID_REMUS_TIMED_SETPOINT: MAVLink_remus_timed_setpoint_message,
     MAVLINK_MSG_ID_SYS_STATUS: MAVLink_sys_status_message,
     MAVLINK_MSG_ID_SYSTEM_TIME: MAVLink_system_time_message,
     MAVLINK_MSG_ID_PING: MAVLink_ping_message,
@@ -17572,6 +17623,46 @@ class MAVLink(object):
 
         """
         self.send(self.remus_sim_control_encode(time_usec, step, command, seq), force_mavlink1=force_mavlink1)
+
+    def remus_timed_setpoint_encode(self, time_usec: int, target_system: int, target_component: int, speed_m_s: float, pitch_rate_rad_s: float, yaw_rate_rad_s: float) -> MAVLink_remus_timed_setpoint_message:
+        """
+        GCS to autopilot: forward speed, pitch rate and yaw rate that take
+        effect at a given vehicle time. SET_ATTITUDE_TARGET and
+        MAV_CMD_DO_CHANGE_SPEED take effect on arrival, so a ground
+        station that is not in lockstep with a faster-than-real-time
+        simulation cannot place a reference profile on the vehicle's
+        clock; repeatable scripted runs need that. Its time_boot_ms
+        fields are the sender's clock, not a schedule.
+
+        time_usec                 : Vehicle time at which the setpoint takes effect: the clock of the autopilot's telemetry (time_boot_ms x 1000; the lockstep clock in simulation). [us] (type:uint64_t)
+        target_system             : System ID (type:uint8_t)
+        target_component          : Component ID (type:uint8_t)
+        speed_m_s                 : Forward speed u (body x). [m/s] (type:float)
+        pitch_rate_rad_s          : Body pitch rate q. [rad/s] (type:float)
+        yaw_rate_rad_s            : Body yaw rate r. [rad/s] (type:float)
+
+        """
+        return MAVLink_remus_timed_setpoint_message(time_usec, target_system, target_component, speed_m_s, pitch_rate_rad_s, yaw_rate_rad_s)
+
+    def remus_timed_setpoint_send(self, time_usec: int, target_system: int, target_component: int, speed_m_s: float, pitch_rate_rad_s: float, yaw_rate_rad_s: float, force_mavlink1: bool = False) -> None:
+        """
+        GCS to autopilot: forward speed, pitch rate and yaw rate that take
+        effect at a given vehicle time. SET_ATTITUDE_TARGET and
+        MAV_CMD_DO_CHANGE_SPEED take effect on arrival, so a ground
+        station that is not in lockstep with a faster-than-real-time
+        simulation cannot place a reference profile on the vehicle's
+        clock; repeatable scripted runs need that. Its time_boot_ms
+        fields are the sender's clock, not a schedule.
+
+        time_usec                 : Vehicle time at which the setpoint takes effect: the clock of the autopilot's telemetry (time_boot_ms x 1000; the lockstep clock in simulation). [us] (type:uint64_t)
+        target_system             : System ID (type:uint8_t)
+        target_component          : Component ID (type:uint8_t)
+        speed_m_s                 : Forward speed u (body x). [m/s] (type:float)
+        pitch_rate_rad_s          : Body pitch rate q. [rad/s] (type:float)
+        yaw_rate_rad_s            : Body yaw rate r. [rad/s] (type:float)
+
+        """
+        self.send(self.remus_timed_setpoint_encode(time_usec, target_system, target_component, speed_m_s, pitch_rate_rad_s, yaw_rate_rad_s), force_mavlink1=force_mavlink1)
 
     def sys_status_encode(self, onboard_control_sensors_present: int, onboard_control_sensors_enabled: int, onboard_control_sensors_health: int, load: int, voltage_battery: int, current_battery: int, battery_remaining: int, drop_rate_comm: int, errors_comm: int, errors_count1: int, errors_count2: int, errors_count3: int, errors_count4: int, onboard_control_sensors_present_extended: int = 0, onboard_control_sensors_enabled_extended: int = 0, onboard_control_sensors_health_extended: int = 0) -> MAVLink_sys_status_message:
         """

@@ -1,0 +1,140 @@
+"""REMUS_TIMED_SETPOINT: setpoints that take effect at a vehicle time (the autopilot core in-process), and the
+repeatable lockstep run they make possible (real processes, the paper scenario's time-varying profile)."""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+from test_fuzz import _FakeGcs, _FakeLink, _sensor_step
+
+from autopilot.app import MAX_TIMED_SETPOINTS, AppConfig, Autopilot
+from autopilot.controllers import Kind
+from autopilot.params import ParamTable
+from autopilot.vehicle import load_vehicle
+from messages import mav
+from messages.mav import Message
+from sitl.procrun import command, run_processes, setpoint
+from sitl.scenario import load_scenario
+
+STEP_US = 10_000
+
+
+def from_gcs(m: Message) -> Message:
+    """m as the autopilot receives it from the GCS 255/190 (encoded and decoded: source ids set)."""
+    (out,) = mav.Codec(1, 1).decode(mav.Codec(255, 190).encode(m))
+    return out
+
+
+def timed(t_usec: int, u: float = 1.2, q: float = 0.0, r: float = 0.0) -> Message:
+    return from_gcs(
+        mav.message(
+            "REMUS_TIMED_SETPOINT",
+            time_usec=t_usec,
+            target_system=1,
+            target_component=1,
+            speed_m_s=u,
+            pitch_rate_rad_s=q,
+            yaw_rate_rad_s=r,
+        )
+    )
+
+
+@pytest.fixture
+def app() -> Autopilot:
+    """A fresh autopilot core on fake links, its clock at step 0, armed by GCS 255/190."""
+    vehicle = load_vehicle(None)
+    core = Autopilot(AppConfig(vehicle=vehicle, params=ParamTable(vehicle, Kind.LPV_MPC)), _FakeGcs(), _FakeLink())  # type: ignore[arg-type]
+    step(core, 0)
+    core.on_gcs(from_gcs(command(mav.MAV_CMD_COMPONENT_ARM_DISARM, 1.0, 21196.0)))
+    assert core.armed
+    return core
+
+
+def step(core: Autopilot, k: int) -> None:
+    for m in _sensor_step(k):
+        core.on_vehicle(m)
+
+
+def texts(core: Autopilot) -> list[str]:
+    return list(core.count.status)
+
+
+def test_timed_setpoints_take_effect_at_their_vehicle_time_in_order(app: Autopilot) -> None:
+    # Values exact in the wire's float32. Sent out of order: the schedule sorts them.
+    app.on_gcs(timed(10 * STEP_US, u=1.375, r=0.25))
+    app.on_gcs(timed(5 * STEP_US, u=1.25, q=0.0625, r=0.125))
+    app.on_gcs(timed(5 * STEP_US, u=1.25, q=0.0625, r=0.1875))  # the same time again: replaces the first
+    seen = []
+    for k in range(1, 13):
+        step(app, k)
+        seen.append(tuple(float(v) for v in app.ref))
+    assert seen[:4] == [(1.0, 0.0, 0.0)] * 4  # the boot default until 50 ms
+    assert seen[4:9] == [(1.25, 0.0625, 0.1875)] * 5
+    assert seen[9:] == [(1.375, 0.0, 0.25)] * 3
+    assert app.count.late_setpoints == 0 and app.count.rejected_setpoints == 0
+    assert app._last_setpoint_s == pytest.approx(0.1)  # the timeout runs from the time it took effect
+
+
+def test_a_late_timed_setpoint_takes_effect_at_once_and_is_counted(app: Autopilot) -> None:
+    for k in range(1, 4):
+        step(app, k)
+    app.on_gcs(timed(2 * STEP_US, r=0.125))
+    assert app.count.late_setpoints == 1 and float(app.ref[2]) == 0.125
+    assert any("late" in t for t in texts(app))
+
+
+@pytest.mark.parametrize(
+    ("t_usec", "u", "q", "why"),
+    [
+        (STEP_US, math.nan, 0.0, "non-finite"),
+        (STEP_US, 3.0, 0.0, "envelope"),
+        (STEP_US, 1.0, 0.5, "envelope"),
+        (61_000_000, 1.0, 0.0, "ahead"),
+    ],
+)
+def test_bad_timed_setpoints_are_rejected(app: Autopilot, t_usec: int, u: float, q: float, why: str) -> None:
+    app.on_gcs(timed(t_usec, u=u, q=q))
+    assert app.count.rejected_setpoints == 1 and not app._timed
+    assert any(why in t for t in texts(app))
+
+
+def test_a_full_schedule_rejects_the_newest(app: Autopilot) -> None:
+    for i in range(MAX_TIMED_SETPOINTS):
+        app.on_gcs(timed((i + 1) * STEP_US))
+    app.on_gcs(timed((MAX_TIMED_SETPOINTS + 1) * STEP_US))
+    assert len(app._timed) == MAX_TIMED_SETPOINTS and app.count.rejected_setpoints == 1
+
+
+@pytest.mark.parametrize("how", ["live rate setpoint", "live speed setpoint", "disarm"])
+def test_live_setpoints_and_disarming_cancel_the_schedule(app: Autopilot, how: str) -> None:
+    app.on_gcs(timed(50 * STEP_US, r=0.25))
+    if how == "live rate setpoint":
+        app.on_gcs(from_gcs(setpoint(0.0, 0.05)))
+    elif how == "live speed setpoint":
+        app.on_gcs(from_gcs(command(mav.MAV_CMD_DO_CHANGE_SPEED, 1.0, 1.1, -1.0)))
+    else:
+        app.on_gcs(from_gcs(command(mav.MAV_CMD_COMPONENT_ARM_DISARM, 0.0)))
+    assert not app._timed
+    assert any(t.startswith("timed setpoints cancelled") for t in texts(app))
+    for k in range(1, 60):
+        step(app, k)
+    assert float(app.ref[2]) != 0.25
+
+
+def test_lockstep_runs_of_a_time_varying_profile_are_byte_identical(tmp_path: Path) -> None:
+    """The paper scenario's references change from 2.5 s (q) and 5.5 s (r) on; the player sends them as timed
+    setpoints ahead of the vehicle clock, so two runs give the same truth log byte for byte."""
+    sc = load_scenario("paper")
+    refs = sc.references(np.arange(0.0, 8.0, 0.01))
+    assert np.ptp(refs[:, 1]) > 0.05 and np.ptp(refs[:, 2]) > 0.05
+    a = run_processes(sc, Kind.LPV_MPC, tmp_path / "a", duration_s=8.0)
+    b = run_processes(sc, Kind.LPV_MPC, tmp_path / "b", duration_s=8.0)
+    assert a.returncodes == b.returncodes == {"sitl": 0, "autopilot": 0}
+    assert not any("late" in t for t in a.statustexts + b.statustexts)
+    assert a.truth_csv is not None and b.truth_csv is not None
+    data = a.truth_csv.read_bytes()
+    assert len(data.splitlines()) == 801
+    assert data == b.truth_csv.read_bytes()
