@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import contextlib
 import hashlib
+import importlib.metadata
 import math
 import time
 from collections import deque
@@ -75,8 +76,34 @@ GCS_LINK_ID, VEHICLE_LINK_ID = 0, 1
 REJECT_TEXT_PERIOD_S = 1.0
 """Rejections (signing, bad input, foreign GCS) are announced by STATUSTEXT at most once per this wall time."""
 MIN_PASSPHRASE_CHARS = 8
-_TELEMETRY_COMMANDS = frozenset({mav.MAV_CMD_SET_MESSAGE_INTERVAL, mav.MAV_CMD_REQUEST_MESSAGE})
+_TELEMETRY_COMMANDS = frozenset(
+    {mav.MAV_CMD_SET_MESSAGE_INTERVAL, mav.MAV_CMD_REQUEST_MESSAGE, mav.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES}
+)
 """Commands any GCS may send while another one owns the vehicle (they change no motion)."""
+
+
+def _package_version() -> tuple[int, int, int]:
+    """(major, minor, patch) of the installed package, (0, 0, 0) when run from an uninstalled source tree."""
+    try:
+        parts = [*importlib.metadata.version("remus-autopilot").split("."), "0", "0"][:3]
+        return int(parts[0]), int(parts[1]), int("".join(ch for ch in parts[2] if ch.isdigit()) or 0)
+    except (importlib.metadata.PackageNotFoundError, ValueError):
+        return 0, 0, 0
+
+
+VERSION = _package_version()
+"""Flight software version reported in AUTOPILOT_VERSION (major, minor, patch of the package)."""
+_CAPABILITIES = (
+    mav.MAV_PROTOCOL_CAPABILITY_PARAM_FLOAT
+    | mav.MAV_PROTOCOL_CAPABILITY_SET_ATTITUDE_TARGET
+    | mav.MAV_PROTOCOL_CAPABILITY_MAVLINK2
+)
+"""What AUTOPILOT_VERSION advertises: float parameters, attitude-target setpoints, MAVLink 2; no MAVLink FTP."""
+_FTP_NAK, _FTP_ACK = 129, 128  # MAVLink FTP opcodes (payload byte 3)
+_FTP_OPEN_OPCODES = frozenset({3, 4, 6, 11, 14})  # ListDirectory, OpenFileRO, CreateFile, OpenFileWO, CalcFileCRC32
+_FTP_ERR_UNKNOWN_COMMAND, _FTP_ERR_FILE_NOT_FOUND = 7, 10
+_ON_REQUEST = frozenset({"AUTOPILOT_VERSION"})
+"""Messages sent only on request (MAV_CMD_REQUEST_MESSAGE), not streamed."""
 _CONTROL_MESSAGES = frozenset({"COMMAND_LONG", "SET_ATTITUDE_TARGET", "REMUS_TIMED_SETPOINT", "PARAM_SET"})
 
 _SENSOR_TYPES = {"ATTITUDE": "sensor", "REMUS_DVL": "sensor", "HIL_SENSOR": "sensor"}
@@ -907,6 +934,7 @@ class Autopilot:
             "PARAM_REQUEST_LIST": self._on_param_list,
             "PARAM_REQUEST_READ": self._on_param_read,
             "PARAM_SET": self._on_param_set,
+            "FILE_TRANSFER_PROTOCOL": self._on_ftp,
         }.get(kind)
         if handler is None:
             return
@@ -1077,9 +1105,12 @@ class Autopilot:
             )
             stream.due = 0.0
             self._ack(m, mav.MAV_RESULT_ACCEPTED)
+        elif cmd == mav.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES:
+            self._ack(m, mav.MAV_RESULT_ACCEPTED)
+            self.send_message("AUTOPILOT_VERSION")
         elif cmd == mav.MAV_CMD_REQUEST_MESSAGE:
             name = mav.msg_name(int(m.param1))
-            if name in self._streams:
+            if name in self._streams or name in _ON_REQUEST:
                 self._ack(m, mav.MAV_RESULT_ACCEPTED)
                 self.send_message(name or "")
             else:
@@ -1193,6 +1224,45 @@ class Autopilot:
     def _t_usec(self) -> int:
         """Vehicle time as the exact integer received (µs), 0 before the first sensor frame."""
         return self._t_vehicle_usec or 0
+
+    def _on_ftp(self, m: Message) -> None:
+        """No MAVLink FTP here (AUTOPILOT_VERSION does not advertise it): every request gets a NAK at once, so a
+        ground station that tries FTP first (MAVProxy's parameter download) falls back to the parameter protocol
+        instead of waiting for its timeout. Opens are refused with FileNotFound, anything else UnknownCommand."""
+        req = list(m.payload)
+        opcode = req[3]
+        if opcode in (_FTP_ACK, _FTP_NAK):
+            return  # replies are never answered
+        seq = (req[0] | req[1] << 8) + 1 & 0xFFFF
+        error = _FTP_ERR_FILE_NOT_FOUND if opcode in _FTP_OPEN_OPCODES else _FTP_ERR_UNKNOWN_COMMAND
+        payload = [seq & 0xFF, seq >> 8, req[2], _FTP_NAK, 1, opcode, 0, 0, 0, 0, 0, 0, error]
+        src_sys, src_comp = mav.source(m)
+        self.gcs.send(
+            mav.message(
+                "FILE_TRANSFER_PROTOCOL",
+                target_network=0,
+                target_system=src_sys,
+                target_component=src_comp,
+                payload=payload + [0] * (251 - len(payload)),
+            )
+        )
+
+    def _msg_autopilot_version(self) -> Message:
+        major, minor, patch = VERSION
+        return mav.message(
+            "AUTOPILOT_VERSION",
+            capabilities=_CAPABILITIES,
+            flight_sw_version=major << 24 | minor << 16 | patch << 8,  # type byte 0: FIRMWARE_VERSION_TYPE_DEV
+            middleware_sw_version=0,
+            os_sw_version=0,
+            board_version=0,
+            flight_custom_version=[0] * 8,
+            middleware_custom_version=[0] * 8,
+            os_custom_version=[0] * 8,
+            vendor_id=0,
+            product_id=0,
+            uid=self.cfg.sysid,
+        )
 
     def _msg_heartbeat(self) -> Message:
         base = mav.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED | (mav.MAV_MODE_FLAG_SAFETY_ARMED if self.armed else 0)
