@@ -172,7 +172,9 @@ class VehicleLink(Protocol):
     def send_many(self, msgs: Sequence[Message]) -> None:
         """Send several messages as one datagram / one payload per channel, in order."""
 
-    def poll(self, timeout_s: float) -> list[Message]: ...
+    def poll(self, timeout_s: float, spin_s: float = 0.0) -> list[Message]:
+        """Messages received; waits up to `timeout_s` for the first, busy-polling for up to `spin_s` of it."""
+
     def peer_alive(self) -> bool | None:
         """True/False where the transport knows (Zenoh liveliness), None where it cannot tell (UDP)."""
 
@@ -196,8 +198,8 @@ class MavlinkVehicleLink:
     def send_many(self, msgs: Sequence[Message]) -> None:
         self._conn.send_many(msgs)
 
-    def poll(self, timeout_s: float) -> list[Message]:
-        return self._conn.poll(timeout_s)
+    def poll(self, timeout_s: float, spin_s: float = 0.0) -> list[Message]:
+        return self._conn.poll(timeout_s, spin_s)
 
     def peer_alive(self) -> bool | None:
         return None
@@ -241,9 +243,9 @@ class ZenohVehicleLink:
         if batch:
             self.transport.send(channel, b"".join(batch))  # type: ignore[arg-type]
 
-    def poll(self, timeout_s: float) -> list[Message]:
+    def poll(self, timeout_s: float, spin_s: float = 0.0) -> list[Message]:
         out: list[Message] = []
-        for _channel, frame in self.transport.recv(timeout_s):
+        for _channel, frame in self.transport.recv(timeout_s, spin_s):
             out.extend(self._codec.decode(frame))
         return out
 
@@ -465,6 +467,8 @@ class AppConfig:
     """Run log CSV (RUN_LOG_COLUMNS), appended, flushed at least once per second of wall time."""
     link_warning: str | None = None
     """Sent by STATUSTEXT WARNING at start and to the first GCS heard (e.g. an unsigned link open to the network)."""
+    vehicle_spin_s: float = 0.0
+    """Lockstep only: busy-poll the vehicle link up to this long before sleeping (0: never; costs a core)."""
 
 
 @dataclass
@@ -601,7 +605,7 @@ class Autopilot:
         self._send_hello()
         self._notifier.ready()  # both links open, JIT warm: serving (waiting for the vehicle is not a hang)
         while not stop():
-            for m in self.link.poll(0.002):
+            for m in self.link.poll(0.002, self.cfg.vehicle_spin_s):
                 self.on_vehicle(m)
             for m in self.gcs.poll(0.0):
                 self.on_gcs(m)

@@ -49,6 +49,13 @@ signing (--signing-key FILE, --vehicle-signing-key FILE): MAVLink 2 signing of t
   is dropped, counted (SYS_STATUS errors_count1) and announced by STATUSTEXT (at most 1/s). Without a key, a
   GCS link reachable from another host (e.g. udpin:0.0.0.0:14550) draws a warning on stderr and by STATUSTEXT.
 
+busy polling (--spin-us N, lockstep only, default 0 = off): after each step the autopilot busy-polls the
+  vehicle link for up to N us (non-blocking reads, yielding the core to any runnable task) before it sleeps.
+  It saves the sleeping process's wake-up on every lockstep exchange, which dominates the step time when
+  the SITL runs on the same host, and keeps one core 100 % busy: give each spinning process a core of its own
+  (`sitl run` pins the SITL and the autopilot to different CPUs and turns it on in lockstep when it has two).
+  Refused with --realtime, where the vehicle paces the link and spinning would only burn the core.
+
 control ownership: the GCS (sysid, compid) that armed the vehicle is the only one whose commands, setpoints
   and parameter writes count until it disarms; others get COMMAND_ACK DENIED / are ignored, with a STATUSTEXT
   (telemetry requests SET_MESSAGE_INTERVAL and REQUEST_MESSAGE stay open to all).
@@ -84,6 +91,14 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--sysid", type=int, default=1, help="MAVLink system id (default 1)")
     p.add_argument("--realtime", action="store_true", help="vehicle link in real time (enables sensor-stale failsafe)")
     p.add_argument(
+        "--spin-us",
+        type=_non_negative_int,
+        default=0,
+        metavar="N",
+        help="lockstep simulation speed: busy-poll the vehicle link up to N us before sleeping (costs a core; "
+        "default 0 = never; not with --realtime; see below)",
+    )
+    p.add_argument(
         "--telemetry-clock",
         choices=["wall", "vehicle"],
         default="wall",
@@ -118,6 +133,16 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
+def _non_negative_int(text: str) -> int:
+    try:
+        n = int(text)
+    except ValueError:
+        n = -1
+    if n < 0:
+        raise argparse.ArgumentTypeError(f"want a whole number >= 0, got {text!r}")
+    return n
+
+
 def exposure_warning(gcs_str: str, gcs_key: bytes | None) -> str | None:
     """The loud warning for an unsigned ground-station link reachable from another host, or None."""
     exposed = exposed_host(gcs_str) if gcs_key is None else None
@@ -141,7 +166,10 @@ def main(argv: list[str] | None = None) -> int:
         from autopilot.bench import main_bench
 
         return main_bench(argv[1:])
-    args = build_parser().parse_args(argv)
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    if args.spin_us and args.realtime:
+        parser.error("--spin-us is for lockstep runs only (in real time the vehicle paces the link)")
     try:
         gcs_key, vehicle_key = _keys(args)
     except SigningKeyError as exc:
@@ -159,6 +187,7 @@ def main(argv: list[str] | None = None) -> int:
         inject_solver_failure_every=max(0, args.inject_solver_failure_every),
         inject_deadline_overrun_every=max(0, args.inject_deadline_overrun_every),
         log_path=args.log,
+        vehicle_spin_s=args.spin_us * 1e-6,
     )
     stopping = False
 
@@ -184,6 +213,9 @@ def main(argv: list[str] | None = None) -> int:
     except BaseException:
         gcs.close()
         raise
+    codec = getattr(link, "codec", None)
+    if isinstance(codec, mav.Codec):  # ground truth is for loggers: not decoded on the lockstep's critical path
+        codec.ignore(frozenset({mav.msg_id("HIL_STATE_QUATERNION")}))
     app: Autopilot | None = None
     try:
         app = Autopilot(cfg, gcs, link)

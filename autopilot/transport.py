@@ -10,6 +10,7 @@ from __future__ import annotations
 import contextlib
 import dataclasses
 import json
+import os
 import queue
 import random
 import re
@@ -61,9 +62,10 @@ class Transport(Protocol):
     def send(self, channel: Channel, frame: bytes) -> None:
         """Queue `frame` on `channel`; never blocks on the peer, never raises on a down link (counts it)."""
 
-    def recv(self, timeout_s: float) -> list[tuple[Channel, bytes]]:
+    def recv(self, timeout_s: float, spin_s: float = 0.0) -> list[tuple[Channel, bytes]]:
         """Every frame received since the last call, in arrival order; waits up to `timeout_s` for the first
-        one (0 = poll). Returns [] on timeout or once closed."""
+        one (0 = poll), busy-polling for up to `spin_s` of it before sleeping (lockstep speed; costs a core).
+        Returns [] on timeout or once closed."""
 
     def peer_alive(self) -> bool: ...
 
@@ -76,7 +78,19 @@ def _check_channel(channel: str) -> None:
         raise ValueError(f"unknown channel {channel!r}; expected one of {CHANNELS}")
 
 
-def _drain(inbox: queue.SimpleQueue[tuple[Channel, bytes]], timeout_s: float) -> list[tuple[Channel, bytes]]:
+def _drain(
+    inbox: queue.SimpleQueue[tuple[Channel, bytes]], timeout_s: float, spin_s: float = 0.0
+) -> list[tuple[Channel, bytes]]:
+    """Everything in `inbox`; waits up to `timeout_s` for the first frame, the first `spin_s` of it busy."""
+    if spin_s > 0 and timeout_s > 0 and inbox.empty():
+        now = time.perf_counter()
+        end = now + min(spin_s, timeout_s)
+        while now < end and inbox.empty():
+            # Yielding (GIL released) lets the receiving thread, woken on this core, run and fill the inbox;
+            # with nothing else runnable it returns at once, so this is a busy wait.
+            os.sched_yield()
+            now = time.perf_counter()
+        timeout_s = max(0.0, timeout_s - spin_s) if inbox.empty() else 0.0
     try:
         frames = [inbox.get(timeout=timeout_s) if timeout_s > 0 else inbox.get_nowait()]
     except queue.Empty:
@@ -154,8 +168,8 @@ class LoopbackTransport:
             for it in out:
                 self._peer._inbox.put(it)
 
-    def recv(self, timeout_s: float) -> list[tuple[Channel, bytes]]:
-        frames = [] if self._closed else _drain(self._inbox, timeout_s)
+    def recv(self, timeout_s: float, spin_s: float = 0.0) -> list[tuple[Channel, bytes]]:
+        frames = [] if self._closed else _drain(self._inbox, timeout_s, spin_s)
         self._stats.frames_received += len(frames)
         return frames
 
@@ -288,8 +302,8 @@ class ZenohTransport:
             return
         self._stats.frames_sent += 1
 
-    def recv(self, timeout_s: float) -> list[tuple[Channel, bytes]]:
-        frames = [] if self._closed else _drain(self._inbox, timeout_s)
+    def recv(self, timeout_s: float, spin_s: float = 0.0) -> list[tuple[Channel, bytes]]:
+        frames = [] if self._closed else _drain(self._inbox, timeout_s, spin_s)
         self._stats.frames_received += len(frames)
         return frames
 

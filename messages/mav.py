@@ -10,10 +10,13 @@ this module's `Codec`. The wire protocol is specified in messages/README.md.
 from __future__ import annotations
 
 import functools
+import inspect
+import operator
 import os
 import struct
 import time
 from collections.abc import Callable, Sequence
+from dataclasses import dataclass
 from pathlib import Path
 from types import TracebackType
 from typing import IO, Any, Final, Protocol
@@ -152,6 +155,135 @@ def message(name: str, /, **fields: FieldValue) -> Message:
     return msg
 
 
+@dataclass(frozen=True)
+class _Layout:
+    """What framing a message needs without pymavlink objects (from the generated class)."""
+
+    name: str
+    msg_id: int
+    crc_extra: bytes
+    packer: Callable[..., bytes]
+    values: Callable[[dict[str, Any]], tuple[Any, ...]]
+    """The field values in wire order (arrays still whole)."""
+    fields: frozenset[str]
+    arrays: tuple[tuple[int, int], ...]
+    """(index in wire order, length) of the numeric array fields, flattened into the payload."""
+    defaults: dict[str, Any]
+    """Extension fields and their defaults (the only fields that may be left out)."""
+    fieldnames: tuple[str, ...]
+
+
+@functools.cache
+def _layout(name: str) -> _Layout:
+    cls = _message_class(name)
+    types = dict(zip(cls.fieldnames, cls.fieldtypes, strict=True))
+    order = tuple(cls.ordered_fieldnames)
+    arrays = tuple(
+        (i, int(n)) for i, (f, n) in enumerate(zip(order, cls.array_lengths, strict=True)) if n and types[f] != "char"
+    )
+    getter = operator.itemgetter(*order)
+    values = getter if len(order) > 1 else lambda d: (getter(d),)
+    params = inspect.signature(cls.__init__).parameters.values()
+    defaults = {p.name: p.default for p in params if p.name != "self" and p.default is not p.empty}
+    return _Layout(
+        name, int(cls.id), bytes((cls.crc_extra,)), cls.unpacker.pack, values, frozenset(order), arrays, defaults,
+        tuple(cls.fieldnames),
+    )  # fmt: skip
+
+
+def _crc(data: bytes, extra: bytes) -> int:
+    """MAVLink's CRC-16/MCRF4XX over `data` then the CRC_EXTRA byte (pymavlink's x25crc, fastcrc if present)."""
+    if _r.mcrf4xx is not None:
+        return int(_r.mcrf4xx(extra, _r.mcrf4xx(data, 0xFFFF)))
+    crc = _r.x25crc(data)
+    crc.accumulate(extra)
+    return int(crc.crc)
+
+
+_HEADER_V2: Final = struct.Struct("<BBBBBBBHB")
+_CRC: Final = struct.Struct("<H")
+
+
+class PackedMessage:
+    """A message whose payload is packed once, at construction, without a pymavlink message object.
+
+    For the few messages sent every lockstep step (the SITL's sensor frames): `Codec.encode` frames it
+    byte-identically to the pymavlink message built from the same fields (same header, sequence number,
+    MAVLink 2 trailing-zero truncation and CRC; with signing on it packs that pymavlink message instead).
+    Fields read back as attributes, as given. Build with `packed_message`.
+    """
+
+    __slots__ = ("_fields", "_layout", "_payload")
+
+    def __init__(self, layout: _Layout, fields: dict[str, Any], payload: bytes) -> None:
+        self._layout, self._fields, self._payload = layout, fields, payload
+
+    def get_type(self) -> str:
+        return self._layout.name
+
+    def get_msgId(self) -> int:
+        return self._layout.msg_id
+
+    def get_srcSystem(self) -> int:
+        return 0  # as a pymavlink message not yet packed
+
+    def get_srcComponent(self) -> int:
+        return 0
+
+    def get_fieldnames(self) -> list[str]:
+        return list(self._layout.fieldnames)
+
+    def get_msgbuf(self) -> bytearray:
+        return bytearray()  # not framed yet (frames come from Codec.encode)
+
+    def __getattr__(self, name: str) -> Any:
+        try:
+            return self._fields[name]
+        except KeyError:
+            raise AttributeError(name) from None
+
+    def to_message(self) -> Message:
+        """The equivalent pymavlink message."""
+        return message(self._layout.name, **self._fields)
+
+    def frame(self, seq: int, source_system: int, source_component: int) -> bytes:
+        """The unsigned MAVLink 2 frame, exactly as pymavlink's `pack` builds it."""
+        lay, payload = self._layout, self._payload
+        header = _HEADER_V2.pack(
+            _r.PROTOCOL_MARKER_V2, len(payload), 0, 0, seq, source_system, source_component,
+            lay.msg_id & 0xFFFF, lay.msg_id >> 16,
+        )  # fmt: skip
+        frame = header + payload
+        return frame + _CRC.pack(_crc(frame[1:], lay.crc_extra))
+
+
+def packed_message(name: str, /, **fields: FieldValue) -> PackedMessage:
+    """`message(name, **fields)` packed at once (see PackedMessage); the same fields are required.
+
+    Raises ValueError for an unknown name or a value that does not fit its field, TypeError for unknown or
+    missing fields."""
+    lay = _layout(name)
+    if fields.keys() != lay.fields:
+        unknown = fields.keys() - lay.fields
+        missing = sorted(lay.fields - fields.keys() - lay.defaults.keys())
+        if unknown or missing:
+            raise TypeError(f"{name}: unknown fields {sorted(unknown)}, missing fields {missing}")
+        fields = {**lay.defaults, **fields}
+    values: Sequence[Any] = lay.values(fields)
+    if lay.arrays:
+        flat = list(values)
+        for i, n in reversed(lay.arrays):
+            flat[i : i + 1] = [flat[i][j] for j in range(n)]
+        values = flat
+    if _char_fields(name):
+        values = [v.encode("ascii", errors="replace") if isinstance(v, str) else v for v in values]
+    try:
+        payload = lay.packer(*values)
+    except (struct.error, IndexError, TypeError) as exc:
+        raise ValueError(f"cannot encode {name}: {exc}") from exc
+    return PackedMessage(lay, fields, payload.rstrip(b"\0") or payload[:1])  # MAVLink 2 truncation
+
+
 def msg_type(m: Message) -> str:
     """Message name, e.g. "HEARTBEAT"."""
     return m.get_type()
@@ -209,12 +341,25 @@ class Codec:
         self._mav.robust_parsing = True  # bad data comes back as BAD_DATA instead of MAVError
         self._stream = stream
         self._allow_unsigned: Callable[[int], bool] | None = None
+        self._ignored: frozenset[int] = frozenset()
+        self.ignored_frames = 0
         self.good_frames = 0
         self.bad_frames = 0
         self.good_signatures = 0
         self.bad_signatures = 0
         self.unsigned_accepted = 0
         self.unsigned_rejected = 0
+
+    def ignore(self, message_ids: frozenset[int]) -> None:
+        """Datagram mode: skip whole frames of these ids without decoding them (no CRC, signature or unpack work;
+        counted in `ignored_frames`, neither good nor bad), for a receiver that has no use for them (the
+        autopilot and the SITL's ground truth). Frames reached by the byte-wise fallback are decoded as usual."""
+        self._ignored = frozenset(message_ids)
+
+    @property
+    def stream(self) -> bool:
+        """True in stream mode (TCP, serial), False in datagram mode (UDP, Zenoh)."""
+        return self._stream
 
     @property
     def signing(self) -> bool:
@@ -228,6 +373,12 @@ class Codec:
             # Follow the wall clock (pymavlink only adds 1 per frame): a peer that restarts sees a fresh stream
             # within its 60 s acceptance window however long this side has run.
             signing.timestamp = max(signing.timestamp, _signing_now())
+        if type(msg) is PackedMessage:
+            if not signing.sign_outgoing:
+                packed = msg.frame(self._mav.seq, self._mav.srcSystem, self._mav.srcComponent)
+                self._mav.seq = (self._mav.seq + 1) % 256
+                return packed
+            msg = msg.to_message()
         try:
             frame: bytes = msg.pack(self._mav)
         except struct.error as exc:
@@ -268,6 +419,10 @@ class Codec:
             end = i + data[i + 1] + _MIN_FRAME + (_SIGNATURE_LEN if data[i + 2] & _r.MAVLINK_IFLAG_SIGNED else 0)
             if end > n:
                 break
+            if self._ignored and data[i + 7] | data[i + 8] << 8 | data[i + 9] << 16 in self._ignored:
+                self.ignored_frames += 1
+                i = end
+                continue
             frame = bytearray(data[i:end])
             try:
                 m = mav.decode(frame)
@@ -408,11 +563,30 @@ class Connection:
         for frame in frames:
             self._log(frame)
 
-    def poll(self, timeout_s: float = 0.0) -> list[Message]:
+    def poll(self, timeout_s: float = 0.0, spin_s: float = 0.0) -> list[Message]:
         """Every message received so far, none discarded; waits up to `timeout_s` if none is there yet
-        (returns immediately when 0)."""
+        (returns immediately when 0).
+
+        `spin_s` > 0 (datagram links only; ignored on stream links): busy-poll with non-blocking reads for up to
+        that long (within `timeout_s`) before sleeping in select. It saves the sleeping process's wake-up on
+        every frame, which dominates a lockstep exchange on one host, and burns a core while waiting: use it
+        only in lockstep simulation, with each spinning process on a core of its own."""
         out = self._drain()
-        if not out and timeout_s > 0 and self._conn.select(timeout_s):
+        if out or timeout_s <= 0:
+            return out
+        if spin_s > 0 and not self.codec.stream:
+            now = time.perf_counter()
+            end = now + min(spin_s, timeout_s)
+            while now < end:
+                out = self._drain()
+                if out:
+                    return out
+                os.sched_yield()  # lets a task woken on this core (the peer, the GCS player) run at once
+                now = time.perf_counter()
+            timeout_s -= spin_s
+            if timeout_s <= 0:
+                return out
+        if self._conn.select(timeout_s):
             out = self._drain()
         return out
 

@@ -1,12 +1,13 @@
 """Benchmarks of the process pair (issue 4 §7); prints figures, `--json` for a JSON object.
 
 1. Lockstep speed: the paper scenario through the real SITL and autopilot processes (LPV-MPC, noise on), for
-   each vehicle link: simulated seconds per wall second (from arming to the SITL's exit).
+   each vehicle link: simulated seconds per wall second (from arming to the SITL's exit). With two CPUs the
+   children are pinned and busy-poll (run_processes' default); --no-busy-poll measures without.
 2. Real-time latency: this script stands in for the vehicle (plant, sensors, the wire order of the SITL) and
    paces steps at 100 Hz of wall time against a real autopilot process; the latency of a step is the wall time
    from sending its HIL_SENSOR to receiving the REMUS_ACTUATOR that answers its time_usec (p50/p99/max).
 
-    .venv/bin/python scripts/bench_links.py [--seconds 20] [--json]
+    .venv/bin/python scripts/bench_links.py [--seconds 20] [--json] [--no-busy-poll]
 """
 
 from __future__ import annotations
@@ -39,10 +40,10 @@ def free_port(kind: int = socket.SOCK_DGRAM) -> int:
         return int(s.getsockname()[1])
 
 
-def lockstep_speed(link: str, seconds: float) -> dict[str, float]:
+def lockstep_speed(link: str, seconds: float, busy_poll: bool | None = None) -> dict[str, float]:
     scenario = load_scenario("paper")
     with tempfile.TemporaryDirectory() as d:
-        res = run_processes(scenario, Kind.LPV_MPC, Path(d), vehicle_link=link, duration_s=seconds)  # type: ignore[arg-type]
+        res = run_processes(scenario, Kind.LPV_MPC, Path(d), vehicle_link=link, duration_s=seconds, busy_poll=busy_poll)  # type: ignore[arg-type]
     return {"sim_s": seconds, "wall_s": res.wall_s, "speedup": seconds / res.wall_s}
 
 
@@ -109,10 +110,15 @@ def main() -> int:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--seconds", type=float, default=20.0, help="simulated seconds per measurement")
     p.add_argument("--json", action="store_true")
+    p.add_argument(
+        "--no-busy-poll",
+        action="store_true",
+        help="lockstep without pinning and busy polling (run_processes(busy_poll=False)), for comparison",
+    )
     args = p.parse_args()
     out: dict[str, dict[str, dict[str, float]]] = {"lockstep": {}, "realtime_latency": {}}
     for link in ("mavlink", "zenoh"):
-        out["lockstep"][link] = lockstep_speed(link, args.seconds)
+        out["lockstep"][link] = lockstep_speed(link, args.seconds, False if args.no_busy_poll else None)
         out["realtime_latency"][link] = realtime_latency(link, min(args.seconds, 10.0))
     if args.json:
         print(json.dumps(out, indent=2))

@@ -12,8 +12,10 @@ filled from REMUS_MPC_STATUS). Both processes are always stopped (SIGTERM, then 
 
 from __future__ import annotations
 
+import contextlib
 import csv
 import math
+import os
 import socket
 import subprocess
 import sys
@@ -41,6 +43,8 @@ held by the autopilot), so each one is there before its time whatever the speed-
 GCS_SYSID, GCS_COMPID = 255, 190
 STOP_GRACE_S = 5.0
 _RATE_MASK = 0x81 | 0x40  # BODY_ROLL_RATE_IGNORE | ATTITUDE_IGNORE | THROTTLE_IGNORE
+BUSY_POLL_US = 2000
+"""Lockstep busy polling: each child spins up to this long on its vehicle link before sleeping (--spin-us)."""
 
 
 def free_port(kind: int = socket.SOCK_DGRAM) -> int:
@@ -107,6 +111,24 @@ def stop_process(proc: subprocess.Popen[bytes], grace_s: float = STOP_GRACE_S) -
     return proc.returncode
 
 
+def busy_poll_cpus(realtime: bool, busy_poll: bool | None = None) -> tuple[int, int] | None:
+    """The CPUs (SITL, autopilot) to pin the two children to when they busy-poll, or None: not busy polling.
+
+    Only in lockstep and only with at least two CPUs allowed to this process (`busy_poll` None: decide so;
+    False: never; True: if possible). Each spinning child needs a core of its own: three spinners on two
+    cores, or a spinner sharing its core with its peer, is far slower than sleeping."""
+    if realtime or busy_poll is False:
+        return None
+    cpus = sorted(os.sched_getaffinity(0))
+    return (cpus[0], cpus[1]) if len(cpus) >= 2 else None
+
+
+def _pin(proc: subprocess.Popen[bytes], cpu: int) -> None:
+    """Pin a just-started child (its threads start later and inherit it) to `cpu`; best effort."""
+    with contextlib.suppress(OSError):  # already gone: the run reports its exit
+        os.sched_setaffinity(proc.pid, {cpu})
+
+
 def _scenario_arg(scenario: Scenario) -> str:
     return scenario.name if scenario.source.startswith("built-in") else scenario.source
 
@@ -122,8 +144,13 @@ def run_processes(
     seed: int | None = None,
     noise_scale: float = 1.0,
     timeout_s: float | None = None,
+    busy_poll: bool | None = None,
 ) -> ProcRunResult:
-    """Run `scenario` through the SITL and autopilot processes; files land in out_dir (truth CSV, tlog, logs)."""
+    """Run `scenario` through the SITL and autopilot processes; files land in out_dir (truth CSV, tlog, logs).
+
+    Lockstep on two or more CPUs (`busy_poll` None, the default; False turns it off): the SITL and the
+    autopilot are pinned to different CPUs and busy-poll their vehicle link (`--spin-us BUSY_POLL_US`), which
+    takes the wake-up latency out of every step. This process (the ground station) never spins."""
     out_dir.mkdir(parents=True, exist_ok=True)
     duration = duration_s if duration_s is not None else scenario.duration_s
     n = round(duration / DT_S)
@@ -147,6 +174,10 @@ def run_processes(
         ap_cmd += ["--ballast-n", f"{scenario.ballast_n}"]
     if scenario.vehicle_file is not None:
         ap_cmd += ["--vehicle-file", scenario.vehicle_file]
+    cpus = busy_poll_cpus(realtime, busy_poll)
+    if cpus is not None:
+        sitl_cmd += ["--spin-us", str(BUSY_POLL_US)]
+        ap_cmd += ["--spin-us", str(BUSY_POLL_US)]
     limit = timeout_s if timeout_s is not None else 60.0 + 3.0 * duration
     procs: dict[str, subprocess.Popen[bytes]] = {}
     files: list[IO[bytes]] = []
@@ -156,6 +187,8 @@ def run_processes(
             out: IO[bytes] = (out_dir / f"{name}.log").open("wb")
             files.append(out)
             procs[name] = subprocess.Popen(cmd, stdout=out, stderr=subprocess.STDOUT)
+            if cpus is not None:
+                _pin(procs[name], cpus[0] if name == "sitl" else cpus[1])
         player = _Player(gcs, scenario, timed=not realtime)
         wall_s = player.play(procs["sitl"], procs["autopilot"], limit)
         returncodes: dict[str, int | None] = {"sitl": procs["sitl"].poll()}

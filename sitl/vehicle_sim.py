@@ -85,12 +85,14 @@ class Actuators:
         """Advance the actuators over dt toward `command` [stern rad, rudder rad, thrust N]; returns the new inputs."""
         lim = self.vehicle.limits
         fin, step = lim.fin_max_rad, math.radians(lim.fin_rate_max_deg_s) * dt
-        target = np.clip(command[:2], -fin, fin)
-        fins = self.position[:2] + np.clip(target - self.position[:2], -step, step)
-        thrust_cmd = min(max(float(command[2]), lim.thrust_min_n), lim.thrust_max_n)
+        stern, rudder, thrust = self.position.tolist()  # plain floats: the same IEEE operations as np.clip, faster
+        stern_cmd, rudder_cmd, thrust_cmd = (float(v) for v in command[:3])
+        stern += min(max(min(max(stern_cmd, -fin), fin) - stern, -step), step)
+        rudder += min(max(min(max(rudder_cmd, -fin), fin) - rudder, -step), step)
+        thrust_cmd = min(max(thrust_cmd, lim.thrust_min_n), lim.thrust_max_n)
         alpha = 1.0 - math.exp(-dt / lim.thrust_time_constant_s) if lim.thrust_time_constant_s > 0 else 1.0
-        thrust = float(self.position[2]) + alpha * (thrust_cmd - float(self.position[2]))
-        self.position = np.array([fins[0], fins[1], thrust])
+        thrust += alpha * (thrust_cmd - thrust)
+        self.position = np.array([stern, rudder, thrust])
         return self.position.copy()
 
 
@@ -183,8 +185,8 @@ class FaultyLink:
     def send_many(self, msgs: Sequence[Message]) -> None:
         self.inner.send_many(msgs)
 
-    def poll(self, timeout_s: float) -> list[Message]:
-        return self._mangle(self.inner.poll(timeout_s), self._held)
+    def poll(self, timeout_s: float, spin_s: float = 0.0) -> list[Message]:
+        return self._mangle(self.inner.poll(timeout_s, spin_s), self._held)
 
     def peer_alive(self) -> bool | None:
         return self.inner.peer_alive()
@@ -206,14 +208,17 @@ def euler_to_quaternion(phi: float, theta: float, psi: float) -> list[float]:
 
 
 def step_frames(k: int, x: Array, s: SensorFrame) -> list[Message]:
-    """Step k's frames in wire order: ATTITUDE, REMUS_DVL (DVL steps), HIL_SENSOR, HIL_STATE_QUATERNION (truth)."""
+    """Step k's frames in wire order: ATTITUDE, REMUS_DVL (DVL steps), HIL_SENSOR, HIL_STATE_QUATERNION (truth).
+
+    Packed at once (`mav.packed_message`: one struct.pack each, byte-identical frames), since they are built
+    on the lockstep's critical path every step."""
     t_usec = k * DT_USEC
     out: list[Message] = []
-    gyro = s.gyro_rad_s if s.gyro_rad_s is not None else np.full(3, np.nan)
+    gyro = s.gyro_rad_s.tolist() if s.gyro_rad_s is not None else [math.nan] * 3
     if s.attitude_rad is not None:
-        a = s.attitude_rad
+        a = s.attitude_rad.tolist()
         out.append(
-            mav.message(
+            mav.packed_message(
                 "ATTITUDE",
                 time_boot_ms=(t_usec // 1000) & 0xFFFFFFFF,
                 roll=float(a[0]),
@@ -225,9 +230,9 @@ def step_frames(k: int, x: Array, s: SensorFrame) -> list[Message]:
             )
         )
     if s.dvl_m_s is not None:
-        v = s.dvl_m_s if s.dvl_valid else np.zeros(3)
+        v = s.dvl_m_s.tolist() if s.dvl_valid else [0.0] * 3
         out.append(
-            mav.message(
+            mav.packed_message(
                 "REMUS_DVL",
                 time_usec=t_usec,
                 vx=float(v[0]),
@@ -239,7 +244,7 @@ def step_frames(k: int, x: Array, s: SensorFrame) -> list[Message]:
         )
     pressure = s.abs_pressure_hpa
     out.append(
-        mav.message(
+        mav.packed_message(
             "HIL_SENSOR",
             time_usec=t_usec,
             xacc=0.0,
@@ -267,25 +272,26 @@ def truth_frame(t_usec: int, x: Array) -> Message:
     def cm_s(v: float) -> int:
         return int(max(-32768, min(32767, round(v * 100))))
 
-    phi, theta, psi = float(x[PHI]), float(x[THETA]), float(x[PSI])
+    xs: list[float] = x.tolist()
+    phi, theta, psi = xs[PHI], xs[THETA], xs[PSI]
     c, s = math.cos, math.sin
     # Body -> NED velocity (Fossen J1).
-    u, v, w = float(x[U]), float(x[U + 1]), float(x[W])
+    u, v, w = xs[U], xs[U + 1], xs[W]
     vn = c(psi) * c(theta) * u + (-s(psi) * c(phi) + c(psi) * s(theta) * s(phi)) * v
     vn += (s(psi) * s(phi) + c(psi) * c(phi) * s(theta)) * w
     ve = s(psi) * c(theta) * u + (c(psi) * c(phi) + s(phi) * s(theta) * s(psi)) * v
     ve += (-c(psi) * s(phi) + s(theta) * s(psi) * c(phi)) * w
     vd = -s(theta) * u + c(theta) * s(phi) * v + c(theta) * c(phi) * w
-    return mav.message(
+    return mav.packed_message(
         "HIL_STATE_QUATERNION",
         time_usec=t_usec,
         attitude_quaternion=euler_to_quaternion(phi, theta, psi),
-        rollspeed=float(x[P]),
-        pitchspeed=float(x[Q]),
-        yawspeed=float(x[R]),
-        lat=round(float(x[X]) / _M_PER_DEG * 1e7),
-        lon=round(float(x[Y]) / _M_PER_DEG * 1e7),
-        alt=round(-float(x[Z]) * 1000),
+        rollspeed=xs[P],
+        pitchspeed=xs[Q],
+        yawspeed=xs[R],
+        lat=round(xs[X] / _M_PER_DEG * 1e7),
+        lon=round(xs[Y] / _M_PER_DEG * 1e7),
+        alt=round(-xs[Z] * 1000),
         vx=cm_s(vn),
         vy=cm_s(ve),
         vz=cm_s(vd),
@@ -345,6 +351,8 @@ class SimConfig:
     resend_s: float = RESEND_S
     debug_events: bool = False
     """Print each HELLO received (an autopilot start or restart) and, at exit, the HELLO and missed counts."""
+    spin_s: float = 0.0
+    """Lockstep only: busy-poll the link up to this long (s) before sleeping (0: never; costs a core)."""
 
 
 class VehicleSim:
@@ -411,7 +419,7 @@ class VehicleSim:
             if self.cfg.realtime and self._started:
                 self._realtime_step(stop)
                 continue
-            for m in self.link.poll(0.005):
+            for m in self.link.poll(0.005, self.cfg.spin_s):
                 kind = mav.msg_type(m)
                 if kind == "REMUS_SIM_CONTROL" and m.command == mav.REMUS_SIM_COMMAND_HELLO:
                     self._hello_event(m)
@@ -502,6 +510,14 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--seed", type=int, default=None, help="sensor noise seed; default the scenario's")
     p.add_argument("--noise-scale", type=float, default=1.0)
     p.add_argument("--realtime", action="store_true", help="wall-clock paced instead of lockstep")
+    p.add_argument(
+        "--spin-us",
+        type=_non_negative_int,
+        default=0,
+        metavar="N",
+        help="lockstep simulation speed: busy-poll the link up to N us before sleeping, which saves a wake-up per "
+        "step and keeps a core busy (give the SITL a core of its own); default 0 = never; not with --realtime",
+    )
     p.add_argument("--wait-armed", action="store_true", help="lockstep: hold at step 0 until an armed command")
     p.add_argument("--log", type=Path, default=None, help="truth log CSV")
     p.add_argument("--signing-key", metavar="FILE", default=None, help="MAVLink 2 signing key of the vehicle link")
@@ -517,8 +533,21 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
+def _non_negative_int(text: str) -> int:
+    try:
+        n = int(text)
+    except ValueError:
+        n = -1
+    if n < 0:
+        raise argparse.ArgumentTypeError(f"want a whole number >= 0, got {text!r}")
+    return n
+
+
 def main_vehicle(argv: list[str] | None = None) -> int:
-    args = build_parser().parse_args(argv)
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    if args.spin_us and args.realtime:
+        parser.error("--spin-us is for lockstep runs only (in real time the wall clock paces the steps)")
     sc = load_scenario(args.scenario)
     vehicle = load_vehicle(args.vehicle_file if args.vehicle_file is not None else sc.vehicle_file)
     if sc.ballast_n is not None:
@@ -537,6 +566,7 @@ def main_vehicle(argv: list[str] | None = None) -> int:
         stuck_fin=args.stuck_fin,
         resend_s=args.resend_s,
         debug_events=args.debug_events,
+        spin_s=args.spin_us * 1e-6,
     )
     try:
         key = load_signing_key(args.signing_key) if args.signing_key else None
