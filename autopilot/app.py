@@ -413,27 +413,36 @@ class FinMonitor:
     NAMES = ("stern plane", "rudder")
 
     def __init__(self) -> None:
-        self.residual = np.zeros(2)
-        self._over_s = np.zeros(2)
+        self._residual = [0.0, 0.0]  # floats: on the lockstep's critical path, cheaper than a numpy pair
+        self._over_s = [0.0, 0.0]
         self._engaged_s = 0.0
         self.reported = [False, False]
 
-    def observe(self, residual: Array, dt: float, active: bool) -> str | None:
-        """Feed one gyro residual [q, r] (rad/s) over dt; returns a fault text when one is newly detected.
-        ``active``: the controller is engaged and the vehicle above FIN_MIN_SPEED_M_S."""
-        if not (active and 0 < dt <= MAX_PREDICT_DT_S and np.all(np.isfinite(residual))):
-            self._over_s[:] = 0.0
+    @property
+    def residual(self) -> Array:
+        """The low-passed residuals [q, r] (rad/s), a copy."""
+        return np.array(self._residual)
+
+    def observe(self, residual_q_rad_s: float, residual_r_rad_s: float, dt: float, active: bool) -> str | None:
+        """Feed one gyro residual (measured minus predicted pitch and yaw rate, rad/s) over dt; returns a fault
+        text when one is newly detected. ``active``: the controller is engaged and the vehicle above
+        FIN_MIN_SPEED_M_S."""
+        finite = math.isfinite(residual_q_rad_s) and math.isfinite(residual_r_rad_s)
+        if not (active and 0 < dt <= MAX_PREDICT_DT_S and finite):
+            self._over_s = [0.0, 0.0]
             self._engaged_s = 0.0
             return None
         self._engaged_s += dt
         if self._engaged_s < FIN_SETTLE_S:
-            self.residual[:] = 0.0
+            self._residual = [0.0, 0.0]
             return None
         a = min(1.0, dt / FIN_RESIDUAL_TAU_S)
-        self.residual += a * (np.asarray(residual, dtype=float) - self.residual)
+        res = self._residual
+        res[0] += a * (residual_q_rad_s - res[0])
+        res[1] += a * (residual_r_rad_s - res[1])
         out = None
         for i, limit in enumerate(FIN_RESIDUAL_LIMIT_RAD_S):
-            level = abs(float(self.residual[i]))
+            level = abs(res[i])
             self._over_s[i] = self._over_s[i] + dt if level > limit else 0.0
             if self._over_s[i] >= FIN_FAULT_HOLD_S and not self.reported[i]:
                 self.reported[i] = True
@@ -850,6 +859,7 @@ class Autopilot:
         dvl_ok = dvl is not None and int(dvl.time_usec) == t_usec and int(dvl.valid) == 1
         gyro = np.array([m.xgyro, m.ygyro, m.zgyro], dtype=float)
         depth = (float(m.abs_pressure) - 1013.25) * 100.0 / (1025.0 * 9.81)
+        stepped = not self._ekf_needs_init and prev is not None
         if self._ekf_needs_init:
             if not att_ok or att is None:
                 return
@@ -863,31 +873,30 @@ class Autopilot:
                 x0[U : W + 1] = [dvl.vx, dvl.vy, dvl.vz]
             self.ekf.reset(x0)
             self._ekf_needs_init = False
-        elif prev is not None:
-            dt = (t_usec - prev) * 1e-6
-            if dt > MAX_PREDICT_DT_S:  # a jump in vehicle time: start the estimate again from the sensors
-                self._estimator_failed("vehicle time jumped")
-                return
-            self._thrust_applied, u_applied = self._applied_input(dt)
-            with contextlib.suppress(ValueError), np.errstate(all="ignore"):
-                self.ekf.predict(u_applied, dt)  # installs the prediction made ahead when dt and inputs match
-            active = (
-                self.armed and self.tick.mode in (Mode.LPV_MPC, Mode.PID) and float(self.ekf.x[U]) >= FIN_MIN_SPEED_M_S
-            )
-            fault = self.fins.observe(gyro[1:] - self.ekf.x[[Q, R]], dt, active)
-            if fault is not None:
-                self.statustext(mav.MAV_SEVERITY_CRITICAL, fault)
         measurements: dict[Sensor, float | Array] = {Sensor.GYRO: gyro, Sensor.DEPTH: depth}
         if att_ok and att is not None:
             measurements[Sensor.ATTITUDE] = np.array([att.roll, att.pitch, att.yaw], dtype=float)
         if dvl_ok and dvl is not None:
             measurements[Sensor.DVL] = np.array([dvl.vx, dvl.vy, dvl.vz], dtype=float)
-        try:
-            with np.errstate(all="ignore"):  # a diverging filter is reported below, not by numpy warnings
+        with np.errstate(all="ignore"):  # a diverging filter is reported below, not by numpy warnings
+            if stepped and prev is not None:
+                dt = (t_usec - prev) * 1e-6
+                if dt > MAX_PREDICT_DT_S:  # a jump in vehicle time: start the estimate again from the sensors
+                    self._estimator_failed("vehicle time jumped")
+                    return
+                self._thrust_applied, u_applied = self._applied_input(dt)
+                with contextlib.suppress(ValueError):
+                    self.ekf.predict(u_applied, dt)  # installs the prediction made ahead when dt and inputs match
+                x = self.ekf.x
+                active = self.armed and self.tick.mode in (Mode.LPV_MPC, Mode.PID) and float(x[U]) >= FIN_MIN_SPEED_M_S
+                fault = self.fins.observe(float(gyro[1] - x[Q]), float(gyro[2] - x[R]), dt, active)
+                if fault is not None:
+                    self.statustext(mav.MAV_SEVERITY_CRITICAL, fault)
+            try:
                 self.ekf.update(measurements)  # one filterpy update; each sensor keeps its own model and gate
-        except (ValueError, np.linalg.LinAlgError):
-            self._estimator_failed("update failed")
-            return
+            except (ValueError, np.linalg.LinAlgError):
+                self._estimator_failed("update failed")
+                return
         healthy = self.ekf.healthy
         if not healthy:
             self._estimator_failed(str(self.ekf.reason))
@@ -901,8 +910,9 @@ class Autopilot:
         with. The thruster does not follow its command at once: the first-order lag of the vehicle file (the
         fins' rate limit is the controllers' own per-tick limit, so they need none)."""
         tau = self.cfg.vehicle.limits.thrust_time_constant_s
-        thrust = self._thrust_applied + (self.u_last[2] - self._thrust_applied) * min(1.0, max(dt, 0.0) / tau)
-        return thrust, np.array([self.u_last[0], self.u_last[1], thrust])
+        stern, rudder, thrust_cmd = self.u_last.tolist()  # floats: the same arithmetic as numpy scalars, cheaper
+        thrust = self._thrust_applied + (thrust_cmd - self._thrust_applied) * min(1.0, max(dt, 0.0) / tau)
+        return thrust, np.array([stern, rudder, thrust])
 
     def _predict_ahead(self) -> None:
         """Prepare the EKF predict of the next step, assuming it comes one step period (the last one) later with

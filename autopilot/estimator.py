@@ -133,6 +133,10 @@ class EkfSettings:
 class Sensor(enum.Enum):
     """The measurement channels of the EKF."""
 
+    # Members are singletons compared by identity: hash them so too (Enum's own hashes the name in Python, and a
+    # lockstep step hashes a dozen of them).
+    __hash__ = object.__hash__
+
     GYRO = "gyro"
     ATTITUDE = "attitude"
     DVL = "dvl"
@@ -161,6 +165,12 @@ def wrap_pi(angle_rad: float) -> float:
     return math.pi if a == -math.pi else a
 
 
+def _all_finite(a: Array) -> bool:
+    """No NaN or infinity in a: one sum for the common case, the element test only when the sum is not finite
+    (a sum of finite values can overflow)."""
+    return math.isfinite(float(a.sum())) or bool(np.isfinite(a).all())
+
+
 def _angle_residual(z: Array, hx: Array) -> Array:
     """z - h(x) with every component wrapped to [-pi, pi] (filterpy ``residual``)."""
     d = z - hx
@@ -177,6 +187,8 @@ class _Channel:
     R: Array
     gate: float
     residual: Callable[[Array, Array], Array]
+    slot: int
+    """Index of the channel in state order (by `first`): its bit in a model key and its counters' index."""
     H_const: Array = dataclasses.field(init=False)
 
     def __post_init__(self) -> None:
@@ -226,6 +238,23 @@ def _block_nis(S: Array, y: Array, bounds: NDArray[np.int64], out: Array) -> Non
         out[b] = nis
 
 
+@njit(cache=True)
+def _trace_if_finite(x: Array, P: Array, skip: NDArray[np.int64]) -> float:  # pragma: no cover (numba)
+    """trace(P) without the diagonal entries listed in skip, or NaN when x or P holds a non-finite value."""
+    for v in x:
+        if not math.isfinite(v):
+            return math.nan
+    for v in P.flat:
+        if not math.isfinite(v):
+            return math.nan
+    t = 0.0
+    for i in range(P.shape[0]):
+        t += P[i, i]
+    for i in skip:
+        t -= P[i, i]
+    return t
+
+
 @dataclass(frozen=True)
 class _Stacked:
     """Several channels as one measurement: H and R stacked block by block, each channel keeping its rows."""
@@ -235,10 +264,16 @@ class _Stacked:
     R: Array
     index: NDArray[np.intp]
     """State index of each measurement row (h(x) = x[index])."""
-    angle_rows: NDArray[np.intp]
+    angle_rows: tuple[int, ...]
     """Rows whose residual is wrapped to [-pi, pi]."""
     bounds: NDArray[np.int64]
     """Row ranges [bounds[i], bounds[i + 1]) of channel i."""
+    slot_rows: dict[int, slice]
+    """The rows of each channel by its slot, for filling `z`."""
+    z: Array
+    """Scratch for the stacked measurement: filterpy deep-copies z, so the buffer is reused between updates."""
+    nis: Array
+    """Scratch for the NIS of each channel."""
 
     @classmethod
     def of(cls, channels: tuple[_Channel, ...]) -> _Stacked:
@@ -255,7 +290,8 @@ class _Stacked:
             if ch.residual is _angle_residual:
                 angle += range(a, a + ch.dim)
         index = np.concatenate([np.arange(ch.first, ch.first + ch.dim) for ch in channels])
-        return cls(channels, H, R, index, np.array(angle, dtype=np.intp), bounds)
+        rows = {ch.slot: slice(int(bounds[i]), int(bounds[i + 1])) for i, ch in enumerate(channels)}
+        return cls(channels, H, R, index, tuple(angle), bounds, rows, np.zeros(m), np.zeros(len(channels)))
 
     def H(self, x: Array) -> Array:
         """filterpy's HJacobian: constant."""
@@ -268,8 +304,8 @@ class _Stacked:
     def residual(self, z: Array, hx: Array) -> Array:
         """z - h(x), the angle rows wrapped (filterpy ``residual``)."""
         d = z - hx
-        if self.angle_rows.size:
-            d[self.angle_rows] = (d[self.angle_rows] + np.pi) % (2.0 * np.pi) - np.pi
+        for i in self.angle_rows:  # Python float % is numpy's remainder (sign of the divisor), bit for bit
+            d[i] = (float(d[i]) + math.pi) % (2.0 * math.pi) - math.pi
         return d
 
 
@@ -280,6 +316,9 @@ class _Prediction:
     key: tuple[bytes, float, bytes]
     x: Array
     P: Array
+    x_prior: Array
+    P_prior: Array
+    """filterpy's own copies of the prior, installed as they are (the same as an unprepared predict)."""
 
 
 class _PlantEkf(ExtendedKalmanFilter):  # type: ignore[misc]  # filterpy is untyped
@@ -301,26 +340,46 @@ class Estimator:
         self._Q_dt = math.nan
         self._Q = np.zeros((NA, NA))
         self._still = np.zeros(3)
+        self._still.setflags(write=False)
+        # Scratch of _propagate: copied out (x_next, Phi) or only read by filterpy's predict (F), so reusable.
+        self._c = np.zeros(3)
+        # The four perturbed currents of the finite difference: c + dc_north, c - dc_north, c + dc_east, c - dc_east
+        # (c - dc computed as c + (-dc): the same in IEEE arithmetic).
+        self._dc4 = np.array([[_DC, 0.0, 0.0], [-_DC, 0.0, 0.0], [0.0, _DC, 0.0], [0.0, -_DC, 0.0]])
+        self._c4 = np.zeros((4, 3))
+        self._hi, self._lo = np.zeros(NX), np.zeros(NX)
+        self._x12_next, self._Phi12 = np.zeros(NX), np.zeros((NX, NX))
+        self._Phi = np.eye(NA)
+        self._untraced = np.array([X, Y], dtype=np.int64)
 
         def channel(
-            sensor: Sensor, first: int, std: list[float], residual: Callable[[Array, Array], Array]
+            sensor: Sensor, first: int, std: list[float], residual: Callable[[Array, Array], Array], slot: int
         ) -> _Channel:
             R = np.diag(np.square(std))
-            return _Channel(sensor, first, R, float(chi2.ppf(s.gate_probability, len(std))), residual)
+            return _Channel(sensor, first, R, float(chi2.ppf(s.gate_probability, len(std))), residual, slot)
 
         rp, g, d = s.roll_pitch_std_rad, s.gyro_std_rad_s, s.dvl_std_m_s
-        self._gyro = channel(Sensor.GYRO, P, [g, g, g], np.subtract)
-        self._attitude = channel(Sensor.ATTITUDE, PHI, [rp, rp, s.yaw_std_rad], _angle_residual)
-        self._dvl = channel(Sensor.DVL, U, [d, d, d], np.subtract)
-        self._depth = channel(Sensor.DEPTH, Z, [s.depth_std_m], np.subtract)
-        self._channels = {ch.sensor: ch for ch in (self._gyro, self._attitude, self._dvl, self._depth)}
-        self._stacked: dict[tuple[int, ...], _Stacked] = {}
-        self._nis = np.zeros(len(Sensor))
+        # Slots in state order: a model's rows are its channels in slot order, whatever order they come in.
+        self._dvl = channel(Sensor.DVL, U, [d, d, d], np.subtract, 0)
+        self._gyro = channel(Sensor.GYRO, P, [g, g, g], np.subtract, 1)
+        self._attitude = channel(Sensor.ATTITUDE, PHI, [rp, rp, s.yaw_std_rad], _angle_residual, 2)
+        self._depth = channel(Sensor.DEPTH, Z, [s.depth_std_m], np.subtract, 3)
+        order = (self._dvl, self._gyro, self._attitude, self._depth)
+        assert [ch.first for ch in order] == sorted(ch.first for ch in order)
+        self._channels = {ch.sensor: ch for ch in order}
+        self._order = order
+        # One stacked model per set of channels, keyed by the bit mask of their slots.
+        self._stacked = [
+            _Stacked.of(tuple(ch for ch in order if key >> ch.slot & 1)) if key else None
+            for key in range(1 << len(order))
+        ]
         self._pending: _Prediction | None = None
         self._ekf = _PlantEkf(dim_x=NA, dim_z=3)
         self._stats: dict[Sensor, UpdateStats] = {}
+        self._slot_stats: tuple[UpdateStats, ...] = ()
         self._fault: str | None = None
         self.reset(x0)
+        _trace_if_finite(self._ekf.x, self._ekf.P, self._untraced)  # compile (or load) the kernel now, not mid-run
 
     def reset(self, x0: Array | None = None) -> None:
         """Restart from x0 (12,; zeros = at rest at the surface when None) with the initial covariance."""
@@ -331,6 +390,7 @@ class Estimator:
         self._ekf.x = np.concatenate([x, np.zeros(2)])
         self._ekf.P = np.diag(np.square(self.settings.std0()))
         self._stats = {sensor: UpdateStats() for sensor in Sensor}
+        self._slot_stats = tuple(self._stats[ch.sensor] for ch in self._order)
         self._fault = None
         self._pending = None
 
@@ -346,8 +406,7 @@ class Estimator:
         pending, self._pending = self._pending, None
         ekf = self._ekf
         if pending is not None and pending.key == key:
-            ekf.x, ekf.P = pending.x, pending.P
-            ekf.x_prior, ekf.P_prior = pending.x.copy(), pending.P.copy()
+            ekf.x, ekf.P, ekf.x_prior, ekf.P_prior = pending.x, pending.P, pending.x_prior, pending.P_prior
             return
         if not self._propagate(Ua, dt, c):
             self._fault = f"pitch {math.degrees(float(ekf.x[THETA])):.2f} deg reached the Euler singularity"
@@ -361,42 +420,47 @@ class Estimator:
         self._pending = None
         saved = ekf.x, ekf.P, ekf.x_prior, ekf.P_prior  # filterpy's predict rebinds these, never mutates them
         if self._propagate(Ua, dt, c):
-            self._pending = _Prediction(key, ekf.x, ekf.P)
+            self._pending = _Prediction(key, ekf.x, ekf.P, ekf.x_prior, ekf.P_prior)
         ekf.x, ekf.P, ekf.x_prior, ekf.P_prior = saved
 
     def _predict_args(
         self, U_applied: Array, dt: float, current_ned: Array | None
     ) -> tuple[tuple[bytes, float, bytes], Array, Array]:
         Ua = np.array(U_applied, dtype=np.float64)
-        if Ua.shape != (NU_IN,) or not np.isfinite(Ua).all():
+        if Ua.shape != (NU_IN,) or not _all_finite(Ua):
             raise ValueError(f"U must be a finite (3,) vector, got {U_applied!r}")
-        c = self._still if current_ned is None else np.array(current_ned, dtype=np.float64)
-        if c.shape != (3,) or not np.isfinite(c).all():
-            raise ValueError(f"current_ned must be a finite (3,) vector, got {current_ned!r}")
+        c, c_key = self._still, b""  # still water: nothing to check or key on
+        if current_ned is not None:
+            c = np.array(current_ned, dtype=np.float64)
+            if c.shape != (3,) or not _all_finite(c):
+                raise ValueError(f"current_ned must be a finite (3,) vector, got {current_ned!r}")
+            c_key = c.tobytes()
         if not (math.isfinite(dt) and dt > 0.0):
             raise ValueError(f"dt must be finite and > 0, got {dt}")
-        return (Ua.tobytes(), float(dt), c.tobytes()), Ua, c
+        return (Ua.tobytes(), float(dt), c_key), Ua, c
 
     def _propagate(self, Ua: Array, dt: float, c_known: Array) -> bool:
         """filterpy's predict with the plant's RK4 step and its Jacobian; False (nothing changed) at the Euler
         singularity."""
         ekf = self._ekf
-        x12 = np.ascontiguousarray(ekf.x[:NX])
+        x = ekf.x
+        x12 = np.ascontiguousarray(x[:NX])
         # The model's current: the known one if given, else the estimated horizontal current (states 12, 13).
-        c = c_known + np.array([ekf.x[NX], ekf.x[NX + 1], 0.0])
-        x_next, Phi = np.zeros(NA), np.eye(NA)
-        x12_next, Phi12 = np.empty(NX), np.empty((NX, NX))
-        if not rk4_linearised_into(x12, Ua, self._plant.params, self._plant.Minv, c, dt, x12_next, Phi12):
+        c = self._c
+        c[0], c[1], c[2] = c_known[0] + x[NX], c_known[1] + x[NX + 1], c_known[2] + 0.0
+        x12_next, Phi12, Phi = self._x12_next, self._Phi12, self._Phi
+        params, Minv = self._plant.params, self._plant.Minv
+        if not rk4_linearised_into(x12, Ua, params, Minv, c, dt, x12_next, Phi12):
             return False
-        x_next[:NX], x_next[NX:] = x12_next, ekf.x[NX:]
-        Phi[:NX, :NX] = Phi12
+        x_next = np.empty(NA)  # becomes the state: a new array every time
+        x_next[:NX], x_next[NX:] = x12_next, x[NX:]
+        Phi[:NX, :NX] = Phi12  # the rows of the current keep [0 I]
         # d x_next / d current by central differences of the compiled RK4 step (4 small kernel calls).
-        hi, lo = np.empty(NX), np.empty(NX)
+        hi, lo, c4 = self._hi, self._lo, self._c4
+        np.add(c, self._dc4, out=c4)
         for j in range(2):
-            dc = np.zeros(3)
-            dc[j] = _DC
-            rk4_into(x12, Ua, self._plant.params, self._plant.Minv, c + dc, dt, hi)
-            rk4_into(x12, Ua, self._plant.params, self._plant.Minv, c - dc, dt, lo)
+            rk4_into(x12, Ua, params, Minv, c4[2 * j], dt, hi)
+            rk4_into(x12, Ua, params, Minv, c4[2 * j + 1], dt, lo)
             Phi[:NX, NX + j] = (hi - lo) / (2.0 * _DC)
         x_next[PSI] = wrap_pi(float(x_next[PSI]))
         if dt != self._Q_dt:
@@ -430,59 +494,65 @@ class Estimator:
         prior of this call: a non-finite or gated-out sensor is left out and counted, the others are applied.
         Returns, per sensor given, True when applied. Raises ValueError (nothing changed) for a wrong length.
         """
-        values: list[tuple[_Channel, Array]] = []
+        given: list[tuple[_Channel, Array]] = []
+        key = 0
         for sensor, z in measurements.items():
             ch = self._channels[sensor]
-            za = np.array(z, dtype=np.float64).reshape(-1)
+            za = np.asarray(z, dtype=np.float64).reshape(-1)  # read only: copied into the model's z below
             if za.shape != (ch.dim,):
                 raise ValueError(f"{ch.sensor.value} measurement must have {ch.dim} values, got {za.shape}")
-            values.append((ch, za))
+            given.append((ch, za))
+            key |= 1 << ch.slot
         self._pending = None
-        result = {sensor: False for sensor in measurements}
-        usable: list[tuple[_Channel, Array]] = []
-        for ch, za in values:
-            if np.isfinite(za).all():
-                usable.append((ch, za))
-            else:
-                self._stats[ch.sensor].nonfinite += 1
-        usable.sort(key=lambda item: item[0].first)  # one fixed row order per sensor set
-        if not usable:
+        result = dict.fromkeys(measurements, False)
+        if not key:
             return result
+        model = self._fill(key, given)
+        if not math.isfinite(float(model.z.sum())):  # rare: find the non-finite sensors and leave them out
+            for ch, za in given:
+                if not np.isfinite(za).all():
+                    self._slot_stats[ch.slot].nonfinite += 1
+                    key &= ~(1 << ch.slot)
+            if not key:
+                return result
+            model = self._fill(key, given)
         ekf = self._ekf
         # Update, then gate each sensor on filterpy's own y and S (its block) and redo without the rejected
         # ones: the common (all accepted) path computes S and its inverse once. filterpy rebinds x and P, never
         # writes into them, so the prior needs no copy.
         x_prior, P_prior = ekf.x, ekf.P
-        model = self._model(tuple(ch for ch, _ in usable))
-        ekf.update(np.concatenate([za for _, za in usable]), model.H, model.hx, R=model.R, residual=model.residual)
-        nis = self._nis[: len(usable)]
+        ekf.update(model.z, model.H, model.hx, R=model.R, residual=model.residual)
+        nis = model.nis
         _block_nis(ekf.S, np.asarray(ekf.y, dtype=np.float64), model.bounds, nis)
-        accepted = [bool(nis[i] <= ch.gate) for i, (ch, _) in enumerate(usable)]  # also rejects NaN
-        for i, (ch, _) in enumerate(usable):
-            stats = self._stats[ch.sensor]
-            stats.last_nis = float(nis[i])
-            if accepted[i]:
+        kept = key
+        for i, ch in enumerate(model.channels):
+            stats = self._slot_stats[ch.slot]
+            stats.last_nis = v = float(nis[i])
+            if v <= ch.gate:  # also rejects NaN
                 stats.accepted += 1
                 stats.streak = 0
                 result[ch.sensor] = True
             else:
                 stats.outliers += 1
                 stats.streak += 1
-        if not all(accepted):
+                kept &= ~(1 << ch.slot)
+        if kept != key:
             ekf.x, ekf.P = x_prior, P_prior
-            kept = [item for item, ok in zip(usable, accepted, strict=True) if ok]
             if not kept:
                 return result
-            model = self._model(tuple(ch for ch, _ in kept))
-            ekf.update(np.concatenate([za for _, za in kept]), model.H, model.hx, R=model.R, residual=model.residual)
+            model = self._fill(kept, given)
+            ekf.update(model.z, model.H, model.hx, R=model.R, residual=model.residual)
         ekf.x[PSI] = wrap_pi(float(ekf.x[PSI]))
         return result
 
-    def _model(self, channels: tuple[_Channel, ...]) -> _Stacked:
-        key = tuple(ch.first for ch in channels)  # ints: cheaper to hash than the Sensor members
-        model = self._stacked.get(key)
-        if model is None:
-            model = self._stacked[key] = _Stacked.of(channels)
+    def _fill(self, key: int, given: list[tuple[_Channel, Array]]) -> _Stacked:
+        """The stacked model of the channels in `key` (a bit mask of slots), its z filled from `given`."""
+        model = self._stacked[key]
+        assert model is not None
+        z, rows = model.z, model.slot_rows
+        for ch, za in given:
+            if key >> ch.slot & 1:
+                z[rows[ch.slot]] = za
         return model
 
     @property
@@ -514,12 +584,12 @@ class Estimator:
         if self._fault is not None:
             return self._fault
         x, Pm = self._ekf.x, self._ekf.P
-        if not math.isfinite(float(x.sum()) + float(Pm.sum())):  # one cheap test for the common, finite case
+        # x, y are dead-reckoned: their variance grows freely and stays out of the trace.
+        trace = _trace_if_finite(x, Pm, self._untraced)
+        if math.isnan(trace):
             if not np.all(np.isfinite(x)):
                 return "state is not finite"
-            if not np.all(np.isfinite(Pm)):
-                return "covariance is not finite"
-        trace = float(np.trace(Pm) - Pm[X, X] - Pm[Y, Y])  # x, y are dead-reckoned: their variance grows freely
+            return "covariance is not finite"
         if trace > self.settings.max_cov_trace:
             return f"covariance trace {trace:.3g} above {self.settings.max_cov_trace:.3g}"
         for sensor, stats in self._stats.items():

@@ -4,12 +4,13 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import pickle
 from functools import lru_cache
 
 import numpy as np
 import pytest
 
-from autopilot.estimator import EkfSettings, Estimator, Sensor
+from autopilot.estimator import EkfSettings, Estimator, Sensor, _trace_if_finite
 from autopilot.plant_jit import JitPlant
 from autopilot.state import NX, PSI, THETA, Q, R, U, W, Z
 from autopilot.vehicle import load_vehicle
@@ -274,3 +275,75 @@ def test_prepared_predict_is_the_same_predict_and_leaves_the_estimate_alone() ->
     est.predict(U_in, DT)
     plain.predict(U_in, DT)
     assert np.array_equal(est.x, plain.x) and np.array_equal(est.P, plain.P)
+
+
+def test_a_finite_measurement_whose_sum_overflows_is_gated_not_counted_non_finite() -> None:
+    est, without = _converged(), _converged()
+    z = _measurements(est)
+    z[Sensor.DVL] = np.array([1e308, 1e308, 0.0])  # every value finite, their sum is not
+    before = est.stats(Sensor.DVL)
+    with np.errstate(all="ignore"):  # the gated-out trial update overflows on the way
+        result = est.update(z)
+    assert result == {Sensor.GYRO: True, Sensor.ATTITUDE: True, Sensor.DVL: False, Sensor.DEPTH: True}
+    after = est.stats(Sensor.DVL)
+    assert after.nonfinite == before.nonfinite and after.outliers == before.outliers + 1
+    without.update({s: v for s, v in z.items() if s is not Sensor.DVL})
+    assert np.array_equal(est.x, without.x) and np.array_equal(est.P, without.P)
+
+
+def test_an_instant_with_no_usable_measurement_leaves_the_estimate_alone() -> None:
+    est = _converged()
+    x, P = est.x, est.P
+    nan3 = np.full(3, np.nan)
+    before = {s: est.stats(s) for s in Sensor}
+    all_bad = {Sensor.GYRO: nan3, Sensor.ATTITUDE: nan3, Sensor.DVL: nan3, Sensor.DEPTH: math.nan}
+    assert not any(est.update(all_bad).values())
+    assert all(est.stats(s).nonfinite == before[s].nonfinite + 1 for s in Sensor)
+    far = {Sensor.GYRO: est.x[3:6] + 3.0, Sensor.DEPTH: float(est.x[Z]) + 50.0}  # finite, both far outside the gate
+    assert est.update(far) == {Sensor.GYRO: False, Sensor.DEPTH: False}
+    assert np.array_equal(est.x, x) and np.array_equal(est.P, P)
+    assert all(est.stats(s).outliers == before[s].outliers + 1 for s in (Sensor.GYRO, Sensor.DEPTH))
+    assert est.update({}) == {}
+
+
+def test_the_order_the_measurements_come_in_does_not_matter() -> None:
+    a, b = _converged(), _converged()
+    z = _measurements(a)
+    a.update(z)
+    b.update(dict(reversed(list(z.items()))))
+    assert np.array_equal(a.x, b.x) and np.array_equal(a.P, b.P)
+
+
+def test_trace_if_finite_is_the_trace_without_x_y_or_nan() -> None:
+    rng = np.random.default_rng(2)
+    skip = np.array([9, 10], dtype=np.int64)
+    for _ in range(20):
+        x, P = rng.normal(size=14), rng.normal(size=(14, 14))
+        expected = float(np.trace(P) - P[9, 9] - P[10, 10])
+        assert math.isclose(_trace_if_finite(x, P, skip), expected, rel_tol=1e-12, abs_tol=1e-12)
+        i, j = rng.integers(0, 14, 2)
+        bad = P.copy()
+        bad[i, j] = rng.choice([np.nan, np.inf, -np.inf])
+        assert math.isnan(_trace_if_finite(x, bad, skip))
+        x[i] = np.nan
+        assert math.isnan(_trace_if_finite(x, P, skip))
+
+
+def test_sensor_keys_survive_a_pickle_round_trip() -> None:
+    table = {s: s.value for s in Sensor}
+    for s in Sensor:
+        back = pickle.loads(pickle.dumps(s))
+        assert back is s and table[back] == s.value and hash(back) == hash(s)
+
+
+def test_fin_monitor_reports_a_persistent_gyro_residual_once() -> None:
+    # The autopilot's consumer of the EKF's one-step gyro residual (autopilot.app.FinMonitor).
+    from autopilot.app import FIN_FAULT_HOLD_S, FIN_RESIDUAL_LIMIT_RAD_S, FIN_SETTLE_S, FinMonitor
+
+    fins = FinMonitor()
+    steps = round((FIN_SETTLE_S + FIN_FAULT_HOLD_S + 1.5) / DT)
+    texts = [fins.observe(0.0, 0.05, DT, True) for _ in range(steps)]
+    assert [t for t in texts if t is not None] == ["fault: rudder not responding"]
+    assert fins.residual[0] == 0.0 and fins.residual[1] > FIN_RESIDUAL_LIMIT_RAD_S[1]
+    assert fins.observe(math.nan, 0.05, DT, True) is None  # a non-finite residual resets the hold timers
+    assert fins.observe(0.0, 0.05, DT, False) is None
