@@ -73,6 +73,7 @@ def _cmd_run(args: argparse.Namespace) -> int:
                 vehicle_link=args.vehicle_link,
                 realtime=args.realtime,
                 noise_scale=args.noise_scale,
+                busy_poll=False if args.no_busy_poll else None,
             )
         result.log.write_csv(sub / "log.csv")
         metrics = compute_metrics(result.log, result.limits, kind.value, scenario.name)
@@ -139,6 +140,12 @@ def build_parser() -> argparse.ArgumentParser:
         "--vehicle-link", choices=["mavlink", "zenoh"], default="mavlink", help="SITL-autopilot link (processes)"
     )
     r.add_argument("--realtime", action="store_true", help="pace the SITL by the wall clock instead of lockstep")
+    r.add_argument(
+        "--no-busy-poll",
+        action="store_true",
+        help="lockstep: let the SITL and the autopilot sleep between steps instead of pinning them to two CPUs "
+        "and busy-polling their link (the default with >= 2 CPUs: faster, but two cores at 100%% for the run)",
+    )
     r.add_argument(
         "--noise-scale", type=float, default=1.0, help="sensor noise multiplier for process runs (default 1)"
     )

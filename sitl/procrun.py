@@ -328,8 +328,10 @@ class _Player:
                 if pending:
                     continue  # arm only once every parameter is confirmed
                 self._send_refs(0.0)  # references in force before arming: the first armed step is deterministic
-                # ATTITUDE paces the setpoints (vehicle time in lockstep): ask for it at the setpoint rate.
-                self.gcs.send(command(mav.MAV_CMD_SET_MESSAGE_INTERVAL, 30.0, SETPOINT_PERIOD_S * 1e6))
+                # ATTITUDE paces the setpoints (vehicle time). Live setpoints need it at the setpoint rate; timed
+                # ones are sent 2 s ahead, so its default 10 Hz keeps them ahead with a fifth of the wake-ups.
+                if not self.timed:
+                    self.gcs.send(command(mav.MAV_CMD_SET_MESSAGE_INTERVAL, 30.0, SETPOINT_PERIOD_S * 1e6))
                 self.gcs.send(command(mav.MAV_CMD_COMPONENT_ARM_DISARM, 1.0))
             for m in self.gcs.poll(0.01):
                 if mav.source(m) != (1, 1):
