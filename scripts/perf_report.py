@@ -414,7 +414,9 @@ def _horizon_section(rows: list[dict[str, Any]], nmpc_rows: list[dict[str, Any]]
         "",
         "Replay of the paper scenario's closed-loop states (from 10 s on) through a fresh controller per "
         "backend and N, collector disabled during the timed ticks (its pauses are measured separately below); "
-        "µs. Condensed formulation (dense QP in the N·3 increments); a sparse formulation was **not done**.",
+        "µs. Condensed formulation (dense QP in the N·3 increments). A sparse, stage-wise formulation was probed "
+        "(`scripts/sparse_probe.py`: OSQP on the same problems, 288 / 2514 / 14483 µs at N = 10 / 50 / 100) and "
+        "lost to the condensed GI tick at every N, so it was not added.",
         "",
         "| N | ticks | " + " | ".join(f"{b.value} p50 | {b.value} p99" for b in Backend) + " | NMPC p50 | NMPC p99 |",
         "|---|---|" + "---|---|" * len(Backend) + "---|---|",
