@@ -92,7 +92,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--realtime", action="store_true", help="vehicle link in real time (enables sensor-stale failsafe)")
     p.add_argument(
         "--spin-us",
-        type=_non_negative_int,
+        type=non_negative_int,
         default=0,
         metavar="N",
         help="lockstep simulation speed: busy-poll the vehicle link up to N us before sleeping (costs a core; "
@@ -133,7 +133,8 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
-def _non_negative_int(text: str) -> int:
+def non_negative_int(text: str) -> int:
+    """argparse type: a whole number >= 0 (also used by `sitl vehicle`)."""
     try:
         n = int(text)
     except ValueError:

@@ -81,6 +81,19 @@ def setpoint(q_rad_s: float, r_rad_s: float, time_boot_ms: int = 0) -> Message:
     )
 
 
+def timed_setpoint(time_usec: int, speed_m_s: float, q_rad_s: float, r_rad_s: float) -> Message:
+    """REMUS_TIMED_SETPOINT: u, q, r in force from vehicle time time_usec, to system 1 component 1."""
+    return mav.message(
+        "REMUS_TIMED_SETPOINT",
+        time_usec=time_usec,
+        target_system=1,
+        target_component=1,
+        speed_m_s=speed_m_s,
+        pitch_rate_rad_s=q_rad_s,
+        yaw_rate_rad_s=r_rad_s,
+    )
+
+
 def command(cmd: int, *params: float, target_component: int = 1) -> Message:
     p = [*params, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0][:7]
     return mav.message(
@@ -277,17 +290,7 @@ class _Player:
         while self._next_timed * period_us <= last * 1e6:
             t_usec = self._next_timed * period_us
             u, q, r = self._ref(t_usec * 1e-6 + SETPOINT_LEAD_S)
-            self.gcs.send(
-                mav.message(
-                    "REMUS_TIMED_SETPOINT",
-                    time_usec=t_usec,
-                    target_system=1,
-                    target_component=1,
-                    speed_m_s=u,
-                    pitch_rate_rad_s=q,
-                    yaw_rate_rad_s=r,
-                )
-            )
+            self.gcs.send(timed_setpoint(t_usec, u, q, r))
             self._next_timed += 1
 
     def _send_refs(self, t_s: float) -> None:

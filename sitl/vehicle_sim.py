@@ -37,6 +37,7 @@ from typing import IO
 import numpy as np
 
 from autopilot.app import SigningKeyError, VehicleLink, load_signing_key, open_vehicle_link
+from autopilot.cli import non_negative_int
 from autopilot.control import Array
 from autopilot.plant_jit import JitPlant
 from autopilot.state import PHI, PSI, THETA, P, Q, R, U, W, X, Y, Z
@@ -512,7 +513,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--realtime", action="store_true", help="wall-clock paced instead of lockstep")
     p.add_argument(
         "--spin-us",
-        type=_non_negative_int,
+        type=non_negative_int,
         default=0,
         metavar="N",
         help="lockstep simulation speed: busy-poll the link up to N us before sleeping, which saves a wake-up per "
@@ -531,16 +532,6 @@ def build_parser() -> argparse.ArgumentParser:
         "--debug-events", action="store_true", help="debug: print each HELLO received, HELLO and missed counts at exit"
     )
     return p
-
-
-def _non_negative_int(text: str) -> int:
-    try:
-        n = int(text)
-    except ValueError:
-        n = -1
-    if n < 0:
-        raise argparse.ArgumentTypeError(f"want a whole number >= 0, got {text!r}")
-    return n
 
 
 def main_vehicle(argv: list[str] | None = None) -> int:

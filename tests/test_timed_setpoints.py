@@ -16,7 +16,7 @@ from autopilot.params import ParamTable
 from autopilot.vehicle import load_vehicle
 from messages import mav
 from messages.mav import Message
-from sitl.procrun import command, run_processes, setpoint
+from sitl.procrun import command, run_processes, setpoint, timed_setpoint
 from sitl.scenario import load_scenario
 
 STEP_US = 10_000
@@ -29,17 +29,7 @@ def from_gcs(m: Message) -> Message:
 
 
 def timed(t_usec: int, u: float = 1.2, q: float = 0.0, r: float = 0.0) -> Message:
-    return from_gcs(
-        mav.message(
-            "REMUS_TIMED_SETPOINT",
-            time_usec=t_usec,
-            target_system=1,
-            target_component=1,
-            speed_m_s=u,
-            pitch_rate_rad_s=q,
-            yaw_rate_rad_s=r,
-        )
-    )
+    return from_gcs(timed_setpoint(t_usec, u, q, r))
 
 
 @pytest.fixture
