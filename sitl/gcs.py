@@ -27,7 +27,7 @@ from autopilot.app import ACCEPTED_MASKS, GCS_LINK_ID, SIGNING_ALLOW_UNSIGNED, S
 from autopilot.params import SPECS
 from messages import mav
 from messages.mav import Message
-from sitl.procrun import GCS_COMPID, GCS_SYSID, SETPOINT_PERIOD_S, command, setpoint
+from sitl.procrun import GCS_COMPID, GCS_SYSID, SETPOINT_PERIOD_S, TIMED_AHEAD_S, command, setpoint, timed_setpoint
 from sitl.scenario import Scenario, load_scenario
 
 TELEMETRY_PERIOD_S = 1.0
@@ -252,6 +252,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--rates", type=float, nargs=2, default=None, metavar=("Q_DEG_S", "R_DEG_S"))
     p.add_argument("--scenario", default=None, help="play this scenario's references")
     p.add_argument("--lockstep-time", action="store_true", help="scenario/setpoints in vehicle time")
+    p.add_argument(
+        "--timed",
+        action="store_true",
+        help="with --scenario: send the references as REMUS_TIMED_SETPOINTs on the vehicle clock, 2 s ahead of it "
+        "(vehicle time; a lockstep run is then repeatable whatever the speed-up)",
+    )
     p.add_argument("--param-list", action="store_true")
     p.add_argument("--param-set", nargs=2, action="append", default=[], metavar=("NAME", "VALUE"))
     p.add_argument(
@@ -278,6 +284,7 @@ class Station:
         self.vehicle_t_s = 0.0
         self._speed_sent = math.nan
         self._next_sp = 0.0
+        self._next_timed = 0  # next REMUS_TIMED_SETPOINT on the SETPOINT_PERIOD_S grid (--timed)
         self._next_line = 0.0
         self._attitude: Message | None = None
 
@@ -310,7 +317,14 @@ class Station:
 
     def tick(self, now_s: float) -> None:
         """Setpoints and telemetry lines due at `now_s` (wall or vehicle time)."""
-        if now_s >= self._next_sp:
+        if self.args.timed and self.scenario is not None:
+            period_us = round(SETPOINT_PERIOD_S * 1e6)
+            while self._next_timed * period_us <= (self.vehicle_t_s + TIMED_AHEAD_S) * 1e6:
+                t_usec = self._next_timed * period_us
+                r = self.scenario.references(np.array([t_usec * 1e-6]))[0]
+                self.conn.send(timed_setpoint(t_usec, float(r[0]), float(r[1]), float(r[2])))
+                self._next_timed += 1
+        elif now_s >= self._next_sp:
             self._next_sp = now_s + SETPOINT_PERIOD_S
             refs = self.references(now_s)
             if refs is not None:
@@ -331,7 +345,11 @@ class Station:
 
 
 def main_gcs(argv: Sequence[str] | None = None) -> int:
-    args = build_parser().parse_args(argv)
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    if args.timed and not args.scenario:
+        parser.error("--timed needs --scenario (the profile to schedule)")
+    args.lockstep_time = args.lockstep_time or args.timed
     stopping = False
 
     def on_signal(_sig: int, _frame: FrameType | None) -> None:
