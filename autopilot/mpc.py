@@ -28,7 +28,7 @@ import scipy.linalg
 from numba import njit
 from numpy.typing import NDArray
 
-from autopilot.qp import AnalyticSolver, DaqpSolver, GiSolver, OsqpSolver, QpSolver, SolveStatus
+from autopilot.qp import GI_INACCURATE, AnalyticSolver, DaqpSolver, GiSolver, OsqpSolver, QpSolver, SolveStatus
 
 Array = NDArray[np.float64]
 IntArray = NDArray[np.int64]
@@ -544,7 +544,8 @@ class LpvMpc:
             tick(s.dt_s, s.schedule_iterations, self._gi_iter_limit, deadline is None)
             solve_ns = time.perf_counter_ns() - t0
             solved = b.ints[I_SOLVED] != 0
-            status = SolveStatus.OK if solved else SolveStatus.FAILED
+            inaccurate = b.ints[I_FLAG] == GI_INACCURATE
+            status = SolveStatus.OK if solved else SolveStatus.INACCURATE if inaccurate else SolveStatus.FAILED
         else:
             status, solved, build_ns, solve_ns = self._solve_generic()
         overrun = deadline is not None and build_ns + solve_ns > 1e3 * deadline

@@ -44,8 +44,9 @@ class SolveStatus(enum.Enum):
 class QpResult:
     """One QP solution.
 
-    ``x`` is the solver's own array (the caller may keep it); ``cost`` is ½ xᵀHx + fᵀx, the QP objective
-    without the constant term; ``active_constraints`` counts box and cumulative rows at (or beyond) a bound.
+    ``x`` may be the solver's own array, valid until its next solve (copy it to keep it); ``cost`` is ½ xᵀHx + fᵀx,
+    the QP objective without the constant term; ``active_constraints`` counts the rows at a bound (GI: its final
+    active set; DAQP: nonzero multipliers; the others: rows within 1e-6 of a bound or beyond).
     """
 
     x: Array
@@ -242,9 +243,16 @@ class AnalyticSolver:
 # ----------------------------------------------------------------------------------------------------------
 # Goldfarb-Idnani dual active set, compiled
 
-_GI_OK, _GI_NOT_PD, _GI_INFEASIBLE, _GI_ITER_LIMIT = 0, 1, 2, 3
+_GI_OK, _GI_NOT_PD, _GI_INFEASIBLE, _GI_ITER_LIMIT, _GI_BAD_BOUNDS = 0, 1, 2, 3, 4
+GI_INACCURATE = 5
+"""gi_solve flag: it ended, but a row is off its bounds by more than _GI_FINAL_RTOL (cancellation on a badly
+scaled problem): the caller must not use the solution as optimal."""
 _GI_VIOLATION_TOL = 1e-9  # a row counts as violated beyond this distance from its bound (per unit ‖a‖)
-_GI_DEPENDENT_TOL = 1e-12  # zᵀn below this: the new row lies in the span of the active ones (dual step only)
+_GI_DEPENDENT_RTOL = 1e-11  # zᵀn below this times ‖Jᵀn‖²: the row lies in the span of the active ones
+_GI_FINAL_RTOL = 1e-8  # the final check: every row within this times (1 + |bound|) per unit ‖a‖
+_GI_MAX_RANGE = 1e8
+"""An unconstrained optimum beyond this times (1 + the largest finite bound) is reported GI_INACCURATE: the active
+set is then found by cancelling huge numbers (measured: wrong answers from |f| ~ 1e10 with bounds ~ 0.03)."""
 
 
 class GiSolver:
@@ -286,7 +294,8 @@ class GiSolver:
             self._L, self._J, self._R, self._x, self._work, self._active, self._counts, self._cost,
         )  # fmt: skip
         if flag != _GI_OK:
-            return QpResult(np.full(f.size, np.nan), SolveStatus.FAILED, int(self._counts[0]), math.nan, 0)
+            status = SolveStatus.INACCURATE if flag == GI_INACCURATE else SolveStatus.FAILED
+            return QpResult(np.full(f.size, np.nan), status, int(self._counts[0]), math.nan, 0)
         return QpResult(self._x, SolveStatus.OK, int(self._counts[0]), float(self._cost[0]), int(self._counts[1]))
 
 
@@ -360,6 +369,33 @@ def _most_violated(
 
 
 @njit(cache=True)
+def _bounds_ok(n: int, nu: int, lb_box: Array, ub_box: Array, lb_cum: Array, ub_cum: Array) -> bool:
+    """Every row has lower <= upper and no NaN (±inf allowed: a missing bound)."""
+    for r in range(2 * n):
+        if n <= r < n + nu:
+            continue  # merged into the simple bound r − n
+        lo, hi = _row_bounds(r, n, nu, lb_box, ub_box, lb_cum, ub_cum)
+        if not lo <= hi:
+            return False
+    return True
+
+
+@njit(cache=True)
+def _within_bounds(x: Array, nu: int, lb_box: Array, ub_box: Array, lb_cum: Array, ub_cum: Array) -> bool:
+    """Every row, active ones included, within _GI_FINAL_RTOL·(1 + |bound|) per unit ‖a‖ of its bounds."""
+    n = x.size
+    for r in range(2 * n):
+        if n <= r < n + nu:
+            continue
+        lo, hi = _row_bounds(r, n, nu, lb_box, ub_box, lb_cum, ub_cum)
+        v = _row_value(r, n, nu, x)
+        norm = 1.0 if r < n else math.sqrt((r - n) // nu + 1.0)
+        if v < lo - _GI_FINAL_RTOL * (1.0 + abs(lo)) * norm or v > hi + _GI_FINAL_RTOL * (1.0 + abs(hi)) * norm:
+            return False
+    return True
+
+
+@njit(cache=True)
 def _givens(a: float, b: float) -> tuple[float, float, float]:
     """(c, s, h) with [c s; −s c] [a; b] = [h; 0]."""
     h = math.hypot(a, b)
@@ -418,7 +454,7 @@ def gi_solve(
     cost: Array,
 ) -> int:
     """Solve the QP of this module into x; counts = (add/drop steps, active rows), cost[0] = ½xᵀHx + fᵀx.
-    Returns a _GI_* flag.
+    Returns a _GI_* flag (GI_INACCURATE: ended off its bounds; _GI_BAD_BOUNDS: a NaN or lower > upper).
 
     Invariants (Goldfarb-Idnani): J Jᵀ = H⁻¹ and Jᵀ N = [R; 0] for the q active normals N (columns n_r =
     side·a_r), the active rows hold with equality, their multipliers λ ≥ 0.
@@ -426,6 +462,8 @@ def gi_solve(
     n = f.size
     d, z, rv, lam = work[0], work[1], work[2], work[3]
     counts[0] = counts[1] = 0
+    if not _bounds_ok(n, nu, lb_box, ub_box, lb_cum, ub_cum):
+        return _GI_BAD_BOUNDS
     # H = L Lᵀ (the dot products run along contiguous rows of L); a non-positive (or NaN) pivot means H is
     # not positive definite.
     for j in range(n):
@@ -454,12 +492,22 @@ def gi_solve(
             x[k] -= L[i, k] * xi
     if not np.isfinite(np.sum(x)):
         return _GI_NOT_PD
+    scale = 0.0
+    for bounds in (lb_box, ub_box, lb_cum, ub_cum):
+        for v in bounds:
+            if math.isfinite(v):
+                scale = max(scale, abs(v))
+    for i in range(n):
+        if abs(x[i]) > _GI_MAX_RANGE * (1.0 + scale):
+            return GI_INACCURATE
     q = 0
     have_J = False
     while True:
         p, side = _most_violated(x, nu, lb_box, ub_box, lb_cum, ub_cum, active, q)
         if p < 0:
             counts[1] = q
+            if not _within_bounds(x, nu, lb_box, ub_box, lb_cum, ub_cum):
+                return GI_INACCURATE
             # KKT: Hx + f = N λ and N_jᵀx = b_j on the active rows, so ½xᵀHx + fᵀx = ½(fᵀx + Σ λ_j b_j).
             c = 0.0
             for i in range(n):
@@ -503,7 +551,10 @@ def gi_solve(
                 if rv[j] > 0.0 and lam[j] / rv[j] < t1:
                     t1, l = lam[j] / rv[j], j
             zn = sign * _row_value(p, n, nu, z)
-            t2 = (b_p - sign * _row_value(p, n, nu, x)) / zn if zn > _GI_DEPENDENT_TOL else math.inf
+            dd = 0.0  # ‖Jᵀn‖² = nᵀH⁻¹n ≥ zᵀn: the scale for the dependence test
+            for k in range(n):
+                dd += d[k] * d[k]
+            t2 = (b_p - sign * _row_value(p, n, nu, x)) / zn if zn > _GI_DEPENDENT_RTOL * dd else math.inf
             if t2 == math.inf and t1 == math.inf:
                 return _GI_INFEASIBLE
             t = min(t1, t2)

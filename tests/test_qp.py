@@ -123,3 +123,38 @@ def test_compiled_tick_falls_back_on_non_finite_state_and_overrun() -> None:
         assert out.overrun and out.fallback and out.status is SolveStatus.OK
         np.testing.assert_array_equal(out.du, 0.0)
     assert (late.fallbacks, late.overruns, late.failures) == (3, 3, 0)
+
+
+@pytest.mark.parametrize("bad", ["nan box", "nan cumulative", "box crossed", "first row crossed"])
+def test_gi_refuses_inconsistent_or_nan_bounds(bad: str) -> None:
+    H, f, lb_box, ub_box, lb_cum, ub_cum = random_problem(7, 2, 3)
+    if bad == "nan box":
+        ub_box[0] = np.nan
+    elif bad == "nan cumulative":
+        ub_cum[4] = np.nan
+    elif bad == "box crossed":
+        lb_box[3], ub_box[3] = 0.5, 0.2
+    else:  # the first stage's cumulative row is merged with its box: their intersection is empty
+        lb_cum[0], ub_box[0] = 1.5, 1.0
+    res = GiSolver(2, 3).solve(H, f, lb_box, ub_box, lb_cum, ub_cum, None)
+    assert res.status is SolveStatus.FAILED and np.all(np.isnan(res.x))
+
+
+@pytest.mark.parametrize("scale", [1e-8, 1e4, 1e12])
+def test_gi_is_scale_invariant(scale: float) -> None:
+    """H, f → s·H, s·f has the same minimiser (the dependence test is relative to the problem's scale)."""
+    for seed in range(50):
+        problem = random_problem(seed, 3, 6)
+        ref = GiSolver(3, 6).solve(*problem, None)
+        scaled = GiSolver(3, 6).solve(problem[0] * scale, problem[1] * scale, *problem[2:], None)
+        assert scaled.status is SolveStatus.OK
+        np.testing.assert_allclose(scaled.x, ref.x, atol=1e-9)
+
+
+@pytest.mark.parametrize("f_scale", [1e10, 1e300])
+def test_gi_never_reports_a_badly_scaled_answer_as_optimal(f_scale: float) -> None:
+    """An unconstrained optimum ~1e10 times the bounds: the active set would be found by cancellation, so the
+    solve reports INACCURATE (the controller then falls back) instead of a wrong OK."""
+    H, f, *bounds = random_problem(11, 3, 10)
+    res = GiSolver(3, 10).solve(H, f / np.max(np.abs(f)) * f_scale, *bounds, None)
+    assert res.status is SolveStatus.INACCURATE and np.all(np.isnan(res.x))
