@@ -61,6 +61,8 @@ MAX_PREDICT_DT_S = 1.0
 MIN_STREAM_INTERVAL_S = 0.01
 """Shortest telemetry interval granted by MAV_CMD_SET_MESSAGE_INTERVAL (100 Hz)."""
 LINK_DOWN_WALL_S = 2.0
+SPIN_IDLE_S = 0.5
+"""--spin-us busy-polls only while a vehicle frame arrived within this wall time (a stopped SITL costs no core)."""
 HELLO_PERIOD_S = 0.2
 MODE_MANUAL = 19  # ArduSub custom-mode numbers (MAVProxy decodes MAV_TYPE_SUBMARINE with the ArduSub table)
 MODE_GUIDED = 4
@@ -565,8 +567,10 @@ class Autopilot:
         self._step_usec = 10_000
         """Vehicle time between the last two sensor steps (µs): the dt the next predict is prepared for."""
         self._last_setpoint_s = 0.0
-        self._timed: deque[tuple[int, float, float, float]] = deque()
-        """Pending REMUS_TIMED_SETPOINTs (time_usec, u, q, r), in time order."""
+        self._timed: deque[tuple[int, float, float, float, tuple[int, int]]] = deque()
+        """Pending REMUS_TIMED_SETPOINTs (time_usec, u, q, r, sender), in time order."""
+        self._timed_applied_usec: int | None = None
+        """time_usec of the last timed setpoint that took effect: anything not newer is stale (a duplicate)."""
         self._ekf_needs_init = True
         self._link_up = False
         self._sensor_wall = time.monotonic()
@@ -614,7 +618,9 @@ class Autopilot:
         self._send_hello()
         self._notifier.ready()  # both links open, JIT warm: serving (waiting for the vehicle is not a hang)
         while not stop():
-            for m in self.link.poll(0.002, self.cfg.vehicle_spin_s):
+            # Busy-poll only while the vehicle is stepping (a frame within SPIN_IDLE_S): not while it is gone.
+            spin = self.cfg.vehicle_spin_s if time.monotonic() - self._sensor_wall < SPIN_IDLE_S else 0.0
+            for m in self.link.poll(0.002, spin):
                 self.on_vehicle(m)
             for m in self.gcs.poll(0.0):
                 self.on_gcs(m)
@@ -773,6 +779,7 @@ class Autopilot:
         self.u_last = np.zeros(3)
         self.ctrl.reset(self.u_last)
         self._cancel_timed("vehicle clock restarted")
+        self._timed_applied_usec = None
         self.statustext(mav.MAV_SEVERITY_WARNING, f"peer restart: {why}")
 
     def _step(self, m: Message | None, t_usec: int) -> None:
@@ -1012,9 +1019,12 @@ class Autopilot:
 
     def _on_timed_setpoint(self, m: Message) -> None:
         """Hold a REMUS_TIMED_SETPOINT until the vehicle clock reaches its time_usec (wire spec: timed setpoints).
-        Same envelope as the live setpoints; one for a time already held replaces it; one whose time has come
-        takes effect at once (counted late while armed)."""
+        Same envelope as the live setpoints; one for a time already held replaces it; one not newer than the
+        last that took effect is a stale duplicate and dropped; one whose time has come takes effect at once
+        (counted late while armed)."""
         t_usec, u, q, r = int(m.time_usec), float(m.speed_m_s), float(m.pitch_rate_rad_s), float(m.yaw_rate_rad_s)
+        timed = self._timed
+        held = any(e[0] == t_usec for e in timed) if timed and t_usec <= timed[-1][0] else False
         why = None
         if not _finite(u, q, r):
             why = "non-finite field"
@@ -1022,37 +1032,47 @@ class Autopilot:
             why = "out of envelope"
         elif t_usec > (self._t_vehicle_usec or 0) + MAX_TIMED_AHEAD_S * 1e6:
             why = f"more than {MAX_TIMED_AHEAD_S:.0f} s ahead of the vehicle clock"
-        elif len(self._timed) >= MAX_TIMED_SETPOINTS and t_usec > self._timed[-1][0]:
+        elif len(timed) >= MAX_TIMED_SETPOINTS and not held:
             why = "schedule full"
         if why is not None:
             self.count.rejected_setpoints += 1
             self._reject(f"timed setpoint rejected: {why}")
             return
+        if self._timed_applied_usec is not None and t_usec <= self._timed_applied_usec:
+            return  # a duplicate (or reordered frame) of one already in effect or superseded: harmless
         now = self._t_vehicle_usec
         if now is not None and t_usec <= now:  # due already: in force from now on
             if self.armed:  # (before arming, the profile's first setpoint is due at the vehicle's t = 0)
                 self.count.late_setpoints += 1
                 self._reject("timed setpoint arrived late")
+            self._timed_applied_usec = t_usec
             self.ref[:] = (u, q, r)
             self._setpoint_received(now * 1e-6)
             return
-        entry = (t_usec, u, q, r)
-        timed = self._timed
+        entry = (t_usec, u, q, r, mav.source(m))
         if not timed or t_usec > timed[-1][0]:
             timed.append(entry)  # the usual case: a profile sent in time order
             return
-        items = [e for e in timed if e[0] != t_usec] + [entry]
-        items.sort(key=lambda e: e[0])
+        items = sorted([e for e in timed if e[0] != t_usec] + [entry], key=lambda e: e[0])
         timed.clear()
-        timed.extend(items[-MAX_TIMED_SETPOINTS:])
+        timed.extend(items)
 
     def _apply_timed_setpoints(self, t_usec: int) -> None:
         """Every held timed setpoint due by vehicle time t_usec takes effect now, in time order."""
         timed = self._timed
         while timed and timed[0][0] <= t_usec:
-            due, u, q, r = timed.popleft()
+            due, u, q, r, _src = timed.popleft()
+            self._timed_applied_usec = due
             self.ref[:] = (u, q, r)
             self._setpoint_received(due * 1e-6)
+
+    def _keep_timed_from(self, owner: tuple[int, int]) -> None:
+        """On arming: timed setpoints queued by another GCS while disarmed are dropped (the owner rule)."""
+        kept = [e for e in self._timed if e[4] == owner]
+        if len(kept) != len(self._timed):
+            self._timed.clear()
+            self._timed.extend(kept)
+            self.statustext(mav.MAV_SEVERITY_NOTICE, "timed setpoints of other GCSs dropped at arming")
 
     def _cancel_timed(self, why: str) -> None:
         if self._timed:
@@ -1085,6 +1105,8 @@ class Autopilot:
             result = self._arm(params[0] >= 0.5, params[1] == FORCE_MAGIC)
             if result == mav.MAV_RESULT_ACCEPTED:
                 self.owner = mav.source(m) if self.armed else None
+                if self.owner is not None:
+                    self._keep_timed_from(self.owner)
             self._ack(m, result)
         elif cmd == mav.MAV_CMD_DO_SET_MODE:
             ok = int(m.param1) & mav.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED and int(m.param2) in MODES

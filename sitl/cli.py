@@ -75,6 +75,12 @@ def _cmd_run(args: argparse.Namespace) -> int:
                 noise_scale=args.noise_scale,
                 busy_poll=False if args.no_busy_poll else None,
             )
+            if any("timed setpoint arrived late" in t for t in result.statustexts):
+                print(
+                    f"{kind.value}: warning: timed setpoints arrived late (this machine too busy for the 2 s lead): "
+                    "this run is not repeatable byte for byte",
+                    file=sys.stderr,
+                )
         result.log.write_csv(sub / "log.csv")
         metrics = compute_metrics(result.log, result.limits, kind.value, scenario.name)
         (sub / "metrics.json").write_text(json.dumps(metrics, indent=2) + "\n")

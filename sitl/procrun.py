@@ -7,7 +7,7 @@ telemetry in vehicle time, and the references go out as REMUS_TIMED_SETPOINTs on
 it (paced by ATTITUDE.time_boot_ms), so a run is repeatable byte for byte whatever the speed-up. In real time
 they go out as live setpoints (DO_CHANGE_SPEED for speed, SET_ATTITUDE_TARGET for the rates, 50 Hz). It returns
 the SITL truth log as a RunLog (states, scenario references, the autopilot's commands; solver timing forward-
-filled from REMUS_MPC_STATUS). Both processes are always stopped (SIGTERM, then SIGKILL after 5 s).
+filled from REMUS_MPC_STATUS). Both processes are always stopped (SIGTERM, again after 5 s, SIGKILL after 10 s).
 """
 
 from __future__ import annotations
@@ -113,14 +113,21 @@ def command(cmd: int, *params: float, target_component: int = 1) -> Message:
 
 
 def stop_process(proc: subprocess.Popen[bytes], grace_s: float = STOP_GRACE_S) -> int | None:
-    """SIGTERM, wait up to grace_s, then SIGKILL. Returns the return code."""
-    if proc.poll() is None:
+    """SIGTERM, wait up to grace_s; SIGTERM once more and wait again; then SIGKILL. Returns the return code.
+
+    The second SIGTERM: a process with a zenoh session has been seen, rarely and only under heavy CPU load, to
+    keep running after the first (its Python handler never ran; cause not found). A process that exits on the
+    second one still shuts down cleanly (exit code 0, session closed)."""
+    for _ in range(2):
+        if proc.poll() is not None:
+            return proc.returncode
         proc.terminate()
         try:
-            proc.wait(grace_s)
+            return proc.wait(grace_s)
         except subprocess.TimeoutExpired:
-            proc.kill()
-            proc.wait()
+            continue
+    proc.kill()
+    proc.wait()
     return proc.returncode
 
 
@@ -133,7 +140,17 @@ def busy_poll_cpus(realtime: bool, busy_poll: bool | None = None) -> tuple[int, 
     if realtime or busy_poll is False:
         return None
     cpus = sorted(os.sched_getaffinity(0))
-    return (cpus[0], cpus[1]) if len(cpus) >= 2 else None
+    return (cpus[0], cpus[1]) if len(cpus) >= 2 and _cpu_quota() > 2.0 else None
+
+
+def _cpu_quota(path: Path = Path("/sys/fs/cgroup/cpu.max")) -> float:
+    """CPUs' worth of time this process's cgroup (v2) may use; inf without a quota or a readable file. Two
+    spinners under a 2-CPU quota would throttle everything else, the ground station included."""
+    try:
+        quota, period = path.read_text().split()[:2]
+        return math.inf if quota == "max" else int(quota) / int(period)
+    except (OSError, ValueError):
+        return math.inf
 
 
 def _pin(proc: subprocess.Popen[bytes], cpu: int) -> None:

@@ -36,7 +36,7 @@ from typing import IO
 
 import numpy as np
 
-from autopilot.app import SigningKeyError, VehicleLink, load_signing_key, open_vehicle_link
+from autopilot.app import SPIN_IDLE_S, SigningKeyError, VehicleLink, load_signing_key, open_vehicle_link
 from autopilot.cli import non_negative_int
 from autopilot.control import Array
 from autopilot.plant_jit import JitPlant
@@ -371,6 +371,7 @@ class VehicleSim:
         self._seq = 0
         self._started = False
         self._sent_wall = 0.0
+        self._stepped_wall = 0.0  # wall time of the last step taken (busy polling only while they come)
         self._cmd = np.zeros(3)  # real time: the command in force (zero-order hold)
         self._cmd_usec = -1
         self.plant.rk4_step(self.x, np.zeros(3), DT_S, cfg.current_ned)  # compile before the link carries traffic
@@ -420,7 +421,9 @@ class VehicleSim:
             if self.cfg.realtime and self._started:
                 self._realtime_step(stop)
                 continue
-            for m in self.link.poll(0.005, self.cfg.spin_s):
+            # Busy-poll only while the autopilot answers (a step within SPIN_IDLE_S): not while it is gone.
+            spin = self.cfg.spin_s if time.monotonic() - self._stepped_wall < SPIN_IDLE_S else 0.0
+            for m in self.link.poll(0.005, spin):
                 kind = mav.msg_type(m)
                 if kind == "REMUS_SIM_CONTROL" and m.command == mav.REMUS_SIM_COMMAND_HELLO:
                     self._hello_event(m)
@@ -460,6 +463,7 @@ class VehicleSim:
             armed = False
         if self.cfg.wait_armed and self.k == 0 and not armed:
             return  # hold at step 0 until the autopilot is armed
+        self._stepped_wall = time.monotonic()
         row = self._advance(cmd, armed)
         if self.k < self.cfg.n_steps:
             self._prepare()

@@ -3,12 +3,14 @@ the autopilot ignores undecoded, busy polling of the vehicle link and the CPU pi
 
 from __future__ import annotations
 
+import math
 import os
 import socket
 import subprocess
 import sys
 import threading
 import time
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -172,3 +174,14 @@ def test_spinning_is_off_by_default_and_refused_in_real_time() -> None:
             check=False,
         )
         assert res.returncode == 2 and b"lockstep runs only" in res.stderr
+
+
+@pytest.mark.parametrize(
+    ("text", "cpus"), [("max 100000\n", math.inf), ("200000 100000\n", 2.0), ("garbage", math.inf)]
+)
+def test_cgroup_cpu_quota_is_read(tmp_path: Path, text: str, cpus: float) -> None:
+    """Busy polling needs more than two CPUs' worth of quota: under a cgroup limit the spinners would throttle."""
+    f = tmp_path / "cpu.max"
+    f.write_text(text)
+    assert procrun._cpu_quota(f) == cpus
+    assert procrun._cpu_quota(tmp_path / "missing") == math.inf

@@ -91,11 +91,51 @@ def test_bad_timed_setpoints_are_rejected(app: Autopilot, t_usec: int, u: float,
     assert any(why in t for t in texts(app))
 
 
-def test_a_full_schedule_rejects_the_newest(app: Autopilot) -> None:
+def test_a_full_schedule_rejects_new_times_and_keeps_what_it_holds(app: Autopilot) -> None:
     for i in range(MAX_TIMED_SETPOINTS):
-        app.on_gcs(timed((i + 1) * STEP_US))
-    app.on_gcs(timed((MAX_TIMED_SETPOINTS + 1) * STEP_US))
-    assert len(app._timed) == MAX_TIMED_SETPOINTS and app.count.rejected_setpoints == 1
+        app.on_gcs(timed((2 * i + 2) * STEP_US, r=0.25 if i == 0 else 0.0))
+    app.on_gcs(timed((2 * MAX_TIMED_SETPOINTS + 2) * STEP_US))  # after all held ones
+    app.on_gcs(timed(3 * STEP_US))  # between held ones: must not push the earliest out
+    assert len(app._timed) == MAX_TIMED_SETPOINTS and app.count.rejected_setpoints == 2
+    app.on_gcs(timed(4 * STEP_US, r=0.125))  # a time already held: replaced, not rejected
+    assert app.count.rejected_setpoints == 2
+    step(app, 1)
+    step(app, 2)
+    assert float(app.ref[2]) == 0.25
+    step(app, 4)
+    assert float(app.ref[2]) == 0.125
+
+
+def test_a_stale_duplicate_does_not_bring_an_old_reference_back(app: Autopilot) -> None:
+    app.on_gcs(timed(2 * STEP_US, r=0.25))
+    app.on_gcs(timed(4 * STEP_US, r=0.0))
+    for k in range(1, 6):
+        step(app, k)
+    app.on_gcs(timed(2 * STEP_US, r=0.25))  # the step-2 frame again, long after
+    assert float(app.ref[2]) == 0.0 and app.count.late_setpoints == 0
+    app.on_gcs(timed(5 * STEP_US, r=0.125))  # newer than the last applied but already due: late, applied
+    assert float(app.ref[2]) == 0.125 and app.count.late_setpoints == 1
+
+
+def test_arming_drops_timed_setpoints_queued_by_another_gcs() -> None:
+    vehicle = load_vehicle(None)
+    core = Autopilot(AppConfig(vehicle=vehicle, params=ParamTable(vehicle, Kind.LPV_MPC)), _FakeGcs(), _FakeLink())  # type: ignore[arg-type]
+    step(core, 0)
+    other = mav.message(
+        "REMUS_TIMED_SETPOINT",
+        time_usec=5 * STEP_US,
+        target_system=1,
+        target_component=1,
+        speed_m_s=1.0,
+        pitch_rate_rad_s=0.0,
+        yaw_rate_rad_s=0.25,
+    )
+    (foreign,) = mav.Codec(1, 1).decode(mav.Codec(200, 190).encode(other))
+    core.on_gcs(foreign)
+    core.on_gcs(timed(6 * STEP_US, r=0.125))  # ours (255/190)
+    core.on_gcs(from_gcs(command(mav.MAV_CMD_COMPONENT_ARM_DISARM, 1.0, 21196.0)))
+    assert [e[0] for e in core._timed] == [6 * STEP_US]
+    assert any("other GCSs dropped" in t for t in texts(core))
 
 
 @pytest.mark.parametrize("how", ["live rate setpoint", "live speed setpoint", "disarm"])
