@@ -492,13 +492,14 @@ def gi_solve(
             x[k] -= L[i, k] * xi
     if not np.isfinite(np.sum(x)):
         return _GI_NOT_PD
-    scale = 0.0
-    for bounds in (lb_box, ub_box, lb_cum, ub_cum):
-        for v in bounds:
-            if math.isfinite(v):
-                scale = max(scale, abs(v))
+    scale = 0.0  # the largest finite bound
     for i in range(n):
-        if abs(x[i]) > _GI_MAX_RANGE * (1.0 + scale):
+        for v in (lb_box[i], ub_box[i], lb_cum[i], ub_cum[i]):
+            if abs(v) > scale and abs(v) < math.inf:
+                scale = abs(v)
+    limit = _GI_MAX_RANGE * (1.0 + scale)
+    for i in range(n):
+        if abs(x[i]) > limit:
             return GI_INACCURATE
     q = 0
     have_J = False
