@@ -3,10 +3,8 @@
 from __future__ import annotations
 
 import argparse
-import signal
 import sys
 from pathlib import Path
-from types import FrameType
 
 from autopilot.app import (
     GCS_LINK_ID,
@@ -21,6 +19,7 @@ from autopilot.app import (
 )
 from autopilot.controllers import Kind
 from autopilot.params import ParamTable
+from autopilot.shutdown import StopSignals
 from autopilot.vehicle import load_vehicle
 from messages import mav
 
@@ -190,14 +189,7 @@ def main(argv: list[str] | None = None) -> int:
         log_path=args.log,
         vehicle_spin_s=args.spin_us * 1e-6,
     )
-    stopping = False
-
-    def on_signal(_sig: int, _frame: FrameType | None) -> None:
-        nonlocal stopping
-        stopping = True
-
-    signal.signal(signal.SIGTERM, on_signal)
-    signal.signal(signal.SIGINT, on_signal)
+    stop = StopSignals()  # before any link opens: threads started from here on cannot take the signals
     source = (args.sysid, mav.MAV_COMP_ID_AUTOPILOT1)
     gcs_str = gcs_connection_string(args.mavlink)
     warning = exposure_warning(gcs_str, gcs_key)
@@ -222,7 +214,7 @@ def main(argv: list[str] | None = None) -> int:
         app = Autopilot(cfg, gcs, link)
         app.send_message("HEARTBEAT")
         app.warm_up()
-        app.run(lambda: stopping)
+        app.run(stop)
     finally:
         if app is not None:
             app.close()

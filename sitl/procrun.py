@@ -43,6 +43,14 @@ held by the autopilot), so each one is there before its time whatever the speed-
 GCS_SYSID, GCS_COMPID = 255, 190
 STOP_GRACE_S = 5.0
 _RATE_MASK = 0x81 | 0x40  # BODY_ROLL_RATE_IGNORE | ATTITUDE_IGNORE | THROTTLE_IGNORE
+
+
+def child_env() -> dict[str, str]:
+    """The children's environment: this one with one BLAS thread (tiny matrices; worker threads started at
+    import spin after each product and could take the SIGTERM that autopilot/shutdown.py keeps for the loop)."""
+    return {**os.environ, "OPENBLAS_NUM_THREADS": "1"}
+
+
 BUSY_POLL_US = 2000
 """Lockstep busy polling: each child spins up to this long on its vehicle link before sleeping (--spin-us)."""
 
@@ -216,7 +224,7 @@ def run_processes(
         for name, cmd in (("sitl", sitl_cmd), ("autopilot", ap_cmd)):
             out: IO[bytes] = (out_dir / f"{name}.log").open("wb")
             files.append(out)
-            procs[name] = subprocess.Popen(cmd, stdout=out, stderr=subprocess.STDOUT)
+            procs[name] = subprocess.Popen(cmd, stdout=out, stderr=subprocess.STDOUT, env=child_env())
             if cpus is not None:
                 _pin(procs[name], cpus[0] if name == "sitl" else cpus[1])
         player = _Player(gcs, scenario, timed=not realtime)

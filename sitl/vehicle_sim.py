@@ -25,13 +25,11 @@ from __future__ import annotations
 import argparse
 import math
 import random
-import signal
 import sys
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from types import FrameType
 from typing import IO
 
 import numpy as np
@@ -40,6 +38,7 @@ from autopilot.app import SPIN_IDLE_S, SigningKeyError, VehicleLink, load_signin
 from autopilot.cli import non_negative_int
 from autopilot.control import Array
 from autopilot.plant_jit import JitPlant
+from autopilot.shutdown import StopSignals
 from autopilot.state import PHI, PSI, THETA, P, Q, R, U, W, X, Y, Z
 from autopilot.vehicle import Vehicle, load_vehicle
 from messages import mav
@@ -568,21 +567,14 @@ def main_vehicle(argv: list[str] | None = None) -> int:
     except SigningKeyError as exc:
         print(f"sitl vehicle: {exc}", file=sys.stderr)
         return 2
-    stopping = False
-
-    def on_signal(_sig: int, _frame: FrameType | None) -> None:
-        nonlocal stopping
-        stopping = True
-
-    signal.signal(signal.SIGTERM, on_signal)
-    signal.signal(signal.SIGINT, on_signal)
+    stop = StopSignals()  # before any link opens: threads started from here on cannot take the signals
     link: VehicleLink = open_vehicle_link(args.link, "sitl", args.vehicle_id, (1, SITL_COMPONENT), key)
     if args.link_faults is not None:
         link = FaultyLink(link, args.link_faults)
     log = TruthLog(args.log)
     try:
         sim = VehicleSim(cfg, link, log)
-        sim.run(lambda: stopping)
+        sim.run(stop)
         s = sim.stats
         print(
             f"sitl: {s.steps} steps, {s.resends} resends, {s.duplicates} duplicates, {s.late} late, "

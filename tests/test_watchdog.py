@@ -148,3 +148,21 @@ def test_autopilot_process_notifies_ready_pings_and_stops(systemd_socket: tuple[
             proc.wait()
         assert proc.stderr is not None
         proc.stderr.close()
+
+
+def test_stop_signals_are_taken_even_by_a_process_whose_threads_came_later() -> None:
+    """autopilot.shutdown.StopSignals: SIGTERM and SIGINT, blocked in the main thread and so in every thread
+    started after it, stay pending until the loop polls them (in a child: blocking them here would stick)."""
+    code = (
+        "import os, signal, threading, time\n"
+        "from autopilot.shutdown import StopSignals\n"
+        "stop = StopSignals()\n"
+        "threading.Thread(target=time.sleep, args=(2,), daemon=True).start()\n"
+        "assert not stop()\n"
+        "os.kill(os.getpid(), signal.SIGTERM)\n"
+        "deadline = time.monotonic() + 5\n"
+        "while not stop() and time.monotonic() < deadline: time.sleep(0.001)\n"
+        "print(stop.signal)\n"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60, check=True)
+    assert out.stdout.strip() == str(int(signal.SIGTERM))
