@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import functools
 from collections.abc import Callable
+from typing import Any
 
 import numpy as np
 from numba import njit
@@ -275,13 +276,21 @@ class RemusLpv:
 
     def bind_compiled_tick(self, b: TickBuffers) -> Callable[[float, int, int, bool], None]:
         """One LPV-MPC tick in one compiled call on the buffers b (autopilot.mpc.CompiledLpvModel)."""
-        qp = b.qp
-        arrays = (
-            self._k, self._Minv, self._A1, self._B1, b.x_aug, b.r, b.Ad, b.Bd, b.plans, b.vec_nu, b.vec_m,
-            b.gi_mats, b.gi_active, b.ints, b.floats, qp._tracked, qp._Q_stage, qp._Q_diag, qp._R, qp.Gamma, qp.H,
-            qp.f, qp.y_free, qp._Z, qp._QG, qp._xf,
-        )  # fmt: skip
-        return functools.partial(_compiled_tick, *arrays)
+        model: tuple[Any, ...] = (self._k, self._Minv, self._A1, self._B1)
+        tick: tuple[Any, ...] = (
+            b.x_aug,
+            b.r,
+            b.Ad,
+            b.Bd,
+            b.plans,
+            b.vec_nu,
+            b.vec_m,
+            b.gi_mats,
+            b.gi_active,
+            b.ints,
+            b.floats,
+        )
+        return functools.partial(_compiled_tick, *model, *tick, *b.qp.weights, *b.qp.buffers)
 
 
 @njit(cache=True)

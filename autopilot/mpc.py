@@ -21,14 +21,23 @@ import math
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
-from typing import Protocol, runtime_checkable
+from typing import Any, Protocol, runtime_checkable
 
 import numpy as np
 import scipy.linalg
 from numba import njit
 from numpy.typing import NDArray
 
-from autopilot.qp import GI_INACCURATE, AnalyticSolver, DaqpSolver, GiSolver, OsqpSolver, QpSolver, SolveStatus
+from autopilot.qp import (
+    GI_INACCURATE,
+    AnalyticSolver,
+    DaqpSolver,
+    GiSolver,
+    OsqpSolver,
+    QpSolver,
+    SolveStatus,
+    gi_iter_limit,
+)
 
 Array = NDArray[np.float64]
 IntArray = NDArray[np.int64]
@@ -356,23 +365,23 @@ class CondensedQp:
         self.f = np.zeros(N * nu)
         self.y_free = np.zeros(N * p)
         """Φ x̃_k: the tracked outputs y_{k+1..k+N} with ΔU = 0 (stacked)."""
-        self._tracked = np.array(tracked, dtype=np.int64)
-        self._Q_stage = np.array([Q] * (N - 1) + [S], dtype=np.float64)
-        self._Q_diag = bool(np.all(self._Q_stage == self._Q_stage * np.eye(p)))
-        self._R = np.array(R, dtype=np.float64)
-        self._Z = np.zeros((2, nx, N * nu))
-        self._QG = np.zeros((N * p, N * nu))
-        self._xf = np.zeros((2, nx))
+        Q_stage = np.array([Q] * (N - 1) + [S], dtype=np.float64)
+        self.weights: tuple[Any, ...] = (
+            np.array(tracked, dtype=np.int64),
+            Q_stage,
+            bool(np.all(Q_stage == Q_stage * np.eye(p))),
+            np.array(R, dtype=np.float64),
+        )
+        """condense_kernel's constant arguments: tracked, Q_stage (Q, …, Q, S), Q_diag, R."""
+        scratch = (np.zeros((2, nx, N * nu)), np.zeros((N * p, N * nu)), np.zeros((2, nx)))
+        self.buffers: tuple[Array, ...] = (self.Gamma, self.H, self.f, self.y_free, *scratch)
+        """condense_kernel's output and scratch arguments: Γ, H, f, y_free, Z, QG, xf."""
 
     def build(self, Ad: Array, Bd: Array, x_aug: Array, r: Array) -> float:
         """Fill Γ, H, f, y_free for stages Ad (N,nx,nx), Bd (N,nx,m), x̃_k and r (N,p); return c0 (see
         Condensed)."""
-        return float(
-            condense_kernel(
-                Ad, Bd, self._tracked, self._Q_stage, self._Q_diag, self._R, x_aug, r,
-                self.Gamma, self.H, self.f, self.y_free, self._Z, self._QG, self._xf,
-            )
-        )  # fmt: skip
+        kernel: Any = condense_kernel  # its argument groups are star-unpacked
+        return float(kernel(Ad, Bd, *self.weights, x_aug, r, *self.buffers))
 
 
 # ----------------------------------------------------------------------------------------------------------
@@ -438,7 +447,7 @@ class TickBuffers:
         self.u_min, self.u_max, self.du_max, self.u_out, self.du_out = self.vec_nu
         self.vec_m = np.zeros((9, m))
         self.lb_box, self.ub_box, self.lb_cum, self.ub_cum, self.x_qp = self.vec_m[:5]
-        self.gi_work = self.vec_m[5:]  # d, z, r, λ of the compiled QP
+        # vec_m rows 5..8: d, z, r, λ of the compiled QP (gi_solve's work)
         self.gi_mats = np.zeros((3, m, m))  # L, J, R of the compiled QP
         self.gi_active = np.zeros((2, m), dtype=np.int64)
         self.ints = np.zeros(6, dtype=np.int64)  # QP flag, iterations, active rows, solved, has_plan, clipped
@@ -493,7 +502,7 @@ class LpvMpc:
         self.tracked = tracked
         self._model = model
         self._solver = solver if solver is not None else make_solver(settings, nu)
-        self._gi_iter_limit = 8 * N * nu
+        self._gi_iter_limit = gi_iter_limit(N * nu)
         self._qp = CondensedQp(N, nx, nu, tracked, Q, S, R)
         self._b = b = TickBuffers(N, nx, nu, self._qp)
         compiled = solver is None and settings.backend is Backend.GI and isinstance(model, CompiledLpvModel)

@@ -255,6 +255,11 @@ _GI_MAX_RANGE = 1e8
 set is then found by cancelling huge numbers (measured: wrong answers from |f| ~ 1e10 with bounds ~ 0.03)."""
 
 
+def gi_iter_limit(n: int) -> int:
+    """Add/drop steps allowed to gi_solve for n variables (saturated problems measured up to ~half of it)."""
+    return 8 * n
+
+
 class GiSolver:
     """The Goldfarb-Idnani dual active-set method (Math. Programming 27, 1983), compiled for the structure of
     eq. 32: the rows are the 2·Nm simple bounds and cumulative sums, never formed as a matrix.
@@ -269,7 +274,7 @@ class GiSolver:
     def __init__(self, nu: int, horizon: int, *, iter_limit: int = 0) -> None:
         n = nu * horizon
         self._nu = nu
-        self._iter_limit = iter_limit if iter_limit > 0 else 8 * n
+        self._iter_limit = iter_limit if iter_limit > 0 else gi_iter_limit(n)
         self._L = np.zeros((n, n))
         self._J = np.zeros((n, n))
         self._R = np.zeros((n, n))
