@@ -27,7 +27,7 @@ from autopilot.app import ACCEPTED_MASKS, GCS_LINK_ID, SIGNING_ALLOW_UNSIGNED, S
 from autopilot.params import SPECS
 from messages import mav
 from messages.mav import Message
-from sitl.procrun import GCS_COMPID, GCS_SYSID, SETPOINT_PERIOD_S, TIMED_AHEAD_S, command, setpoint, timed_setpoint
+from sitl.procrun import GCS_COMPID, GCS_SYSID, SETPOINT_PERIOD_S, TIMED_AHEAD_S, command, setpoint, timed_profile
 from sitl.scenario import Scenario, load_scenario
 
 TELEMETRY_PERIOD_S = 1.0
@@ -318,12 +318,9 @@ class Station:
     def tick(self, now_s: float) -> None:
         """Setpoints and telemetry lines due at `now_s` (wall or vehicle time)."""
         if self.args.timed and self.scenario is not None:
-            period_us = round(SETPOINT_PERIOD_S * 1e6)
-            while self._next_timed * period_us <= (self.vehicle_t_s + TIMED_AHEAD_S) * 1e6:
-                t_usec = self._next_timed * period_us
-                r = self.scenario.references(np.array([t_usec * 1e-6]))[0]
-                self.conn.send(timed_setpoint(t_usec, float(r[0]), float(r[1]), float(r[2])))
-                self._next_timed += 1
+            msgs, self._next_timed = timed_profile(self.scenario, self._next_timed, self.vehicle_t_s + TIMED_AHEAD_S)
+            for m in msgs:
+                self.conn.send(m)
         elif now_s >= self._next_sp:
             self._next_sp = now_s + SETPOINT_PERIOD_S
             refs = self.references(now_s)

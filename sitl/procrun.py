@@ -102,6 +102,19 @@ def timed_setpoint(time_usec: int, speed_m_s: float, q_rad_s: float, r_rad_s: fl
     )
 
 
+def timed_profile(scenario: Scenario, first: int, until_s: float) -> tuple[list[Message], int]:
+    """The scenario's references as REMUS_TIMED_SETPOINTs on the SETPOINT_PERIOD_S grid, from grid index `first`
+    up to vehicle time until_s (and the scenario's end); each carries the reference SETPOINT_LEAD_S later (the
+    hold is centred on the profile). Returns the messages and the next grid index."""
+    period_us = round(SETPOINT_PERIOD_S * 1e6)
+    last_us = min(until_s, scenario.duration_s) * 1e6
+    stop = max(first, math.floor(last_us / period_us) + 1)
+    times = np.arange(first, stop, dtype=np.int64) * period_us
+    refs = scenario.references(times.astype(np.float64) * 1e-6 + SETPOINT_LEAD_S)
+    msgs = [timed_setpoint(int(t), float(r[0]), float(r[1]), float(r[2])) for t, r in zip(times, refs, strict=True)]
+    return msgs, stop
+
+
 def command(cmd: int, *params: float, target_component: int = 1) -> Message:
     p = [*params, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0][:7]
     return mav.message(
@@ -310,13 +323,9 @@ class _Player:
 
     def _send_timed(self, until_s: float) -> None:
         """REMUS_TIMED_SETPOINTs for the grid times up to until_s (and the scenario's end) not yet sent."""
-        period_us = round(SETPOINT_PERIOD_S * 1e6)
-        last = min(until_s, self.scenario.duration_s)
-        while self._next_timed * period_us <= last * 1e6:
-            t_usec = self._next_timed * period_us
-            u, q, r = self._ref(t_usec * 1e-6 + SETPOINT_LEAD_S)
-            self.gcs.send(timed_setpoint(t_usec, u, q, r))
-            self._next_timed += 1
+        msgs, self._next_timed = timed_profile(self.scenario, self._next_timed, until_s)
+        for m in msgs:
+            self.gcs.send(m)
 
     def _send_refs(self, t_s: float) -> None:
         if self.timed:

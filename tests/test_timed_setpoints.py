@@ -16,7 +16,7 @@ from autopilot.params import ParamTable
 from autopilot.vehicle import load_vehicle
 from messages import mav
 from messages.mav import Message
-from sitl.procrun import command, run_processes, setpoint, timed_setpoint
+from sitl.procrun import command, run_processes, setpoint, timed_profile, timed_setpoint
 from sitl.scenario import load_scenario
 
 STEP_US = 10_000
@@ -168,3 +168,13 @@ def test_lockstep_runs_of_a_time_varying_profile_are_byte_identical(tmp_path: Pa
     data = a.truth_csv.read_bytes()
     assert len(data.splitlines()) == 801
     assert data == b.truth_csv.read_bytes()
+
+
+def test_timed_profile_walks_the_grid_once_with_the_half_period_lead() -> None:
+    sc = load_scenario("paper")
+    first, nxt = timed_profile(sc, 0, 2.0)
+    again, same = timed_profile(sc, nxt, 2.0)
+    assert [m.time_usec for m in first] == [k * 20_000 for k in range(101)] and (again, same) == ([], nxt)
+    ref = sc.references(np.array([3.01]))[0]
+    (m,) = [m for m in timed_profile(sc, nxt, 3.0)[0] if m.time_usec == 3_000_000]
+    assert (m.speed_m_s, m.pitch_rate_rad_s, m.yaw_rate_rad_s) == pytest.approx(tuple(ref), abs=1e-6)
