@@ -19,7 +19,7 @@ from autopilot.app import (
 )
 from autopilot.controllers import Kind
 from autopilot.params import ParamTable
-from autopilot.shutdown import StopSignals
+from autopilot.shutdown import StopSignals, exit_code
 from autopilot.vehicle import load_vehicle
 from messages import mav
 
@@ -223,5 +223,10 @@ def main(argv: list[str] | None = None) -> int:
     return 0
 
 
+def run() -> int:
+    """The console script's entry point: main() for a process of its own."""
+    return exit_code(main())
+
+
 if __name__ == "__main__":
-    sys.exit(main())
+    sys.exit(run())

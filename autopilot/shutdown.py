@@ -11,6 +11,7 @@ receive it; for them the ordinary handler stays installed.
 
 from __future__ import annotations
 
+import gc
 import signal
 from types import FrameType
 
@@ -35,3 +36,13 @@ class StopSignals:
             if info is not None:
                 self.signal = info.si_signo
         return self.signal is not None
+
+
+def exit_code(code: int) -> int:
+    """`code`, after freezing the heap: for a process's entry point, once its main has returned (links and logs
+    closed). The interpreter's last garbage collection at exit then skips every object alive now. With numba,
+    scipy and numpy loaded that collection took ~0.2 s here, and a lockstep run waits for the SITL's exit; the
+    objects left are reclaimed with the process (reference cycles among them are not finalized). Not for
+    in-process callers of a main(): a test process would keep those objects."""
+    gc.freeze()
+    return code

@@ -1,8 +1,9 @@
 """Benchmarks of the process pair (issue 4 §7); prints figures, `--json` for a JSON object.
 
 1. Lockstep speed: the paper scenario through the real SITL and autopilot processes (LPV-MPC, noise on), for
-   each vehicle link: simulated seconds per wall second (from arming to the SITL's exit). With two CPUs the
-   children are pinned and busy-poll (run_processes' default); --no-busy-poll measures without.
+   each vehicle link: simulated seconds per wall second, of the closed loop (from the SITL's first step to its
+   last, as the SITL measures it) and end to end (from arming, seen by the ground station, to the SITL's exit).
+   With two CPUs the children are pinned and busy-poll (run_processes' default); --no-busy-poll measures without.
 2. Real-time latency: this script stands in for the vehicle (plant, sensors, the wire order of the SITL) and
    paces steps at 100 Hz of wall time against a real autopilot process; the latency of a step is the wall time
    from sending its HIL_SENSOR to receiving the REMUS_ACTUATOR that answers its time_usec (p50/p99/max).
@@ -44,7 +45,14 @@ def lockstep_speed(link: str, seconds: float, busy_poll: bool | None = None) -> 
     scenario = load_scenario("paper")
     with tempfile.TemporaryDirectory() as d:
         res = run_processes(scenario, Kind.LPV_MPC, Path(d), vehicle_link=link, duration_s=seconds, busy_poll=busy_poll)  # type: ignore[arg-type]
-    return {"sim_s": seconds, "wall_s": res.wall_s, "speedup": seconds / res.wall_s}
+    loop = res.sitl_stats
+    return {
+        "sim_s": seconds,
+        "wall_s": res.wall_s,
+        "speedup": seconds / res.wall_s,
+        "loop_wall_s": loop.get("stepping_wall_s", 0.0),
+        "loop_speedup": loop.get("speedup", 0.0),
+    }
 
 
 def realtime_latency(link: str, seconds: float) -> dict[str, float]:
@@ -125,8 +133,9 @@ def main() -> int:
         return 0
     for link, r in out["lockstep"].items():
         print(
-            f"lockstep {link:<8} {r['sim_s']:.0f} s simulated in {r['wall_s']:.2f} s wall: "
-            f"{r['speedup']:.1f}x real time"
+            f"lockstep {link:<8} {r['sim_s']:.0f} s simulated: closed loop {r['loop_speedup']:.1f}x real time "
+            f"({r['loop_wall_s']:.2f} s from the first step to the last); {r['speedup']:.1f}x from arming to "
+            f"the SITL's exit ({r['wall_s']:.2f} s)"
         )
     for link, r in out["realtime_latency"].items():
         print(

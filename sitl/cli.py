@@ -11,6 +11,7 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
+from autopilot.shutdown import exit_code
 from autopilot.vehicle import VehicleFileError, load_vehicle
 from sitl.scenario import ScenarioError
 
@@ -75,6 +76,13 @@ def _cmd_run(args: argparse.Namespace) -> int:
                 noise_scale=args.noise_scale,
                 busy_poll=False if args.no_busy_poll else None,
             )
+            if not args.quiet and result.sitl_stats.get("speedup"):
+                sim_s = result.log.k * result.log.dt_s
+                print(
+                    f"{kind.value}: {sim_s:.0f} s simulated, closed loop {result.sitl_stats['speedup']:.1f}x real "
+                    f"time (first to last step), {sim_s / result.wall_s:.1f}x from arming to the SITL's exit",
+                    file=sys.stderr,
+                )
             if any("timed setpoint arrived late" in t for t in result.statustexts):
                 print(
                     f"{kind.value}: warning: timed setpoints arrived late (this machine too busy for the 2 s lead): "
@@ -216,5 +224,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     return rc
 
 
+def run() -> int:
+    """The console script's entry point: main() for a process of its own."""
+    return exit_code(main())
+
+
 if __name__ == "__main__":
-    sys.exit(main())
+    sys.exit(run())

@@ -25,6 +25,7 @@ import numpy as np
 
 from autopilot.app import ACCEPTED_MASKS, GCS_LINK_ID, SIGNING_ALLOW_UNSIGNED, SigningKeyError, load_signing_key
 from autopilot.params import SPECS
+from autopilot.shutdown import exit_code
 from messages import mav
 from messages.mav import Message
 from sitl.procrun import GCS_COMPID, GCS_SYSID, SETPOINT_PERIOD_S, TIMED_AHEAD_S, command, setpoint, timed_profile
@@ -411,4 +412,4 @@ def main_gcs(argv: Sequence[str] | None = None) -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main_gcs())
+    sys.exit(exit_code(main_gcs()))

@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import contextlib
 import csv
+import json
 import math
 import os
 import socket
@@ -68,6 +69,9 @@ class ProcRunResult(RunResult):
 
     wall_s: float = 0.0
     """Wall time from arming to the SITL's exit (s)."""
+    sitl_stats: dict[str, float] = field(default_factory=dict)
+    """The SITL's --stats-json: its counters (steps, resends, duplicates, ...), `stepping_wall_s` (wall time from
+    its first step to its last) and `speedup` (simulated over wall time between them); empty if it wrote none."""
     statustexts: list[str] = field(default_factory=list)
     returncodes: dict[str, int | None] = field(default_factory=dict)
     truth_csv: Path | None = None
@@ -206,6 +210,7 @@ def run_processes(
     duration = duration_s if duration_s is not None else scenario.duration_s
     n = round(duration / DT_S)
     truth = out_dir / "sitl_truth.csv"
+    stats_path = out_dir / "sitl_stats.json"
     gcs_port = free_port()
     if vehicle_link == "zenoh":
         endpoint = f"tcp/127.0.0.1:{free_port(socket.SOCK_STREAM)}"
@@ -215,6 +220,7 @@ def run_processes(
         sitl_link, ap_link = f"udpin:127.0.0.1:{port}", f"udpout:127.0.0.1:{port}"
     sitl_cmd = [sys.executable, "-m", "sitl.vehicle_sim", "--link", sitl_link, "--scenario", _scenario_arg(scenario)]
     sitl_cmd += ["--duration", f"{duration}", "--noise-scale", f"{noise_scale}", "--log", str(truth)]
+    sitl_cmd += ["--stats-json", str(stats_path)]
     sitl_cmd += ["--seed", str(seed if seed is not None else scenario.seed)]
     sitl_cmd += ["--realtime"] if realtime else ["--wait-armed"]
     ap_cmd = [sys.executable, "-m", "autopilot.cli", "--mavlink", f"udpout:127.0.0.1:{gcs_port}"]
@@ -251,6 +257,10 @@ def run_processes(
             f.close()
     returncodes["autopilot"] = procs["autopilot"].returncode
     log = read_truth(truth, scenario, n, player.mpc_status)
+    try:
+        stats = {k: float(v) for k, v in json.loads(stats_path.read_text()).items()}
+    except (OSError, ValueError, AttributeError):  # the SITL did not get to write it (killed, failed)
+        stats = {}
     vehicle = scenario_vehicle(scenario)
     return ProcRunResult(
         kind.value,
@@ -259,6 +269,7 @@ def run_processes(
         limits_of(vehicle),
         log,
         wall_s=wall_s,
+        sitl_stats=stats,
         statustexts=player.statustexts,
         returncodes=returncodes,
         truth_csv=truth,

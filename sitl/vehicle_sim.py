@@ -23,6 +23,7 @@ printed at exit.
 from __future__ import annotations
 
 import argparse
+import json
 import math
 import random
 import sys
@@ -38,7 +39,7 @@ from autopilot.app import SPIN_IDLE_S, SigningKeyError, VehicleLink, load_signin
 from autopilot.cli import non_negative_int
 from autopilot.control import Array
 from autopilot.plant_jit import JitPlant
-from autopilot.shutdown import StopSignals
+from autopilot.shutdown import StopSignals, exit_code
 from autopilot.state import PHI, PSI, THETA, P, Q, R, U, W, X, Y, Z
 from autopilot.vehicle import Vehicle, load_vehicle
 from messages import mav
@@ -72,6 +73,25 @@ class SimStats:
     """REMUS_ACTUATOR received outside the fin / thrust limits (the autopilot must never send one)."""
     missed: int = 0
     """Real time: steps integrated without a command answering them (lost or late); printed with --debug-events."""
+    first_step_wall: float | None = None
+    last_step_wall: float | None = None
+    """Monotonic wall times (s) of the first and the last step taken."""
+
+    def stepping_s(self) -> float:
+        """Wall time from the first step to the last (s): what the closed loop took, without start-up and exit."""
+        if self.first_step_wall is None or self.last_step_wall is None:
+            return 0.0
+        return self.last_step_wall - self.first_step_wall
+
+    def speedup(self) -> float:
+        """Simulated time over wall time between the first step and the last (0 when fewer than two steps)."""
+        wall = self.stepping_s()
+        return (self.steps - 1) * DT_S / wall if self.steps > 1 and wall > 0 else 0.0
+
+    def as_dict(self) -> dict[str, float | int]:
+        """The counters and the stepping figures, for --stats-json."""
+        out: dict[str, float | int] = {k: v for k, v in vars(self).items() if isinstance(v, int)}
+        return {**out, "stepping_wall_s": self.stepping_s(), "speedup": self.speedup()}
 
 
 @dataclass
@@ -400,7 +420,11 @@ class VehicleSim:
         row = (self.k * DT_S, self.x, command if np.all(np.isfinite(command)) else cmd, armed, applied)
         self.x = self.plant.rk4_step(self.x, applied, DT_S, self.cfg.current_ned)
         self.k += 1
-        self.stats.steps += 1
+        st = self.stats
+        st.steps += 1
+        st.last_step_wall = time.monotonic()
+        if st.first_step_wall is None:
+            st.first_step_wall = st.last_step_wall
         return row
 
     def _hello_event(self, m: Message) -> None:
@@ -524,6 +548,14 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument("--wait-armed", action="store_true", help="lockstep: hold at step 0 until an armed command")
     p.add_argument("--log", type=Path, default=None, help="truth log CSV")
+    p.add_argument(
+        "--stats-json",
+        type=Path,
+        default=None,
+        metavar="FILE",
+        help="at exit, write the counters and the stepping speed (wall time first to last step, sim s per wall s) "
+        "as JSON",
+    )
     p.add_argument("--signing-key", metavar="FILE", default=None, help="MAVLink 2 signing key of the vehicle link")
     p.add_argument(
         "--dvl-outage", type=float, nargs=2, action="append", default=[], metavar=("T0", "T1"), help="DVL out (s)"
@@ -577,6 +609,13 @@ def main_vehicle(argv: list[str] | None = None) -> int:
         sim.run(stop)
         s = sim.stats
         print(
+            f"sitl: first to last step in {s.stepping_s():.2f} s of wall time ({s.speedup():.1f}x real time)",
+            file=sys.stderr,
+            flush=True,
+        )
+        if args.stats_json is not None:
+            args.stats_json.write_text(json.dumps(s.as_dict(), indent=2) + "\n")
+        print(
             f"sitl: {s.steps} steps, {s.resends} resends, {s.duplicates} duplicates, {s.late} late, "
             f"{s.invalid} invalid, {s.nonfinite_cmds} non-finite commands, {s.out_of_limit_cmds} out-of-limit commands",
             file=sys.stderr,
@@ -591,4 +630,4 @@ def main_vehicle(argv: list[str] | None = None) -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main_vehicle())
+    sys.exit(exit_code(main_vehicle()))
