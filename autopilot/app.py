@@ -221,8 +221,9 @@ class ZenohVehicleLink:
         connect: list[str],
         source: tuple[int, int],
         signing_key: bytes | None = None,
+        busy_poll: bool = False,
     ) -> None:
-        self.transport = ZenohTransport(vehicle_id, role, listen, connect)
+        self.transport = ZenohTransport(vehicle_id, role, listen, connect, polled=busy_poll, low_latency=busy_poll)
         self._codec = mav.Codec(*source)
         self.codec = self._codec
         if signing_key is not None:
@@ -265,15 +266,18 @@ def open_vehicle_link(
     source: tuple[int, int],
     signing_key: bytes | None = None,
     debug_listen: Sequence[str] = (),
+    busy_poll: bool = False,
 ) -> VehicleLink:
     """`zenoh:ENDPOINT` (the autopilot connects to it, the SITL listens on it) or a pymavlink connection string.
     With `signing_key` every frame is signed and unsigned or wrongly signed frames are dropped (counted).
-    `debug_listen`: extra Zenoh endpoints this end also listens on (debug: lets a test peer inject frames)."""
+    `debug_listen`: extra Zenoh endpoints this end also listens on (debug: lets a test peer inject frames).
+    `busy_poll` (lockstep --spin-us): a Zenoh link is polled from the calling thread over zenoh's low-latency
+    transport (ZenohTransport polled, low_latency); a MAVLink link is the same either way."""
     if spec.startswith("zenoh:"):
         endpoint = spec.removeprefix("zenoh:")
         listen, connect = ([endpoint], []) if role == "sitl" else ([], [endpoint])
         listen = [*listen, *debug_listen]
-        return ZenohVehicleLink(vehicle_id, role, listen, connect, source, signing_key)
+        return ZenohVehicleLink(vehicle_id, role, listen, connect, source, signing_key, busy_poll)
     return MavlinkVehicleLink(spec, *source, signing_key=signing_key)
 
 

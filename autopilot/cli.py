@@ -20,6 +20,7 @@ from autopilot.app import (
 from autopilot.controllers import Kind
 from autopilot.params import ParamTable
 from autopilot.shutdown import StopSignals, exit_code
+from autopilot.spin import SpinCpu, SpinCpuError
 from autopilot.vehicle import load_vehicle
 from messages import mav
 
@@ -52,8 +53,11 @@ busy polling (--spin-us N, lockstep only, default 0 = off): after each step the 
   vehicle link for up to N us (non-blocking reads, yielding the core to any runnable task) before it sleeps.
   It saves the sleeping process's wake-up on every lockstep exchange, which dominates the step time when
   the SITL runs on the same host, and keeps one core 100 % busy: give each spinning process a core of its own
-  (`sitl run` pins the SITL and the autopilot to different CPUs and turns it on in lockstep when it has two).
-  Refused with --realtime, where the vehicle paces the link and spinning would only burn the core.
+  with --spin-cpu (`sitl run` does: --spin-cpu 0 for the SITL, 1 for the autopilot, when it has two CPUs).
+  A Zenoh vehicle link is then also polled from the main thread (zenoh's FIFO channel instead of a callback)
+  and asks for zenoh's low-latency transport (negotiated: a peer without it gets the ordinary one).
+  --spin-cpu C: the main thread alone on CPU C, every thread the links start (zenoh's runtime) on the others.
+  Both are refused with --realtime, where the vehicle paces the link and spinning would only burn the core.
 
 control ownership: the GCS (sysid, compid) that armed the vehicle is the only one whose commands, setpoints
   and parameter writes count until it disarms; others get COMMAND_ACK DENIED / are ignored, with a STATUSTEXT
@@ -96,6 +100,13 @@ def build_parser() -> argparse.ArgumentParser:
         metavar="N",
         help="lockstep simulation speed: busy-poll the vehicle link up to N us before sleeping (costs a core; "
         "default 0 = never; not with --realtime; see below)",
+    )
+    p.add_argument(
+        "--spin-cpu",
+        type=non_negative_int,
+        default=None,
+        metavar="C",
+        help="with --spin-us: run the polling main thread alone on CPU C and the links' threads on the others",
     )
     p.add_argument(
         "--telemetry-clock",
@@ -170,6 +181,12 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     if args.spin_us and args.realtime:
         parser.error("--spin-us is for lockstep runs only (in real time the vehicle paces the link)")
+    if args.spin_cpu is not None and not args.spin_us:
+        parser.error("--spin-cpu places a busy-polling thread: it needs --spin-us")
+    try:
+        spin_cpu = SpinCpu(args.spin_cpu) if args.spin_cpu is not None else None
+    except SpinCpuError as exc:
+        parser.error(str(exc))
     try:
         gcs_key, vehicle_key = _keys(args)
     except SigningKeyError as exc:
@@ -191,6 +208,8 @@ def main(argv: list[str] | None = None) -> int:
     )
     stop = StopSignals()  # before any link opens: threads started from here on cannot take the signals
     source = (args.sysid, mav.MAV_COMP_ID_AUTOPILOT1)
+    if spin_cpu is not None:
+        spin_cpu.before_links()
     gcs_str = gcs_connection_string(args.mavlink)
     warning = exposure_warning(gcs_str, gcs_key)
     if warning is not None:
@@ -201,11 +220,19 @@ def main(argv: list[str] | None = None) -> int:
         gcs.enable_signing(gcs_key, GCS_LINK_ID, lambda msg_id: msg_id in SIGNING_ALLOW_UNSIGNED)
     try:
         link = open_vehicle_link(
-            args.vehicle, "autopilot", args.vehicle_id, source, vehicle_key, args.debug_vehicle_listen
+            args.vehicle,
+            "autopilot",
+            args.vehicle_id,
+            source,
+            vehicle_key,
+            args.debug_vehicle_listen,
+            busy_poll=args.spin_us > 0,
         )
     except BaseException:
         gcs.close()
         raise
+    if spin_cpu is not None:
+        spin_cpu.after_links()
     codec = getattr(link, "codec", None)
     if isinstance(codec, mav.Codec):  # ground truth is for loggers: not decoded on the lockstep's critical path
         codec.ignore(frozenset({mav.msg_id("HIL_STATE_QUATERNION")}))

@@ -18,7 +18,7 @@ import threading
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Literal, Protocol, Self
+from typing import Any, Literal, Protocol, Self
 
 import zenoh
 
@@ -35,6 +35,11 @@ PUBLISHES: dict[Role, tuple[Channel, ...]] = {
     "sitl": ("sensor", "truth", "control"),
     "autopilot": ("actuator", "control"),
 }
+
+POLLED_CAPACITY = 4096
+"""Samples a polled ZenohTransport's FIFO channel holds before zenoh waits for room (two per lockstep step)."""
+POLL_SLEEP_S = 0.0005
+"""A polled ZenohTransport's wait between polls once its busy-poll time is over (s)."""
 
 _VEHICLE_ID = re.compile(r"[A-Za-z0-9_-]+")
 # Zenoh locators we accept: proto/host:port with an optional ?metadata or #config suffix.
@@ -189,8 +194,12 @@ def _check_endpoint(endpoint: str) -> None:
         raise ValueError(f"bad zenoh endpoint {endpoint!r}; expected e.g. 'tcp/127.0.0.1:7447'")
 
 
-def zenoh_config(listen: list[str], connect: list[str]) -> zenoh.Config:
-    """Peer config with explicit endpoints only: no multicast scouting, no gossip."""
+def zenoh_config(listen: list[str], connect: list[str], low_latency: bool = False) -> zenoh.Config:
+    """Peer config with explicit endpoints only: no multicast scouting, no gossip.
+
+    `low_latency`: zenoh's low-latency unicast transport (frames written by the sending thread, no batching
+    task; QoS off, so priorities and congestion control are not applied). It is negotiated per link: a peer
+    without it gets the ordinary transport on that link (tested), so one end may ask for it alone."""
     for endpoint in [*listen, *connect]:
         _check_endpoint(endpoint)
     if not listen and not connect:
@@ -201,6 +210,8 @@ def zenoh_config(listen: list[str], connect: list[str]) -> zenoh.Config:
         "connect": {"endpoints": connect},
         "scouting": {"multicast": {"enabled": False}, "gossip": {"enabled": False}},
     }
+    if low_latency:
+        cfg["transport"] = {"unicast": {"lowlatency": True, "qos": {"enabled": False}}}
     return zenoh.Config.from_json5(json.dumps(cfg))
 
 
@@ -231,21 +242,38 @@ class ZenohTransport:
     Declaration order (subscribers, publishers, then the token) means a peer that sees our token also sees
     our subscribers. Raises ValueError on a bad vehicle id, role or endpoint, zenoh.ZError if zenoh cannot
     open the session (e.g. listen port in use).
+
+    Received frames reach `recv` in one of two ways. By default a callback on zenoh's thread queues them, and
+    `recv` sleeps on that queue. `polled=True` (lockstep busy polling) keeps them in zenoh's own FIFO channel
+    (POLLED_CAPACITY samples; when full, zenoh waits for room: nothing is dropped) and `recv` takes them from
+    the calling thread: no hand-over of the GIL to zenoh's thread and back on every frame, which cost more
+    than the frame itself. Waiting then polls the channel (busy for `spin_s`, then every POLL_SLEEP_S), so use
+    it only where the link is busy. `low_latency`: see `zenoh_config`.
     """
 
-    def __init__(self, vehicle_id: str, role: Role, listen: list[str], connect: list[str]) -> None:
+    def __init__(
+        self,
+        vehicle_id: str,
+        role: Role,
+        listen: list[str],
+        connect: list[str],
+        *,
+        polled: bool = False,
+        low_latency: bool = False,
+    ) -> None:
         if not _VEHICLE_ID.fullmatch(vehicle_id):
             raise ValueError(f"bad vehicle_id {vehicle_id!r}; expected one key chunk of [A-Za-z0-9_-]")
         if role not in RECEIVES:
             raise ValueError(f"bad role {role!r}; expected 'sitl' or 'autopilot'")
-        config = zenoh_config(listen, connect)
-        self.vehicle_id, self.role = vehicle_id, role
+        config = zenoh_config(listen, connect, low_latency)
+        self.vehicle_id, self.role, self.polled = vehicle_id, role, polled
+        self._fifo: zenoh.Subscriber[zenoh.handlers.Handler[zenoh.Sample]] | None = None
         self._inbox: queue.SimpleQueue[tuple[Channel, bytes]] = queue.SimpleQueue()
         self._stats = TransportStats()
         self._peer_up = False
         self._closed = False
         self._publishers: dict[Channel, zenoh.Publisher] = {}
-        self._entities: list[zenoh.Subscriber[None] | zenoh.Publisher | zenoh.LivelinessToken] = []
+        self._entities: list[zenoh.Subscriber[Any] | zenoh.Publisher | zenoh.LivelinessToken] = []
         self._session = zenoh.open(config)
         _OPEN.add(self)
         try:
@@ -259,8 +287,13 @@ class ZenohTransport:
         # One subscriber for all channels: zenoh runs each subscriber's callbacks on its own thread, so
         # per-channel subscribers would lose the arrival order across channels.
         self._receives = {f"{prefix}/{ch}": ch for ch in RECEIVES[self.role]}
-        sub = s.declare_subscriber(f"{prefix}/*", self._on_frame, allowed_origin=zenoh.Locality.REMOTE)
-        self._entities.append(sub)
+        if self.polled:
+            fifo: zenoh.handlers.FifoChannel[zenoh.Sample] = zenoh.handlers.FifoChannel(POLLED_CAPACITY)
+            self._fifo = s.declare_subscriber(f"{prefix}/*", fifo, allowed_origin=zenoh.Locality.REMOTE)
+            self._entities.append(self._fifo)
+        else:
+            sub = s.declare_subscriber(f"{prefix}/*", self._on_frame, allowed_origin=zenoh.Locality.REMOTE)
+            self._entities.append(sub)
         for ch in PUBLISHES[self.role]:
             # truth is a diagnostic stream: drop it rather than stall the sender.
             cc = zenoh.CongestionControl.DROP if ch == "truth" else zenoh.CongestionControl.BLOCK
@@ -303,9 +336,38 @@ class ZenohTransport:
         self._stats.frames_sent += 1
 
     def recv(self, timeout_s: float, spin_s: float = 0.0) -> list[tuple[Channel, bytes]]:
-        frames = [] if self._closed else _drain(self._inbox, timeout_s, spin_s)
+        if self._closed:
+            return []
+        frames = self._poll_fifo(timeout_s, spin_s) if self.polled else _drain(self._inbox, timeout_s, spin_s)
         self._stats.frames_received += len(frames)
         return frames
+
+    def _take(self) -> list[tuple[Channel, bytes]]:
+        """Every sample waiting in the polled FIFO channel, as (channel, frame)."""
+        assert self._fifo is not None
+        out: list[tuple[Channel, bytes]] = []
+        while (sample := self._fifo.try_recv()) is not None:
+            channel = self._receives.get(str(sample.key_expr))
+            if channel is not None:
+                out.append((channel, sample.payload.to_bytes()))
+        return out
+
+    def _poll_fifo(self, timeout_s: float, spin_s: float) -> list[tuple[Channel, bytes]]:
+        out = self._take()
+        if out or timeout_s <= 0:
+            return out
+        now = time.perf_counter()
+        end, spin_end = now + timeout_s, now + min(spin_s, timeout_s)
+        while now < end:
+            if now < spin_end:
+                os.sched_yield()  # GIL released: zenoh's thread can fill the channel meanwhile
+            else:
+                time.sleep(min(POLL_SLEEP_S, end - now))
+            out = self._take()
+            if out or self._closed:
+                return out
+            now = time.perf_counter()
+        return out
 
     def peer_alive(self) -> bool:
         return not self._closed and self._peer_up
@@ -330,7 +392,7 @@ class ZenohTransport:
         _OPEN.discard(self)
         for entity in reversed(self._entities):  # token first, so the peer sees us leave at once
             with contextlib.suppress(zenoh.ZError):
-                entity.undeclare()  # type: ignore[no-untyped-call]
+                entity.undeclare()
         with contextlib.suppress(zenoh.ZError):
             self._session.close()  # type: ignore[no-untyped-call]
 

@@ -12,7 +12,6 @@ filled from REMUS_MPC_STATUS). Both processes are always stopped (SIGTERM, again
 
 from __future__ import annotations
 
-import contextlib
 import csv
 import json
 import math
@@ -157,7 +156,7 @@ def stop_process(proc: subprocess.Popen[bytes], grace_s: float = STOP_GRACE_S) -
 
 
 def busy_poll_cpus(realtime: bool, busy_poll: bool | None = None) -> tuple[int, int] | None:
-    """The CPUs (SITL, autopilot) to pin the two children to when they busy-poll, or None: not busy polling.
+    """The CPUs (SITL, autopilot) the two children busy-poll on (--spin-cpu), or None: not busy polling.
 
     Only in lockstep and only with at least two CPUs allowed to this process (`busy_poll` None: decide so;
     False: never; True: if possible). Each spinning child needs a core of its own: three spinners on two
@@ -176,12 +175,6 @@ def _cpu_quota(path: Path = Path("/sys/fs/cgroup/cpu.max")) -> float:
         return math.inf if quota == "max" else int(quota) / int(period)
     except (OSError, ValueError):
         return math.inf
-
-
-def _pin(proc: subprocess.Popen[bytes], cpu: int) -> None:
-    """Pin a just-started child (its threads start later and inherit it) to `cpu`; best effort."""
-    with contextlib.suppress(OSError):  # already gone: the run reports its exit
-        os.sched_setaffinity(proc.pid, {cpu})
 
 
 def _scenario_arg(scenario: Scenario) -> str:
@@ -204,8 +197,9 @@ def run_processes(
     """Run `scenario` through the SITL and autopilot processes; files land in out_dir (truth CSV, tlog, logs).
 
     Lockstep on two or more CPUs (`busy_poll` None, the default; False turns it off): the SITL and the
-    autopilot are pinned to different CPUs and busy-poll their vehicle link (`--spin-us BUSY_POLL_US`), which
-    takes the wake-up latency out of every step. This process (the ground station) never spins."""
+    autopilot busy-poll their vehicle link (`--spin-us BUSY_POLL_US`), each from its main thread alone on a CPU
+    of its own (`--spin-cpu`; the threads of a Zenoh session on the other one), which takes the wake-up
+    latency out of every step. This process (the ground station) never spins."""
     out_dir.mkdir(parents=True, exist_ok=True)
     duration = duration_s if duration_s is not None else scenario.duration_s
     n = round(duration / DT_S)
@@ -233,8 +227,8 @@ def run_processes(
         ap_cmd += ["--vehicle-file", scenario.vehicle_file]
     cpus = busy_poll_cpus(realtime, busy_poll)
     if cpus is not None:
-        sitl_cmd += ["--spin-us", str(BUSY_POLL_US)]
-        ap_cmd += ["--spin-us", str(BUSY_POLL_US)]
+        sitl_cmd += ["--spin-us", str(BUSY_POLL_US), "--spin-cpu", str(cpus[0])]
+        ap_cmd += ["--spin-us", str(BUSY_POLL_US), "--spin-cpu", str(cpus[1])]
     limit = timeout_s if timeout_s is not None else 60.0 + 3.0 * duration
     procs: dict[str, subprocess.Popen[bytes]] = {}
     files: list[IO[bytes]] = []
@@ -244,8 +238,6 @@ def run_processes(
             out: IO[bytes] = (out_dir / f"{name}.log").open("wb")
             files.append(out)
             procs[name] = subprocess.Popen(cmd, stdout=out, stderr=subprocess.STDOUT, env=child_env())
-            if cpus is not None:
-                _pin(procs[name], cpus[0] if name == "sitl" else cpus[1])
         player = _Player(gcs, scenario, timed=not realtime)
         wall_s = player.play(procs["sitl"], procs["autopilot"], limit)
         returncodes: dict[str, int | None] = {"sitl": procs["sitl"].poll()}

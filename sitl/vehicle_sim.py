@@ -40,6 +40,7 @@ from autopilot.cli import non_negative_int
 from autopilot.control import Array
 from autopilot.plant_jit import JitPlant
 from autopilot.shutdown import StopSignals, exit_code
+from autopilot.spin import SpinCpu, SpinCpuError
 from autopilot.state import PHI, PSI, THETA, P, Q, R, U, W, X, Y, Z
 from autopilot.vehicle import Vehicle, load_vehicle
 from messages import mav
@@ -544,7 +545,16 @@ def build_parser() -> argparse.ArgumentParser:
         default=0,
         metavar="N",
         help="lockstep simulation speed: busy-poll the link up to N us before sleeping, which saves a wake-up per "
-        "step and keeps a core busy (give the SITL a core of its own); default 0 = never; not with --realtime",
+        "step and keeps a core busy (give the SITL a core of its own: --spin-cpu); a Zenoh link is then polled "
+        "from the main thread over zenoh's low-latency transport; default 0 = never; not with --realtime",
+    )
+    p.add_argument(
+        "--spin-cpu",
+        type=non_negative_int,
+        default=None,
+        metavar="C",
+        help="with --spin-us: run the polling main thread alone on CPU C and the link's threads (zenoh's runtime) "
+        "on the other CPUs",
     )
     p.add_argument("--wait-armed", action="store_true", help="lockstep: hold at step 0 until an armed command")
     p.add_argument("--log", type=Path, default=None, help="truth log CSV")
@@ -574,6 +584,12 @@ def main_vehicle(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     if args.spin_us and args.realtime:
         parser.error("--spin-us is for lockstep runs only (in real time the wall clock paces the steps)")
+    if args.spin_cpu is not None and not args.spin_us:
+        parser.error("--spin-cpu places a busy-polling thread: it needs --spin-us")
+    try:
+        spin_cpu = SpinCpu(args.spin_cpu) if args.spin_cpu is not None else None
+    except SpinCpuError as exc:
+        parser.error(str(exc))
     sc = load_scenario(args.scenario)
     vehicle = load_vehicle(args.vehicle_file if args.vehicle_file is not None else sc.vehicle_file)
     if sc.ballast_n is not None:
@@ -600,7 +616,13 @@ def main_vehicle(argv: list[str] | None = None) -> int:
         print(f"sitl vehicle: {exc}", file=sys.stderr)
         return 2
     stop = StopSignals()  # before any link opens: threads started from here on cannot take the signals
-    link: VehicleLink = open_vehicle_link(args.link, "sitl", args.vehicle_id, (1, SITL_COMPONENT), key)
+    if spin_cpu is not None:
+        spin_cpu.before_links()
+    link: VehicleLink = open_vehicle_link(
+        args.link, "sitl", args.vehicle_id, (1, SITL_COMPONENT), key, busy_poll=args.spin_us > 0
+    )
+    if spin_cpu is not None:
+        spin_cpu.after_links()
     if args.link_faults is not None:
         link = FaultyLink(link, args.link_faults)
     log = TruthLog(args.log)

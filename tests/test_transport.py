@@ -4,6 +4,7 @@ import signal
 import socket
 import subprocess
 import sys
+import threading
 import time
 from collections.abc import Callable, Iterator
 from pathlib import Path
@@ -14,6 +15,7 @@ from autopilot.transport import (
     Channel,
     LinkFaults,
     LoopbackTransport,
+    Role,
     Transport,
     ZenohTransport,
 )
@@ -92,19 +94,29 @@ def test_loopback_faults_are_reproducible_by_seed() -> None:
 # ---------------------------------------------------------------------------------------------------- zenoh
 
 
-@pytest.fixture(params=["sitl_listens", "autopilot_listens"])
+# (who listens, polled + low-latency ends): "sitl" polled alone exercises the negotiation with an ordinary peer.
+@pytest.fixture(
+    params=[("sitl", ()), ("autopilot", ()), ("sitl", ("sitl", "autopilot")), ("sitl", ("sitl",))],
+    ids=["sitl_listens", "autopilot_listens", "both_polled_low_latency", "sitl_polled_low_latency_only"],
+)
 def zenoh_pair(request: pytest.FixtureRequest) -> Iterator[tuple[ZenohTransport, ZenohTransport]]:
     endpoint = f"tcp/127.0.0.1:{free_port()}"
-    sitl_listens = request.param == "sitl_listens"
+    listener, polled = request.param
     opened: list[ZenohTransport] = []
+
+    def open_end(role: Role, listens: bool) -> ZenohTransport:
+        fast = role in polled
+        ends = ([endpoint], []) if listens else ([], [endpoint])
+        return ZenohTransport("remus1", role, *ends, polled=fast, low_latency=fast)
+
     try:
         # The listener opens first, so the connecting side links at once instead of on its retry timer.
-        if sitl_listens:
-            opened.append(ZenohTransport("remus1", "sitl", [endpoint], []))
-            opened.append(ZenohTransport("remus1", "autopilot", [], [endpoint]))
+        if listener == "sitl":
+            opened.append(open_end("sitl", True))
+            opened.append(open_end("autopilot", False))
         else:
-            opened.append(ZenohTransport("remus1", "autopilot", [endpoint], []))
-            opened.append(ZenohTransport("remus1", "sitl", [], [endpoint]))
+            opened.append(open_end("autopilot", True))
+            opened.append(open_end("sitl", False))
         sitl, autopilot = sorted(opened, key=lambda t: t.role != "sitl")
         yield sitl, autopilot
     finally:
@@ -128,6 +140,24 @@ def test_zenoh_peers_deliver_every_frame_in_order_both_ways(
     assert sitl.stats.send_errors == 0
     with pytest.raises(ValueError, match="does not publish"):
         sitl.send("actuator", b"")
+
+
+def test_polled_zenoh_recv_waits_spinning_then_sleeping_and_returns_what_arrived(
+    zenoh_pair: tuple[ZenohTransport, ZenohTransport],
+) -> None:
+    sitl, autopilot = zenoh_pair
+    assert sitl.wait_for_peer(5.0) and autopilot.wait_for_peer(5.0)
+    for receiver, sender, channel in ((autopilot, sitl, "sensor"), (sitl, autopilot, "actuator")):
+        t0 = time.monotonic()
+        assert receiver.recv(0.03, spin_s=0.01) == []
+        assert time.monotonic() - t0 >= 0.029  # spun 10 ms, then waited the rest of the timeout
+        for delay in (0.002, 0.05):  # arrives while spinning; arrives after the spin, while waiting
+            timer = threading.Timer(delay, sender.send, (channel, b"late"))
+            timer.start()
+            got = receiver.recv(2.0, spin_s=0.01)
+            timer.join()
+            assert got == [(channel, b"late")]
+        assert receiver.recv(0.0, spin_s=0.5) == []  # timeout 0: no spin, no wait
 
 
 def test_zenoh_peer_alive_follows_the_other_session(

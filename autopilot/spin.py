@@ -1,0 +1,38 @@
+"""Where a busy-polling process runs (--spin-cpu N): its polling thread alone on CPU N, its other threads off it.
+
+A lockstep exchange on one host is a ping-pong: while one process works, the other busy-polls (--spin-us) on a
+core of its own. A Zenoh session adds runtime threads that receive and send every frame; on the spinner's core
+they wait for it to yield, and each frame pays for the switch. With `--spin-cpu N` the process first moves
+itself to every allowed CPU but N, so the threads zenoh starts when the link opens live there (on the core of
+the peer, which is idle in its turn: it spins and yields), then moves its main thread alone to N. A MAVLink
+link has no such threads; the main thread simply runs on N.
+"""
+
+from __future__ import annotations
+
+import os
+
+
+class SpinCpuError(ValueError):
+    """--spin-cpu cannot be honoured here (CPU not allowed, or a single CPU)."""
+
+
+class SpinCpu:
+    """Call `before_links()` before any link opens and `after_links()` once they are open (same thread)."""
+
+    def __init__(self, cpu: int) -> None:
+        allowed = os.sched_getaffinity(0)
+        if cpu not in allowed:
+            raise SpinCpuError(f"--spin-cpu {cpu}: not a CPU this process may use (allowed: {sorted(allowed)})")
+        if len(allowed) < 2:
+            raise SpinCpuError(f"--spin-cpu {cpu}: needs two CPUs, this process may use only {sorted(allowed)}")
+        self.cpu = cpu
+        self.others = allowed - {cpu}
+
+    def before_links(self) -> None:
+        """The whole process (so every thread started from now on) off the polling CPU."""
+        os.sched_setaffinity(0, self.others)
+
+    def after_links(self) -> None:
+        """The calling (polling) thread alone onto the polling CPU; threads started before stay off it."""
+        os.sched_setaffinity(0, {self.cpu})  # Linux: pid 0 is the calling thread only
