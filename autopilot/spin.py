@@ -5,7 +5,8 @@ core of its own. A Zenoh session adds runtime threads that receive and send ever
 they wait for it to yield, and each frame pays for the switch. With `--spin-cpu N` the process first moves
 itself to every allowed CPU but N, so the threads zenoh starts when the link opens live there (on the core of
 the peer, which is idle in its turn: it spins and yields), then moves its main thread alone to N. A MAVLink
-link has no such threads; the main thread simply runs on N.
+link has no such threads; the main thread simply runs on N. (Checked in a Zenoh run of sitl run: every zenoh
+thread of both processes on the other CPU, each main thread alone on its own.)
 """
 
 from __future__ import annotations
@@ -30,7 +31,8 @@ class SpinCpu:
         self.others = allowed - {cpu}
 
     def before_links(self) -> None:
-        """The whole process (so every thread started from now on) off the polling CPU."""
+        """The calling thread, and so every thread started from it (or from those) from now on, off the polling
+        CPU. Threads that already exist keep their affinity (start BLAS pools with one thread: sitl run does)."""
         os.sched_setaffinity(0, self.others)
 
     def after_links(self) -> None:
