@@ -53,7 +53,7 @@ busy polling (--spin-us N, lockstep only, default 0 = off): after each step the 
   vehicle link for up to N us (non-blocking reads, yielding the core to any runnable task) before it sleeps.
   It saves the sleeping process's wake-up on every lockstep exchange, which dominates the step time when
   the SITL runs on the same host, and keeps one core 100 % busy: give each spinning process a core of its own
-  with --spin-cpu (`sitl run` does: --spin-cpu 0 for the SITL, 1 for the autopilot, when it has two CPUs).
+  with --spin-cpu (`sitl run` does, when it may use two CPUs: the first for the SITL, the second for us).
   A Zenoh vehicle link is then also polled from the main thread (zenoh's FIFO channel instead of a callback)
   and asks for zenoh's low-latency transport (negotiated: a peer without it gets the ordinary one).
   --spin-cpu C: the main thread alone on CPU C, every thread the links start (zenoh's runtime) on the others.
@@ -231,17 +231,20 @@ def main(argv: list[str] | None = None) -> int:
     except BaseException:
         gcs.close()
         raise
-    if spin_cpu is not None:
-        spin_cpu.after_links()
     codec = getattr(link, "codec", None)
     if isinstance(codec, mav.Codec):  # ground truth is for loggers: not decoded on the lockstep's critical path
         codec.ignore(frozenset({mav.msg_id("HIL_STATE_QUATERNION")}))
     app: Autopilot | None = None
     try:
+        if spin_cpu is not None:
+            spin_cpu.after_links()
         app = Autopilot(cfg, gcs, link)
         app.send_message("HEARTBEAT")
         app.warm_up()
         app.run(stop)
+    except SpinCpuError as exc:
+        print(f"autopilot: {exc}", file=sys.stderr)
+        return 2
     finally:
         if app is not None:
             app.close()

@@ -36,5 +36,9 @@ class SpinCpu:
         os.sched_setaffinity(0, self.others)
 
     def after_links(self) -> None:
-        """The calling (polling) thread alone onto the polling CPU; threads started before stay off it."""
-        os.sched_setaffinity(0, {self.cpu})  # Linux: pid 0 is the calling thread only
+        """The calling (polling) thread alone onto the polling CPU; threads started before stay off it. Raises
+        SpinCpuError if the CPU was taken away meanwhile (e.g. by taskset or a cgroup change)."""
+        try:
+            os.sched_setaffinity(0, {self.cpu})  # Linux: pid 0 is the calling thread only
+        except OSError as exc:
+            raise SpinCpuError(f"--spin-cpu {self.cpu}: cannot run there any more ({exc.strerror})") from exc

@@ -295,7 +295,8 @@ class ZenohTransport:
             sub = s.declare_subscriber(f"{prefix}/*", self._on_frame, allowed_origin=zenoh.Locality.REMOTE)
             self._entities.append(sub)
         for ch in PUBLISHES[self.role]:
-            # truth is a diagnostic stream: drop it rather than stall the sender.
+            # truth is a diagnostic stream: drop it rather than stall the sender (not applied over the low-latency
+            # transport, which has no QoS: there a full socket blocks every put).
             cc = zenoh.CongestionControl.DROP if ch == "truth" else zenoh.CongestionControl.BLOCK
             self._publishers[ch] = s.declare_publisher(
                 f"{prefix}/{ch}", express=True, congestion_control=cc, allowed_destination=zenoh.Locality.REMOTE
@@ -343,13 +344,18 @@ class ZenohTransport:
         return frames
 
     def _take(self) -> list[tuple[Channel, bytes]]:
-        """Every sample waiting in the polled FIFO channel, as (channel, frame)."""
+        """Every sample waiting in the polled FIFO channel, as (channel, frame); what was taken so far once the
+        transport is closed (e.g. by a signal handler while waiting: the subscriber is then undeclared)."""
         assert self._fifo is not None
         out: list[tuple[Channel, bytes]] = []
-        while (sample := self._fifo.try_recv()) is not None:
-            channel = self._receives.get(str(sample.key_expr))
-            if channel is not None:
-                out.append((channel, sample.payload.to_bytes()))
+        try:
+            while not self._closed and (sample := self._fifo.try_recv()) is not None:
+                channel = self._receives.get(str(sample.key_expr))
+                if channel is not None:
+                    out.append((channel, sample.payload.to_bytes()))
+        except zenoh.ZError:
+            if not self._closed:
+                raise
         return out
 
     def _poll_fifo(self, timeout_s: float, spin_s: float) -> list[tuple[Channel, bytes]]:
@@ -363,8 +369,10 @@ class ZenohTransport:
                 os.sched_yield()  # GIL released: zenoh's thread can fill the channel meanwhile
             else:
                 time.sleep(min(POLL_SLEEP_S, end - now))
+            if self._closed:
+                return []
             out = self._take()
-            if out or self._closed:
+            if out:
                 return out
             now = time.perf_counter()
         return out

@@ -174,7 +174,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
     r.add_argument("--out", metavar="DIR", help="output directory (default: runs/<scenario>-<timestamp>)")
     r.add_argument("--force", action="store_true", help="allow writing into an existing non-empty DIR")
-    r.add_argument("--quiet", action="store_true", help="no progress bar")
+    r.add_argument("--quiet", action="store_true", help="no progress bar or per-run progress and speed lines")
     r.set_defaults(func=_cmd_run)
 
     sub.add_parser(

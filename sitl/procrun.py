@@ -215,6 +215,7 @@ def run_processes(
     sitl_cmd = [sys.executable, "-m", "sitl.vehicle_sim", "--link", sitl_link, "--scenario", _scenario_arg(scenario)]
     sitl_cmd += ["--duration", f"{duration}", "--noise-scale", f"{noise_scale}", "--log", str(truth)]
     sitl_cmd += ["--stats-json", str(stats_path)]
+    stats_path.unlink(missing_ok=True)  # a reused directory: never report an earlier run's figures
     sitl_cmd += ["--seed", str(seed if seed is not None else scenario.seed)]
     sitl_cmd += ["--realtime"] if realtime else ["--wait-armed"]
     ap_cmd = [sys.executable, "-m", "autopilot.cli", "--mavlink", f"udpout:127.0.0.1:{gcs_port}"]
@@ -250,7 +251,8 @@ def run_processes(
     returncodes["autopilot"] = procs["autopilot"].returncode
     log = read_truth(truth, scenario, n, player.mpc_status)
     try:
-        stats = {k: float(v) for k, v in json.loads(stats_path.read_text()).items()}
+        raw = json.loads(stats_path.read_text())
+        stats = {k: v for k, v in raw.items() if isinstance(v, int | float)}
     except (OSError, ValueError, AttributeError):  # the SITL did not get to write it (killed, failed)
         stats = {}
     vehicle = scenario_vehicle(scenario)

@@ -621,12 +621,12 @@ def main_vehicle(argv: list[str] | None = None) -> int:
     link: VehicleLink = open_vehicle_link(
         args.link, "sitl", args.vehicle_id, (1, SITL_COMPONENT), key, busy_poll=args.spin_us > 0
     )
-    if spin_cpu is not None:
-        spin_cpu.after_links()
     if args.link_faults is not None:
         link = FaultyLink(link, args.link_faults)
     log = TruthLog(args.log)
     try:
+        if spin_cpu is not None:
+            spin_cpu.after_links()
         sim = VehicleSim(cfg, link, log)
         sim.run(stop)
         s = sim.stats
@@ -645,6 +645,9 @@ def main_vehicle(argv: list[str] | None = None) -> int:
         )
         if cfg.debug_events:
             print(f"sitl: debug: {s.hellos} hellos, {s.missed} steps without a fresh command", file=sys.stderr)
+    except SpinCpuError as exc:
+        print(f"sitl vehicle: {exc}", file=sys.stderr)
+        return 2
     finally:
         log.close()
         link.close()

@@ -66,11 +66,12 @@ def test_lockstep_run_tracks_rate_setpoints(link: str, scenario_file: Path, tmp_
     assert _tail_mean(q, 1.5) == pytest.approx(Q_REF, abs=math.radians(0.5))
     assert _tail_mean(rr, 1.5) == pytest.approx(R_REF, abs=math.radians(0.5))
     assert (tmp_path / link / "telemetry.tlog").stat().st_size > 0
-    # The SITL's own account of the run (--stats-json): every step taken once, none resent in lockstep here,
-    # and the stepping speed is the simulated time over the wall time between the first step and the last.
+    # The SITL's own account of the run (--stats-json): every step taken once, no bad command, and the stepping
+    # speed is the simulated time over the wall time between the first step and the last (within arming to exit,
+    # as the ground station saw them; 0.1 s for the ACK racing the SITL's first step on a busy machine).
     st = r.sitl_stats
     assert st["steps"] == 500 and st["nonfinite_cmds"] == 0 and st["out_of_limit_cmds"] == 0
-    assert 0.0 < st["stepping_wall_s"] <= r.wall_s
+    assert 0.0 < st["stepping_wall_s"] <= r.wall_s + 0.1
     assert st["speedup"] == pytest.approx(499 * 0.01 / st["stepping_wall_s"])
 
 

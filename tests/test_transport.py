@@ -11,6 +11,7 @@ from pathlib import Path
 
 import pytest
 
+from autopilot import transport
 from autopilot.transport import (
     Channel,
     LinkFaults,
@@ -94,10 +95,23 @@ def test_loopback_faults_are_reproducible_by_seed() -> None:
 # ---------------------------------------------------------------------------------------------------- zenoh
 
 
-# (who listens, polled + low-latency ends): "sitl" polled alone exercises the negotiation with an ordinary peer.
+# (who listens, polled + low-latency ends): one end alone polled exercises the negotiation with an ordinary peer,
+# the listener ("sitl") or the connecting end ("autopilot").
 @pytest.fixture(
-    params=[("sitl", ()), ("autopilot", ()), ("sitl", ("sitl", "autopilot")), ("sitl", ("sitl",))],
-    ids=["sitl_listens", "autopilot_listens", "both_polled_low_latency", "sitl_polled_low_latency_only"],
+    params=[
+        ("sitl", ()),
+        ("autopilot", ()),
+        ("sitl", ("sitl", "autopilot")),
+        ("sitl", ("sitl",)),
+        ("sitl", ("autopilot",)),
+    ],
+    ids=[
+        "sitl_listens",
+        "autopilot_listens",
+        "both_polled_low_latency",
+        "listener_alone_polled_low_latency",
+        "connector_alone_polled_low_latency",
+    ],
 )
 def zenoh_pair(request: pytest.FixtureRequest) -> Iterator[tuple[ZenohTransport, ZenohTransport]]:
     endpoint = f"tcp/127.0.0.1:{free_port()}"
@@ -157,7 +171,41 @@ def test_polled_zenoh_recv_waits_spinning_then_sleeping_and_returns_what_arrived
             got = receiver.recv(2.0, spin_s=0.01)
             timer.join()
             assert got == [(channel, b"late")]
+        t0 = time.monotonic()
         assert receiver.recv(0.0, spin_s=0.5) == []  # timeout 0: no spin, no wait
+        assert time.monotonic() - t0 < 0.25
+
+
+def test_zenoh_recv_returns_empty_when_a_signal_handler_closes_it_while_waiting(
+    zenoh_pair: tuple[ZenohTransport, ZenohTransport],
+) -> None:
+    """close() is safe from a signal handler: a recv waiting meanwhile returns [] (polled: its subscriber is
+    undeclared under it, and zenoh raises on a read from it; callback: its queue is no longer read)."""
+    _sitl, autopilot = zenoh_pair
+    assert autopilot.wait_for_peer(5.0)
+    previous = signal.signal(signal.SIGALRM, lambda *_: autopilot.close())
+    try:
+        signal.setitimer(signal.ITIMER_REAL, 0.05)  # during the wait after the 20 ms spin
+        assert autopilot.recv(1.0, spin_s=0.02) == []
+    finally:
+        signal.setitimer(signal.ITIMER_REAL, 0.0)
+        signal.signal(signal.SIGALRM, previous)
+    assert autopilot.recv(0.1, spin_s=0.02) == []
+
+
+def test_polled_zenoh_channel_full_makes_zenoh_wait_and_loses_nothing(monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.setattr(transport, "POLLED_CAPACITY", 8)
+    endpoint = f"tcp/127.0.0.1:{free_port()}"
+    with (
+        ZenohTransport("remus4", "sitl", [endpoint], [], polled=True, low_latency=True) as sitl,
+        ZenohTransport("remus4", "autopilot", [], [endpoint], polled=True, low_latency=True) as autopilot,
+    ):
+        assert sitl.wait_for_peer(5.0) and autopilot.wait_for_peer(5.0)
+        n = 300  # far beyond the 8 the receiving channel holds while nobody reads it
+        for i in range(n):
+            sitl.send("sensor", i.to_bytes(4, "big"))
+        time.sleep(0.2)
+        assert collect(autopilot, n) == [("sensor", i.to_bytes(4, "big")) for i in range(n)]
 
 
 def test_zenoh_peer_alive_follows_the_other_session(
