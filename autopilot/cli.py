@@ -20,7 +20,7 @@ from autopilot.app import (
 from autopilot.controllers import Kind
 from autopilot.params import ParamTable
 from autopilot.shutdown import StopSignals, exit_code
-from autopilot.spin import SpinCpu, SpinCpuError
+from autopilot.spin import SpinCpuError, spin_cpu_option
 from autopilot.vehicle import load_vehicle
 from messages import mav
 
@@ -181,12 +181,7 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     if args.spin_us and args.realtime:
         parser.error("--spin-us is for lockstep runs only (in real time the vehicle paces the link)")
-    if args.spin_cpu is not None and not args.spin_us:
-        parser.error("--spin-cpu places a busy-polling thread: it needs --spin-us")
-    try:
-        spin_cpu = SpinCpu(args.spin_cpu) if args.spin_cpu is not None else None
-    except SpinCpuError as exc:
-        parser.error(str(exc))
+    spin_cpu = spin_cpu_option(parser, args.spin_cpu, args.spin_us)
     try:
         gcs_key, vehicle_key = _keys(args)
     except SigningKeyError as exc:

@@ -11,6 +11,7 @@ thread of both processes on the other CPU, each main thread alone on its own.)
 
 from __future__ import annotations
 
+import argparse
 import os
 
 
@@ -42,3 +43,16 @@ class SpinCpu:
             os.sched_setaffinity(0, {self.cpu})  # Linux: pid 0 is the calling thread only
         except OSError as exc:
             raise SpinCpuError(f"--spin-cpu {self.cpu}: cannot run there any more ({exc.strerror})") from exc
+
+
+def spin_cpu_option(parser: argparse.ArgumentParser, cpu: int | None, spin_us: int) -> SpinCpu | None:
+    """--spin-cpu as given with --spin-us: None when not given; a parser error (exit 2) when it cannot be
+    honoured or comes without busy polling."""
+    if cpu is None:
+        return None
+    if not spin_us:
+        parser.error("--spin-cpu places a busy-polling thread: it needs --spin-us")
+    try:
+        return SpinCpu(cpu)
+    except SpinCpuError as exc:
+        parser.error(str(exc))

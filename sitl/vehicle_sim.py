@@ -40,7 +40,7 @@ from autopilot.cli import non_negative_int
 from autopilot.control import Array
 from autopilot.plant_jit import JitPlant
 from autopilot.shutdown import StopSignals, exit_code
-from autopilot.spin import SpinCpu, SpinCpuError
+from autopilot.spin import SpinCpuError, spin_cpu_option
 from autopilot.state import PHI, PSI, THETA, P, Q, R, U, W, X, Y, Z
 from autopilot.vehicle import Vehicle, load_vehicle
 from messages import mav
@@ -584,12 +584,7 @@ def main_vehicle(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     if args.spin_us and args.realtime:
         parser.error("--spin-us is for lockstep runs only (in real time the wall clock paces the steps)")
-    if args.spin_cpu is not None and not args.spin_us:
-        parser.error("--spin-cpu places a busy-polling thread: it needs --spin-us")
-    try:
-        spin_cpu = SpinCpu(args.spin_cpu) if args.spin_cpu is not None else None
-    except SpinCpuError as exc:
-        parser.error(str(exc))
+    spin_cpu = spin_cpu_option(parser, args.spin_cpu, args.spin_us)
     sc = load_scenario(args.scenario)
     vehicle = load_vehicle(args.vehicle_file if args.vehicle_file is not None else sc.vehicle_file)
     if sc.ballast_n is not None:
