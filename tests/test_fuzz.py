@@ -274,14 +274,21 @@ def test_running_autopilot_survives_fuzz_on_both_links(
     assert procs["autopilot"].poll() is None
     for p in procs.values():
         assert stop_process(p) == 0
+    steps = _sitl_steps_all_commands_valid(tmp_path)
+    print(f"fuzzed {sent_gcs} GCS + {sent_veh} vehicle frames; SYS_STATUS errors_comm={status.errors_comm} "
+          f"rejected={status.errors_count2} sensors={status.errors_count3}; sitl {steps} steps")  # fmt: skip
+
+
+def _sitl_steps_all_commands_valid(tmp_path: Path) -> int:
+    """The SITL's step count, after checking that the autopilot never crashed and that the SITL received no
+    non-finite or out-of-limit actuator command (its exit summary), over more than 200 steps."""
     assert "Traceback" not in (tmp_path / "autopilot.err").read_text()
     sitl_err = (tmp_path / "sitl.err").read_text()
     found = SITL_COUNTS.search(sitl_err)
     assert found is not None, sitl_err
     steps, nonfinite, out_of_limit = (int(g) for g in found.groups())
     assert steps > 200 and nonfinite == 0 and out_of_limit == 0
-    print(f"fuzzed {sent_gcs} GCS + {sent_veh} vehicle frames; SYS_STATUS errors_comm={status.errors_comm} "
-          f"rejected={status.errors_count2} sensors={status.errors_count3}; sitl {steps} steps")  # fmt: skip
+    return steps
 
 
 def _raw_zenoh_peer(connect: str) -> zenoh.Session:
@@ -346,11 +353,6 @@ def test_running_autopilot_survives_fuzz_on_the_zenoh_vehicle_link(tmp_path: Pat
             for p in procs.values():
                 stop_process(p)
             gcs.close()
-    assert "Traceback" not in (tmp_path / "autopilot.err").read_text()
-    sitl_err = (tmp_path / "sitl.err").read_text()
-    found = SITL_COUNTS.search(sitl_err)
-    assert found is not None, sitl_err
-    steps, nonfinite, out_of_limit = (int(g) for g in found.groups())
-    assert steps > 200 and nonfinite == 0 and out_of_limit == 0
+    steps = _sitl_steps_all_commands_valid(tmp_path)
     print(f"zenoh fuzz: {sent} payloads {dict(fuzz.counts)}; SYS_STATUS errors_comm={status.errors_comm} "
           f"sensors={status.errors_count3}; sitl {steps} steps, 0 non-finite, 0 out-of-limit")  # fmt: skip
