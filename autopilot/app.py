@@ -33,14 +33,14 @@ from typing import Literal, Protocol
 
 import numpy as np
 
-from autopilot.control import Array, Mode, Status, Supervisor, Tick
-from autopilot.controllers import MpcController, build_controller
-from autopilot.estimator import EkfSettings, Estimator, Sensor
+from autopilot.control.base import Array, Mode, Status, Supervisor, Tick
+from autopilot.control.factory import MpcController, build_controller
+from autopilot.control.qp import QpResult, QpSolver, SolveStatus
+from autopilot.estimation.ekf import EkfSettings, Estimator, Sensor
+from autopilot.model.state import PHI, PSI, THETA, P, Q, R, U, W, Z
+from autopilot.model.vehicle import Vehicle
 from autopilot.params import CONTROLLER_PARAMS, ParamError, ParamTable
-from autopilot.qp import QpResult, QpSolver, SolveStatus
-from autopilot.state import PHI, PSI, THETA, P, Q, R, U, W, Z
 from autopilot.transport import Channel, Role, ZenohTransport
-from autopilot.vehicle import Vehicle
 from autopilot.watchdog import SystemdNotifier
 from messages import mav
 from messages.mav import Message

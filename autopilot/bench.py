@@ -26,12 +26,12 @@ from typing import Any
 
 import numpy as np
 
-from autopilot.control import Array, Supervisor
-from autopilot.controllers import Kind, build_controller, mpc_settings
-from autopilot.lpv import RemusLpv
-from autopilot.mpc import Backend, LpvMpc
-from autopilot.state import TRACKED, TRACKED_NAMES
-from autopilot.vehicle import Vehicle
+from autopilot.control.base import Array, Supervisor
+from autopilot.control.factory import Kind, build_controller, mpc_settings
+from autopilot.control.mpc import Backend, LpvMpc
+from autopilot.model.lpv import RemusLpv
+from autopilot.model.state import TRACKED, TRACKED_NAMES
+from autopilot.model.vehicle import Vehicle
 
 
 def _trajectory(ticks: int) -> tuple[Vehicle, Array, Array]:

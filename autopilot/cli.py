@@ -17,11 +17,11 @@ from autopilot.app import (
     load_signing_key,
     open_vehicle_link,
 )
-from autopilot.controllers import Kind
+from autopilot.control.factory import Kind
+from autopilot.model.vehicle import load_vehicle
 from autopilot.params import ParamTable
 from autopilot.shutdown import StopSignals, exit_code
 from autopilot.spin import SpinCpuError, spin_cpu_option
-from autopilot.vehicle import load_vehicle
 from messages import mav
 
 EPILOG = """\

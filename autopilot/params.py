@@ -12,9 +12,9 @@ import math
 from dataclasses import dataclass
 from typing import Any
 
-from autopilot.controllers import ENGAGE_SPEED_M_S, Kind, mpc_settings
-from autopilot.mpc import MpcSettings
-from autopilot.vehicle import Vehicle
+from autopilot.control.factory import ENGAGE_SPEED_M_S, Kind, mpc_settings
+from autopilot.control.mpc import MpcSettings
+from autopilot.model.vehicle import Vehicle
 
 
 @dataclass(frozen=True)

@@ -25,9 +25,9 @@ from pathlib import Path
 import numpy as np
 
 from autopilot.app import open_vehicle_link
-from autopilot.controllers import Kind
-from autopilot.plant_jit import JitPlant
-from autopilot.vehicle import load_vehicle
+from autopilot.control.factory import Kind
+from autopilot.model.plant_jit import JitPlant
+from autopilot.model.vehicle import load_vehicle
 from messages import mav
 from sitl.procrun import command, run_processes, setpoint, stop_process
 from sitl.scenario import load_scenario

@@ -46,11 +46,11 @@ from autopilot.bench import (  # noqa: E402
     tick_stats,
     with_ratios,
 )
-from autopilot.controllers import Kind, mpc_settings  # noqa: E402
-from autopilot.lpv import RemusLpv  # noqa: E402
-from autopilot.mpc import Backend, LpvMpc  # noqa: E402
-from autopilot.state import TRACKED  # noqa: E402
-from autopilot.vehicle import Vehicle  # noqa: E402
+from autopilot.control.factory import Kind, mpc_settings  # noqa: E402
+from autopilot.control.mpc import Backend, LpvMpc  # noqa: E402
+from autopilot.model.lpv import RemusLpv  # noqa: E402
+from autopilot.model.state import TRACKED  # noqa: E402
+from autopilot.model.vehicle import Vehicle  # noqa: E402
 
 
 @dataclasses.dataclass(frozen=True)
@@ -119,7 +119,7 @@ def nmpc_scaling(plan: Plan, vehicle: Vehicle, states: np.ndarray, refs: np.ndar
     """NMPC solve time against N on the same replayed states (warm-started tick to tick)."""
     if not nmpc_available():
         return []
-    from autopilot.nmpc import Nmpc
+    from autopilot.control.nmpc import Nmpc
 
     rows = []
     for n in plan.nmpc_horizons:
@@ -229,8 +229,8 @@ def nmpc_tolerance(plan: Plan) -> list[dict[str, Any]]:
     """The closed-loop NMPC with a tighter IPOPT tolerance (1e-8, 100 iterations) than the comparison's 1e-6."""
     if not nmpc_available():
         return []
-    from autopilot.controllers import build_controller
-    from autopilot.nmpc import Nmpc, NmpcController, NmpcOptions
+    from autopilot.control.factory import build_controller
+    from autopilot.control.nmpc import Nmpc, NmpcController, NmpcOptions
     from sitl.runner import scenario_vehicle
     from sitl.scenario import load_scenario
 
@@ -566,7 +566,8 @@ def write_report(out_dir: Path, data: dict[str, Any], plan: Plan, elapsed_s: flo
         f"Generated {now} on {platform.machine()} with {os.cpu_count()} CPUs, Python {platform.python_version()}, "
         f"in {elapsed_s / 60:.1f} min. The machine is shared with other jobs: compare figures within this report, "
         "not across reports. Regenerate with `.venv/bin/python scripts/perf_report.py` (`--quick` for a smoke "
-        "run). The NMPC (`autopilot/nmpc.py`, CasADi + IPOPT, optional extra `bench`) solves the same problem as "
+        "run). The NMPC (`autopilot/control/nmpc.py`, CasADi + IPOPT, optional extra `bench`) solves the same "
+        "problem as "
         "the LPV-MPC without the quasi-LPV step: the plant's 9-state dynamics symbolically, forward Euler at "
         "10 ms, eq. 21 cost, |Δu| ≤ Δu_max and absolute limits, multiple shooting, warm-started from the "
         "shifted previous solution (primal and dual), IPOPT with MUMPS, tol 1e-6, at most 50 iterations.",

@@ -18,10 +18,10 @@ import osqp
 import scipy.sparse as sp
 
 from autopilot.bench import _trajectory
-from autopilot.controllers import mpc_settings
-from autopilot.lpv import RemusLpv
-from autopilot.mpc import Backend, LpvMpc
-from autopilot.state import TRACKED
+from autopilot.control.factory import mpc_settings
+from autopilot.control.mpc import Backend, LpvMpc
+from autopilot.model.lpv import RemusLpv
+from autopilot.model.state import TRACKED
 
 veh, S, Rf = _trajectory(400)
 for N in (10, 50, 100):

@@ -9,7 +9,7 @@ default sensor noise (seeded, so the run is deterministic): a real PID sees a no
 
     .venv/bin/python scripts/tune_pid.py [--iters 150]
 
-prints the best gains; they are the PidSettings defaults in autopilot/pid.py.
+prints the best gains; they are the PidSettings defaults in autopilot/control/pid.py.
 """
 
 from __future__ import annotations
@@ -20,8 +20,8 @@ import math
 import numpy as np
 from scipy import optimize
 
-from autopilot.controllers import Kind, build_controller
-from autopilot.pid import PidGains
+from autopilot.control.factory import Kind, build_controller
+from autopilot.control.pid import PidGains
 from sitl.metrics import compute_metrics
 from sitl.runner import run_in_process, scenario_vehicle
 from sitl.scenario import load_scenario

@@ -43,9 +43,9 @@ from typing import Any, Protocol
 
 import numpy as np
 
-from autopilot.controllers import Kind
-from autopilot.state import PHI, PSI, THETA, P, Q, R, U, V, W
-from autopilot.vehicle import Hydrodynamics, Vehicle, load_vehicle
+from autopilot.control.factory import Kind
+from autopilot.model.state import PHI, PSI, THETA, P, Q, R, U, V, W
+from autopilot.model.vehicle import Hydrodynamics, Vehicle, load_vehicle
 from sitl import tomlcheck
 from sitl.scenario import Scenario, ScenarioError, load_scenario
 

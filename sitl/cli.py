@@ -11,8 +11,8 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
+from autopilot.model.vehicle import VehicleFileError, load_vehicle
 from autopilot.shutdown import exit_code
-from autopilot.vehicle import VehicleFileError, load_vehicle
 from sitl.scenario import ScenarioError
 
 
@@ -40,7 +40,7 @@ def _out_dir(path: str | None, scenario: str, force: bool) -> Path:
 
 
 def _cmd_run(args: argparse.Namespace) -> int:
-    from autopilot.controllers import Kind
+    from autopilot.control.factory import Kind
     from sitl.metrics import compute_metrics
     from sitl.plots import write_figures
     from sitl.scenario import load_scenario

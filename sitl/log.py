@@ -9,8 +9,8 @@ from pathlib import Path
 import numpy as np
 from numpy.typing import NDArray
 
-from autopilot.control import Tick
-from autopilot.state import INPUT_NAMES, NX, STATE_NAMES
+from autopilot.control.base import Tick
+from autopilot.model.state import INPUT_NAMES, NX, STATE_NAMES
 
 Array = NDArray[np.float64]
 

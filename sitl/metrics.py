@@ -6,7 +6,7 @@ from typing import Any
 
 import numpy as np
 
-from autopilot.control import Limits, Status
+from autopilot.control.base import Limits, Status
 from sitl.log import RunLog
 
 # Commands cross the MAVLink link as float32: a command on a limit can come back up to ~3e-8 beyond it.

@@ -26,7 +26,7 @@ from typing import IO, Literal
 
 import numpy as np
 
-from autopilot.controllers import Kind, limits_of
+from autopilot.control.factory import Kind, limits_of
 from messages import mav
 from messages.mav import Message
 from sitl.log import RunLog

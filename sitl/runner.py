@@ -8,11 +8,11 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from autopilot.control import Array, Limits, Supervisor
-from autopilot.controllers import Kind, build_controller, limits_of
-from autopilot.dynamics import derivative, saturate
-from autopilot.integrate import rk4_step
-from autopilot.vehicle import Vehicle, load_vehicle
+from autopilot.control.base import Array, Limits, Supervisor
+from autopilot.control.factory import Kind, build_controller, limits_of
+from autopilot.model.dynamics import derivative, saturate
+from autopilot.model.integrate import rk4_step
+from autopilot.model.vehicle import Vehicle, load_vehicle
 from sitl.log import RunLog
 from sitl.scenario import Scenario
 

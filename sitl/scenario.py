@@ -16,7 +16,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from autopilot.state import NX, PHI, PSI, THETA, P, Q, R, U, V, W, Z
+from autopilot.model.state import NX, PHI, PSI, THETA, P, Q, R, U, V, W, Z
 from sitl import tomlcheck
 
 Array = NDArray[np.float64]

@@ -16,7 +16,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-from autopilot.state import PHI, PSI, P, R, U, W, Z
+from autopilot.model.state import PHI, PSI, P, R, U, W, Z
 
 Array = NDArray[np.float64]
 

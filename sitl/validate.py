@@ -14,10 +14,10 @@ from dataclasses import asdict, dataclass
 import numpy as np
 from scipy import optimize
 
-from autopilot.dynamics import Array, derivative, saturate
-from autopilot.integrate import rk4_step
-from autopilot.state import NX, PHI, THETA, P, R, U
-from autopilot.vehicle import Vehicle
+from autopilot.model.dynamics import Array, derivative, saturate
+from autopilot.model.integrate import rk4_step
+from autopilot.model.state import NX, PHI, THETA, P, R, U
+from autopilot.model.vehicle import Vehicle
 
 DT_S = 0.01
 THRUST_1500RPM_N = 3.86

@@ -18,11 +18,11 @@ import numpy as np
 import pytest
 
 from autopilot.bench import GcPauses, main_bench, tick_stats
-from autopilot.controllers import mpc_settings
-from autopilot.lpv import RemusLpv
-from autopilot.mpc import Backend, LpvMpc
-from autopilot.state import TRACKED
-from autopilot.vehicle import Vehicle, load_vehicle
+from autopilot.control.factory import mpc_settings
+from autopilot.control.mpc import Backend, LpvMpc
+from autopilot.model.lpv import RemusLpv
+from autopilot.model.state import TRACKED
+from autopilot.model.vehicle import Vehicle, load_vehicle
 
 HAS_CASADI = importlib.util.find_spec("casadi") is not None
 

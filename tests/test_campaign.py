@@ -74,7 +74,7 @@ def test_draw_is_a_pure_function_of_seed_and_index() -> None:
     assert 0.0 <= d.current_speed_m_s <= 0.3
     nominal = spec.scenarios[0]
     assert nominal.duration_s == 80.0
-    from autopilot.vehicle import load_vehicle
+    from autopilot.model.vehicle import load_vehicle
 
     v = load_vehicle(None)
     p = perturbed_plant(v, d)

@@ -12,10 +12,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from autopilot.control import Mode
-from autopilot.controllers import Kind, build_controller, limits_of
-from autopilot.pid import Pid, PidSettings
-from autopilot.vehicle import load_vehicle
+from autopilot.control.base import Mode
+from autopilot.control.factory import Kind, build_controller, limits_of
+from autopilot.control.pid import Pid, PidSettings
+from autopilot.model.vehicle import load_vehicle
 from sitl.metrics import compute_metrics
 from sitl.runner import run_in_process
 from sitl.scenario import ScenarioError, load_scenario, parse_scenario

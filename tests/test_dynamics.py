@@ -9,10 +9,10 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from autopilot.dynamics import J1, J2, GimbalLockError, derivative, mass_matrix, saturate
-from autopilot.integrate import rk4_step
-from autopilot.state import NX, PHI, PSI, THETA, P, Q, R, U
-from autopilot.vehicle import load_vehicle
+from autopilot.model.dynamics import J1, J2, GimbalLockError, derivative, mass_matrix, saturate
+from autopilot.model.integrate import rk4_step
+from autopilot.model.state import NX, PHI, PSI, THETA, P, Q, R, U
+from autopilot.model.vehicle import load_vehicle
 
 VEH = load_vehicle()
 NEUTRAL = VEH.with_ballast(0.0)

@@ -10,10 +10,10 @@ from functools import lru_cache
 import numpy as np
 import pytest
 
-from autopilot.estimator import EkfSettings, Estimator, Sensor, _trace_if_finite
-from autopilot.plant_jit import JitPlant
-from autopilot.state import NX, PSI, THETA, Q, R, U, W, Z
-from autopilot.vehicle import load_vehicle
+from autopilot.estimation.ekf import EkfSettings, Estimator, Sensor, _trace_if_finite
+from autopilot.model.plant_jit import JitPlant
+from autopilot.model.state import NX, PSI, THETA, Q, R, U, W, Z
+from autopilot.model.vehicle import load_vehicle
 from sitl.sensors import SensorSettings, SensorSuite
 
 VEH = load_vehicle()

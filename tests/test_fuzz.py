@@ -24,9 +24,9 @@ from hypothesis import strategies as st
 from proc_pair import realtime_pair as start_realtime_pair
 
 from autopilot.app import AppConfig, Autopilot
-from autopilot.controllers import Kind
+from autopilot.control.factory import Kind
+from autopilot.model.vehicle import load_vehicle
 from autopilot.params import ParamTable
-from autopilot.vehicle import load_vehicle
 from messages import mav
 from messages.mav import Message
 from sitl.gcs import GCS_FOCUS, VEHICLE_FOCUS, Fuzzer, RawGcs, UdpRelay

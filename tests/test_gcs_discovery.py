@@ -8,9 +8,9 @@ from test_fuzz import _FakeGcs, _FakeLink
 from test_timed_setpoints import from_gcs
 
 from autopilot.app import VERSION, AppConfig, Autopilot
-from autopilot.controllers import Kind
+from autopilot.control.factory import Kind
+from autopilot.model.vehicle import load_vehicle
 from autopilot.params import ParamTable
-from autopilot.vehicle import load_vehicle
 from messages import mav
 from messages.mav import Message
 from sitl.procrun import command

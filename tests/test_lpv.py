@@ -8,9 +8,9 @@ import numpy as np
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from autopilot.dynamics import derivative
-from autopilot.lpv import U_SCHED_MIN, RemusLpv
-from autopilot.vehicle import load_vehicle
+from autopilot.model.dynamics import derivative
+from autopilot.model.lpv import U_SCHED_MIN, RemusLpv
+from autopilot.model.vehicle import load_vehicle
 
 VEH = load_vehicle()
 MODEL = RemusLpv(VEH)

@@ -11,7 +11,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from autopilot.mpc import (
+from autopilot.control.mpc import (
     Backend,
     CondensedQp,
     LpvMpc,
@@ -19,7 +19,7 @@ from autopilot.mpc import (
     augmented,
     condense_reference,
 )
-from autopilot.qp import QpResult, SolveStatus, count_active, cumulative_matrix
+from autopilot.control.qp import QpResult, SolveStatus, count_active, cumulative_matrix
 
 Array = np.ndarray[Any, np.dtype[np.float64]]
 

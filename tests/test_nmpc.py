@@ -12,11 +12,11 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from autopilot.control import Mode
-from autopilot.controllers import Kind, build_controller, mpc_settings
-from autopilot.dynamics import derivative
-from autopilot.state import TRACKED
-from autopilot.vehicle import Vehicle, load_vehicle
+from autopilot.control.base import Mode
+from autopilot.control.factory import Kind, build_controller, mpc_settings
+from autopilot.model.dynamics import derivative
+from autopilot.model.state import TRACKED
+from autopilot.model.vehicle import Vehicle, load_vehicle
 
 needs_casadi = pytest.mark.skipif(importlib.util.find_spec("casadi") is None, reason="casadi not installed")
 
@@ -31,7 +31,7 @@ def vehicle() -> Vehicle:
 
 @pytest.fixture(scope="module")
 def f_sym(vehicle: Vehicle) -> Any:
-    from autopilot.nmpc import casadi_dynamics
+    from autopilot.control.nmpc import casadi_dynamics
 
     return casadi_dynamics(vehicle)
 
@@ -57,7 +57,7 @@ def test_casadi_dynamics_equal_plant(vehicle: Vehicle, f_sym: Any, xs: list[floa
 
 @needs_casadi
 def test_nlp_is_eq21_on_euler_shooting_and_respects_limits(vehicle: Vehicle) -> None:
-    from autopilot.nmpc import Nmpc, casadi_dynamics
+    from autopilot.control.nmpc import Nmpc, casadi_dynamics
 
     s = mpc_settings(vehicle, PAPER_MPC)
     nmpc = Nmpc(vehicle, s)
@@ -104,7 +104,7 @@ def test_build_controller_nmpc_engages_with_its_own_mode(vehicle: Vehicle) -> No
 
 def test_missing_casadi_is_a_clear_error(vehicle: Vehicle, monkeypatch: pytest.MonkeyPatch) -> None:
     monkeypatch.setitem(sys.modules, "casadi", None)  # makes `import casadi` fail as if not installed
-    monkeypatch.delitem(sys.modules, "autopilot.nmpc", raising=False)
+    monkeypatch.delitem(sys.modules, "autopilot.control.nmpc", raising=False)
     with pytest.raises(RuntimeError, match=r"pip install '\.\[bench\]'"):
         build_controller(Kind.NMPC, vehicle)
 
@@ -112,7 +112,7 @@ def test_missing_casadi_is_a_clear_error(vehicle: Vehicle, monkeypatch: pytest.M
 def test_nothing_else_imports_casadi() -> None:
     code = (
         "import sys\n"
-        "import autopilot.bench, autopilot.controllers, autopilot.cli, sitl.cli, sitl.runner\n"
+        "import autopilot.bench, autopilot.control.factory, autopilot.cli, sitl.cli, sitl.runner\n"
         "assert 'casadi' not in sys.modules, 'casadi imported'\n"
     )
     subprocess.run([sys.executable, "-c", code], check=True)

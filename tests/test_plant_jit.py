@@ -1,4 +1,4 @@
-"""The compiled plant equals autopilot.dynamics: derivative, RK4 step and Jacobian."""
+"""The compiled plant equals autopilot.model.dynamics: derivative, RK4 step and Jacobian."""
 
 from __future__ import annotations
 
@@ -10,12 +10,12 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from hypothesis.extra.numpy import arrays
 
-from autopilot.dynamics import GimbalLockError, derivative
-from autopilot.integrate import rk4_step
-from autopilot.lpv import pack_params
-from autopilot.plant_jit import JitPlant, derivative_into
-from autopilot.state import NX, THETA
-from autopilot.vehicle import load_vehicle
+from autopilot.model.dynamics import GimbalLockError, derivative
+from autopilot.model.integrate import rk4_step
+from autopilot.model.lpv import pack_params
+from autopilot.model.plant_jit import JitPlant, derivative_into
+from autopilot.model.state import NX, THETA
+from autopilot.model.vehicle import load_vehicle
 
 VEH = load_vehicle()
 BALLASTS = (0.0, -7.0, 2.26, -6.63)

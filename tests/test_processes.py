@@ -15,7 +15,7 @@ import numpy as np
 import pytest
 from proc_pair import realtime_pair as start_realtime_pair
 
-from autopilot.controllers import Kind
+from autopilot.control.factory import Kind
 from autopilot.params import SPECS
 from messages import mav
 from messages.mav import Message

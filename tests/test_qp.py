@@ -1,4 +1,4 @@
-"""The compiled Goldfarb-Idnani QP (autopilot.qp.GiSolver) against DAQP, and the compiled LPV-MPC tick against
+"""The compiled Goldfarb-Idnani QP (autopilot.control.qp.GiSolver) against DAQP, and the compiled LPV-MPC tick against
 the generic path it replaces."""
 
 from __future__ import annotations
@@ -10,12 +10,12 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from autopilot.controllers import mpc_settings
-from autopilot.lpv import RemusLpv
-from autopilot.mpc import Backend, LpvMpc
-from autopilot.qp import DaqpSolver, GiSolver, SolveStatus, cumulative_matrix
-from autopilot.state import TRACKED
-from autopilot.vehicle import load_vehicle
+from autopilot.control.factory import mpc_settings
+from autopilot.control.mpc import Backend, LpvMpc
+from autopilot.control.qp import DaqpSolver, GiSolver, SolveStatus, cumulative_matrix
+from autopilot.model.lpv import RemusLpv
+from autopilot.model.state import TRACKED
+from autopilot.model.vehicle import load_vehicle
 
 Array = np.ndarray[Any, np.dtype[np.float64]]
 

@@ -7,7 +7,7 @@ import math
 import numpy as np
 import pytest
 
-from autopilot.state import NX, PSI, P, R, U, W, Z
+from autopilot.model.state import NX, PSI, P, R, U, W, Z
 from sitl.sensors import (
     SensorFrame,
     SensorSettings,

@@ -11,9 +11,9 @@ import pytest
 from test_fuzz import _FakeGcs, _FakeLink, _sensor_step
 
 from autopilot.app import MAX_TIMED_SETPOINTS, AppConfig, Autopilot
-from autopilot.controllers import Kind
+from autopilot.control.factory import Kind
+from autopilot.model.vehicle import load_vehicle
 from autopilot.params import ParamTable
-from autopilot.vehicle import load_vehicle
 from messages import mav
 from messages.mav import Message
 from sitl.procrun import command, run_processes, setpoint, timed_profile, timed_setpoint

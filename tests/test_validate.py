@@ -9,7 +9,7 @@ from pathlib import Path
 
 import pytest
 
-from autopilot.vehicle import load_vehicle
+from autopilot.model.vehicle import load_vehicle
 from sitl.validate import CaseResult, run_cases
 
 EXPECTED = {

@@ -8,7 +8,7 @@ from pathlib import Path
 
 import pytest
 
-from autopilot.vehicle import Hydrodynamics, VehicleFileError, load_vehicle, parse_vehicle
+from autopilot.model.vehicle import Hydrodynamics, VehicleFileError, load_vehicle, parse_vehicle
 
 DEFAULT_TEXT = resources.files("autopilot").joinpath("data/remus100.toml").read_text(encoding="utf-8")
 

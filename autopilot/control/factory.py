@@ -7,13 +7,13 @@ import enum
 import math
 from typing import Any
 
-from autopilot.control import Array, Controller, Limits, Mode, Status, Supervisor, Tick
-from autopilot.lpv import RemusLpv
-from autopilot.mpc import Backend, LpvMpc, MpcSettings
-from autopilot.pid import Pid, PidGains, PidSettings
-from autopilot.qp import SolveStatus
-from autopilot.state import TRACKED
-from autopilot.vehicle import Vehicle
+from autopilot.control.base import Array, Controller, Limits, Mode, Status, Supervisor, Tick
+from autopilot.control.mpc import Backend, LpvMpc, MpcSettings
+from autopilot.control.pid import Pid, PidGains, PidSettings
+from autopilot.control.qp import SolveStatus
+from autopilot.model.lpv import RemusLpv
+from autopilot.model.state import TRACKED
+from autopilot.model.vehicle import Vehicle
 
 
 class Kind(enum.StrEnum):
@@ -99,7 +99,7 @@ def pid_settings(overrides: dict[str, Any] | None = None) -> PidSettings:
 def _nmpc_controller(vehicle: Vehicle, settings: MpcSettings) -> Controller:
     """The NMPC peer; CasADi is an optional extra, imported only here."""
     try:
-        from autopilot.nmpc import Nmpc, NmpcController
+        from autopilot.control.nmpc import Nmpc, NmpcController
     except ModuleNotFoundError as exc:
         if exc.name != "casadi":
             raise

@@ -1,6 +1,6 @@
 """REMUS 100 6-DOF nonlinear dynamics (Prestero 2001, Ch. 3 force summation), as pure functions.
 
-``derivative(x, U, vehicle)`` returns dx/dt for the 12-state plant of :mod:`autopilot.state`. The equations are
+``derivative(x, U, vehicle)`` returns dx/dt for the 12-state plant of :mod:`autopilot.model.state`. The equations are
 the thesis' rigid-body equations about the CB origin with the CG offset r_G, with Prestero's hydrodynamic force
 sums moved to the right-hand side and the acceleration-dependent terms collected in the constant mass matrix M:
 
@@ -19,8 +19,8 @@ from functools import lru_cache
 import numpy as np
 from numpy.typing import NDArray
 
-from autopilot.state import NX
-from autopilot.vehicle import Vehicle
+from autopilot.model.state import NX
+from autopilot.model.vehicle import Vehicle
 
 Array = NDArray[np.float64]
 

@@ -1,8 +1,8 @@
-"""Numba-compiled REMUS 100 plant: the same physics as :mod:`autopilot.dynamics`, fast enough for the SITL and EKF.
+"""Numba-compiled REMUS 100 plant: the physics of :mod:`autopilot.model.dynamics`, fast enough for the SITL and EKF.
 
-The kernels take the packed parameter vector of :func:`autopilot.lpv.pack_params` (``k``) and the inverse mass
+The kernels take the packed parameter vector of :func:`autopilot.model.lpv.pack_params` (``k``) and the inverse mass
 matrix ``Minv`` (6x6) and write into caller-provided arrays. State and input order are those of
-:mod:`autopilot.state`: x = [u v w p q r phi theta psi x y z] (body FRD m/s, rad/s; ZYX Euler rad; NED m),
+:mod:`autopilot.model.state`: x = [u v w p q r phi theta psi x y z] (body FRD m/s, rad/s; ZYX Euler rad; NED m),
 U = [delta_s, delta_r, X_prop] (rad, rad, N). Every kernel returns False, leaving its output unspecified, when it
 met |cos(theta)| < 1e-6 (the Euler-rate singularity); :class:`JitPlant` turns that into a GimbalLockError.
 
@@ -18,10 +18,10 @@ import numpy as np
 from numba import njit
 from numpy.typing import NDArray
 
-from autopilot.dynamics import GimbalLockError, mass_matrix_inv
-from autopilot.lpv import pack_params
-from autopilot.state import NU_IN, NX, THETA
-from autopilot.vehicle import Vehicle
+from autopilot.model.dynamics import GimbalLockError, mass_matrix_inv
+from autopilot.model.lpv import pack_params
+from autopilot.model.state import NU_IN, NX, THETA
+from autopilot.model.vehicle import Vehicle
 
 Array = NDArray[np.float64]
 

@@ -1,6 +1,6 @@
 """Extended Kalman filter over the full 12-state plant, on filterpy's ExtendedKalmanFilter.
 
-State x = [u v w p q r phi theta psi x y z] (body FRD m/s and rad/s, ZYX Euler rad, NED m; see autopilot.state).
+State x = [u v w p q r phi theta psi x y z] (body FRD m/s and rad/s, ZYX Euler rad, NED m; see autopilot.model.state).
 Process model: the vehicle model itself (JitPlant, still water) driven by the applied inputs U, one RK4 step per
 predict, with transition Jacobian F = I + (df/dx) dt and additive white process noise Q = diag(q) dt.
 Measurements, each with its own R and a chi-square innovation gate:
@@ -31,9 +31,9 @@ from numba import njit
 from numpy.typing import NDArray
 from scipy.stats import chi2
 
-from autopilot.plant_jit import JitPlant, rk4_into, rk4_linearised_into
-from autopilot.state import NU_IN, NX, PHI, PSI, THETA, P, U, X, Y, Z
-from autopilot.vehicle import Vehicle
+from autopilot.model.plant_jit import JitPlant, rk4_into, rk4_linearised_into
+from autopilot.model.state import NU_IN, NX, PHI, PSI, THETA, P, U, X, Y, Z
+from autopilot.model.vehicle import Vehicle
 
 NA = NX + 2  # filter state: the plant's 12, then the horizontal ocean current [north, east] (m/s)
 _DC = 1e-4  # current step of the finite-difference Jacobian (m/s)

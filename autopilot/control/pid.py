@@ -17,8 +17,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from autopilot.control import Array, Limits, Mode, Tick
-from autopilot.state import Q, R, U
+from autopilot.control.base import Array, Limits, Mode, Tick
+from autopilot.model.state import Q, R, U
 
 _MEAS = (U, Q, R)
 _SIGN = np.array([-1.0, -1.0, 1.0])  # output sign per loop, in plant input order [stern, rudder, thrust]
@@ -63,7 +63,7 @@ class PidSettings:
 
 
 class Pid:
-    """The three-loop PID behind the :class:`~autopilot.control.Controller` interface."""
+    """The three-loop PID behind the :class:`~autopilot.control.base.Controller` interface."""
 
     def __init__(self, settings: PidSettings, limits: Limits, mode: Mode = Mode.PID) -> None:
         self.settings, self.limits, self.mode = settings, limits, mode

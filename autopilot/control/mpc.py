@@ -28,7 +28,7 @@ import scipy.linalg
 from numba import njit
 from numpy.typing import NDArray
 
-from autopilot.qp import (
+from autopilot.control.qp import (
     GI_INACCURATE,
     AnalyticSolver,
     DaqpSolver,
@@ -70,7 +70,7 @@ class Backend(enum.Enum):
     OSQP = "osqp"
     DAQP = "daqp"
     ANALYTIC = "analytic"  # unconstrained eq. 31; the applied command is then clipped to the limits
-    GI = "gi"  # Goldfarb-Idnani dual active set, compiled for eq. 32's rows (autopilot.qp.GiSolver)
+    GI = "gi"  # Goldfarb-Idnani dual active set, compiled for eq. 32's rows (autopilot.control.qp.GiSolver)
 
 
 def weight_matrix(name: str, spec: WeightSpec) -> Array:

@@ -1,8 +1,8 @@
 """Nonlinear MPC peer of the LPV-MPC (issue 6): the same plant, cost, horizon and constraints, solved by IPOPT.
 
 The REMUS 9-state dynamics (still water) are written symbolically in CasADi, term by term from
-:mod:`autopilot.dynamics` (property-tested equal to ``dynamics.derivative[:9]`` to 1e-10). The optimal
-control problem is the one :class:`autopilot.mpc.LpvMpc` condenses, without the quasi-LPV approximation:
+:mod:`autopilot.model.dynamics` (property-tested equal to ``dynamics.derivative[:9]`` to 1e-10). The optimal
+control problem is the one :class:`autopilot.control.mpc.LpvMpc` condenses, without the quasi-LPV approximation:
 
     min  ½ e_Nᵀ S e_N + ½ Σ_{i=1}^{N-1} e_iᵀ Q e_i + ½ Σ_{i=0}^{N-1} Δu_iᵀ R Δu_i          (paper eq. 21)
     s.t. x_{i+1} = x_i + T_s f(x_i, u_i)     (forward Euler, the LPV-MPC's model step, eq. 18)
@@ -25,11 +25,11 @@ import casadi as ca
 import numpy as np
 from numpy.typing import NDArray
 
-from autopilot.control import Mode, Status, Tick
-from autopilot.dynamics import mass_matrix_inv
-from autopilot.mpc import MpcSettings
-from autopilot.state import NX_LPV, TRACKED
-from autopilot.vehicle import Vehicle
+from autopilot.control.base import Mode, Status, Tick
+from autopilot.control.mpc import MpcSettings
+from autopilot.model.dynamics import mass_matrix_inv
+from autopilot.model.state import NX_LPV, TRACKED
+from autopilot.model.vehicle import Vehicle
 
 Array = NDArray[np.float64]
 
@@ -125,7 +125,7 @@ class NmpcOutput:
 
 
 class Nmpc:
-    """Nonlinear MPC (multiple shooting, IPOPT) on the same problem as :class:`autopilot.mpc.LpvMpc`."""
+    """Nonlinear MPC (multiple shooting, IPOPT) on the same problem as :class:`autopilot.control.mpc.LpvMpc`."""
 
     def __init__(self, vehicle: Vehicle, settings: MpcSettings, options: NmpcOptions | None = None) -> None:
         if len(settings.u_min) != NU:

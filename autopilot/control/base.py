@@ -15,7 +15,7 @@ from typing import Protocol
 import numpy as np
 from numpy.typing import NDArray
 
-from autopilot.state import U
+from autopilot.model.state import U
 
 Array = NDArray[np.float64]
 
@@ -27,7 +27,7 @@ class Mode(enum.IntEnum):
     LPV_MPC = 1
     PID = 2
     STARTUP = 3
-    NMPC = 4  # the CasADi/IPOPT comparison peer (autopilot.nmpc); needs REMUS_CONTROLLER_NMPC = 4
+    NMPC = 4  # the CasADi/IPOPT comparison peer (autopilot.control.nmpc); needs REMUS_CONTROLLER_NMPC = 4
 
 
 class Status(enum.IntEnum):

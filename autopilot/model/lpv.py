@@ -1,4 +1,4 @@
-"""Quasi-LPV form of the REMUS 100 plant (paper Sec. 3.1), derived from :mod:`autopilot.dynamics`.
+"""Quasi-LPV form of the REMUS 100 plant (paper Sec. 3.1), derived from :mod:`autopilot.model.dynamics`.
 
 For x = [u v w p q r phi theta psi] and U = [delta_s delta_r X_prop] (the plant's order):
 
@@ -29,8 +29,7 @@ import numpy as np
 from numba import njit
 from numpy.typing import NDArray
 
-from autopilot.dynamics import mass_matrix_inv
-from autopilot.mpc import (
+from autopilot.control.mpc import (
     F_C0,
     F_COST,
     I_ACTIVE,
@@ -41,8 +40,9 @@ from autopilot.mpc import (
     finish_tick,
     prepare_tick,
 )
-from autopilot.qp import gi_solve
-from autopilot.vehicle import Vehicle
+from autopilot.control.qp import gi_solve
+from autopilot.model.dynamics import mass_matrix_inv
+from autopilot.model.vehicle import Vehicle
 
 Array = NDArray[np.float64]
 IntArray = NDArray[np.int64]
@@ -241,7 +241,7 @@ def _schedule(
 
 
 class RemusLpv:
-    """The REMUS 100 quasi-LPV model for the MPC (implements ``autopilot.mpc.LpvModel``)."""
+    """The REMUS 100 quasi-LPV model for the MPC (implements ``autopilot.control.mpc.LpvModel``)."""
 
     nx = 9
     nu = 3
@@ -275,7 +275,7 @@ class RemusLpv:
         )
 
     def bind_compiled_tick(self, b: TickBuffers) -> Callable[[float, int, int, bool], None]:
-        """One LPV-MPC tick in one compiled call on the buffers b (autopilot.mpc.CompiledLpvModel)."""
+        """One LPV-MPC tick in one compiled call on the buffers b (autopilot.control.mpc.CompiledLpvModel)."""
         model: tuple[Any, ...] = (self._k, self._Minv, self._A1, self._B1)
         tick: tuple[Any, ...] = (
             b.x_aug,

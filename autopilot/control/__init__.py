@@ -1,0 +1,1 @@
+"""Control: the controller interface and supervisor, LPV-MPC and its QP backends, PID, NMPC, factory."""

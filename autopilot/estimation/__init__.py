@@ -1,0 +1,1 @@
+"""Estimation: the EKF on the vehicle model."""
