@@ -6,22 +6,14 @@ import argparse
 import sys
 from pathlib import Path
 
-from autopilot.app import (
-    GCS_LINK_ID,
-    SIGNING_ALLOW_UNSIGNED,
-    AppConfig,
-    Autopilot,
-    SigningKeyError,
-    exposed_host,
-    gcs_connection_string,
-    load_signing_key,
-    open_vehicle_link,
-)
+from autopilot.app import AppConfig, Autopilot
 from autopilot.control.factory import Kind
+from autopilot.links.signing import GCS_LINK_ID, SIGNING_ALLOW_UNSIGNED, SigningKeyError, load_signing_key
+from autopilot.links.vehicle import exposed_host, gcs_connection_string, open_vehicle_link
+from autopilot.manager.params import ParamTable
 from autopilot.model.vehicle import load_vehicle
-from autopilot.params import ParamTable
 from autopilot.shutdown import StopSignals, exit_code
-from autopilot.spin import SpinCpuError, spin_cpu_option
+from autopilot.spin import SpinCpuError, non_negative_int, spin_cpu_option
 from messages import mav
 
 EPILOG = """\
@@ -141,17 +133,6 @@ def build_parser() -> argparse.ArgumentParser:
         "--vehicle-signing-key", metavar="FILE", default=None, help="signing key of the vehicle link (the SITL's)"
     )
     return p
-
-
-def non_negative_int(text: str) -> int:
-    """argparse type: a whole number >= 0 (also used by `sitl vehicle`)."""
-    try:
-        n = int(text)
-    except ValueError:
-        n = -1
-    if n < 0:
-        raise argparse.ArgumentTypeError(f"want a whole number >= 0, got {text!r}")
-    return n
 
 
 def exposure_warning(gcs_str: str, gcs_key: bytes | None) -> str | None:

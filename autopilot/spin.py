@@ -14,6 +14,9 @@ from __future__ import annotations
 import argparse
 import os
 
+SPIN_IDLE_S = 0.5
+"""--spin-us busy-polls only while a peer frame arrived within this wall time (a stopped peer costs no core)."""
+
 
 class SpinCpuError(ValueError):
     """--spin-cpu cannot be honoured here (CPU not allowed, or a single CPU)."""
@@ -56,3 +59,14 @@ def spin_cpu_option(parser: argparse.ArgumentParser, cpu: int | None, spin_us: i
         return SpinCpu(cpu)
     except SpinCpuError as exc:
         parser.error(str(exc))
+
+
+def non_negative_int(text: str) -> int:
+    """argparse type: a whole number >= 0 (also used by `sitl vehicle`)."""
+    try:
+        n = int(text)
+    except ValueError:
+        n = -1
+    if n < 0:
+        raise argparse.ArgumentTypeError(f"want a whole number >= 0, got {text!r}")
+    return n

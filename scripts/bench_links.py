@@ -24,8 +24,8 @@ from pathlib import Path
 
 import numpy as np
 
-from autopilot.app import open_vehicle_link
 from autopilot.control.factory import Kind
+from autopilot.links.vehicle import open_vehicle_link
 from autopilot.model.plant_jit import JitPlant
 from autopilot.model.vehicle import load_vehicle
 from messages import mav

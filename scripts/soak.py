@@ -26,7 +26,7 @@ from pathlib import Path
 
 import numpy as np
 
-from autopilot.app import read_run_log
+from autopilot.runlog import read_run_log
 from messages import mav
 from sitl.gcs import GCS_FOCUS, Fuzzer, RawGcs
 from sitl.procrun import command, free_port, setpoint, stop_process

@@ -23,8 +23,9 @@ from typing import Any
 
 import numpy as np
 
-from autopilot.app import ACCEPTED_MASKS, GCS_LINK_ID, SIGNING_ALLOW_UNSIGNED, SigningKeyError, load_signing_key
-from autopilot.params import SPECS
+from autopilot.gcs.protocol import ACCEPTED_MASKS
+from autopilot.links.signing import GCS_LINK_ID, SIGNING_ALLOW_UNSIGNED, SigningKeyError, load_signing_key
+from autopilot.manager.params import SPECS
 from autopilot.shutdown import exit_code
 from messages import mav
 from messages.mav import Message

@@ -35,14 +35,14 @@ from typing import IO
 
 import numpy as np
 
-from autopilot.app import SPIN_IDLE_S, SigningKeyError, VehicleLink, load_signing_key, open_vehicle_link
-from autopilot.cli import non_negative_int
 from autopilot.control.base import Array
+from autopilot.links.signing import SigningKeyError, load_signing_key
+from autopilot.links.vehicle import VehicleLink, open_vehicle_link
 from autopilot.model.plant_jit import JitPlant
 from autopilot.model.state import PHI, PSI, THETA, P, Q, R, U, W, X, Y, Z
 from autopilot.model.vehicle import Vehicle, load_vehicle
 from autopilot.shutdown import StopSignals, exit_code
-from autopilot.spin import SpinCpuError, spin_cpu_option
+from autopilot.spin import SPIN_IDLE_S, SpinCpuError, non_negative_int, spin_cpu_option
 from messages import mav
 from messages.mav import Message
 from sitl.scenario import load_scenario

@@ -337,8 +337,8 @@ def test_sensor_keys_survive_a_pickle_round_trip() -> None:
 
 
 def test_fin_monitor_reports_a_persistent_gyro_residual_once() -> None:
-    # The autopilot's consumer of the EKF's one-step gyro residual (autopilot.app.FinMonitor).
-    from autopilot.app import FIN_FAULT_HOLD_S, FIN_RESIDUAL_LIMIT_RAD_S, FIN_SETTLE_S, FinMonitor
+    # The autopilot's consumer of the EKF's one-step gyro residual (autopilot.estimation.fins.FinMonitor).
+    from autopilot.estimation.fins import FIN_FAULT_HOLD_S, FIN_RESIDUAL_LIMIT_RAD_S, FIN_SETTLE_S, FinMonitor
 
     fins = FinMonitor()
     steps = round((FIN_SETTLE_S + FIN_FAULT_HOLD_S + 1.5) / DT)

@@ -18,7 +18,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from autopilot.app import read_run_log
+from autopilot.runlog import read_run_log
 from messages import mav
 from messages.mav import Message
 from sitl.gcs import RawGcs

@@ -25,8 +25,8 @@ from proc_pair import realtime_pair as start_realtime_pair
 
 from autopilot.app import AppConfig, Autopilot
 from autopilot.control.factory import Kind
+from autopilot.manager.params import ParamTable
 from autopilot.model.vehicle import load_vehicle
-from autopilot.params import ParamTable
 from messages import mav
 from messages.mav import Message
 from sitl.gcs import GCS_FOCUS, VEHICLE_FOCUS, Fuzzer, RawGcs, UdpRelay
@@ -155,7 +155,7 @@ def test_core_never_emits_an_unsafe_actuator_command(seed: int) -> None:
     for m in decoder.decode(mav.Codec(255, 190).encode(command(mav.MAV_CMD_COMPONENT_ARM_DISARM, 1.0, 21196.0))):
         app.on_gcs(m)
     gcs_fuzz, veh_fuzz = Fuzzer(seed, GCS_FOCUS, owner=(255, 190)), Fuzzer(seed + 1, VEHICLE_FOCUS)
-    k0 = (app._t_vehicle_usec or 0) // 10_000 + 1
+    k0 = (app.core.t_vehicle_usec or 0) // 10_000 + 1
     if k0 > 2**40:  # a fuzzed HIL_SENSOR set the clock near 2**64: our steps go back in time (a restart)
         k0 = 1
     for k in range(k0, k0 + 20):
@@ -166,18 +166,18 @@ def test_core_never_emits_an_unsafe_actuator_command(seed: int) -> None:
             app.on_vehicle(m)
         for m in _sensor_step(k):
             app.on_vehicle(m)
-        app._housekeeping(time.monotonic())
+        app.housekeeping(time.monotonic())
     assert _assert_actuators_safe(link.sent) > 0
-    assert app.count.handler_errors == 0, list(app.count.status)[-5:]
+    assert app.core.count.handler_errors == 0, list(app.core.count.status)[-5:]
 
 
 def test_core_guards_a_non_finite_controller_output() -> None:
     app, _gcs, link = _core()
-    before = app.count.actuator_guard
-    safe = app._guard(np.array([math.nan, 5.0, -1e9]))
+    before = app.core.count.actuator_guard
+    safe = app.core.guard(np.array([math.nan, 5.0, -1e9]))
     lim = app.cfg.vehicle.limits
     assert safe[0] == 0.0 and safe[1] == lim.fin_max_rad and safe[2] == lim.thrust_min_n
-    assert app.count.actuator_guard == before + 1
+    assert app.core.count.actuator_guard == before + 1
     assert _assert_actuators_safe(link.sent) >= 0
 
 
@@ -185,15 +185,15 @@ def test_core_rejects_bad_gcs_inputs_with_the_documented_answers() -> None:
     app, gcs, _link = _core()
     app.on_gcs(command(mav.MAV_CMD_COMPONENT_ARM_DISARM, 0.0))
     gcs.sent.clear()
-    app._reject_wall = -math.inf
-    n0 = app.count.rejected_inputs
+    app.status.allow_next()
+    n0 = app.core.count.rejected_inputs
     app.on_gcs(command(mav.MAV_CMD_DO_CHANGE_SPEED, 1.0, math.nan, -1.0))
     app.on_gcs(command(mav.MAV_CMD_DO_CHANGE_SPEED, 1.0, 1.0, math.inf))
     sp = setpoint(0.0, 0.0)
     sp.thrust = math.nan
     app.on_gcs(sp)
     app.on_gcs(setpoint(1.0, 0.0))  # outside the envelope
-    n_before = app.params["MPC_N"]
+    n_before = app.core.params["MPC_N"]
     for value, ptype in ((math.nan, 9), (math.inf, 9), (500.0, 9), (5.0, 6)):
         app.on_gcs(
             mav.message(
@@ -207,8 +207,8 @@ def test_core_rejects_bad_gcs_inputs_with_the_documented_answers() -> None:
     values = [m for m in gcs.sent if mav.msg_type(m) == "PARAM_VALUE"]
     assert [a.result for a in acks] == [mav.MAV_RESULT_DENIED] * 2
     assert len(values) == 4 and all(v.param_value == n_before for v in values)
-    assert app.params["MPC_N"] == n_before
-    assert app.count.rejected_inputs - n0 == 9
+    assert app.core.params["MPC_N"] == n_before
+    assert app.core.count.rejected_inputs - n0 == 9
     texts = [m.text for m in gcs.sent if mav.msg_type(m) == "STATUSTEXT"]
     assert len(texts) == 1  # rate limited: one per second, the rest summed later
 

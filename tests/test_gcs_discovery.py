@@ -7,10 +7,11 @@ import pytest
 from test_fuzz import _FakeGcs, _FakeLink
 from test_timed_setpoints import from_gcs
 
-from autopilot.app import VERSION, AppConfig, Autopilot
+from autopilot.app import AppConfig, Autopilot
 from autopilot.control.factory import Kind
+from autopilot.gcs.streams import VERSION
+from autopilot.manager.params import ParamTable
 from autopilot.model.vehicle import load_vehicle
-from autopilot.params import ParamTable
 from messages import mav
 from messages.mav import Message
 from sitl.procrun import command

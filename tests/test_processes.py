@@ -16,7 +16,7 @@ import pytest
 from proc_pair import realtime_pair as start_realtime_pair
 
 from autopilot.control.factory import Kind
-from autopilot.params import SPECS
+from autopilot.manager.params import SPECS
 from messages import mav
 from messages.mav import Message
 from sitl.procrun import command, free_port, run_processes, setpoint

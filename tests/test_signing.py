@@ -13,9 +13,10 @@ from pathlib import Path
 
 import pytest
 
-from autopilot.app import SigningKeyError, exposed_host, load_signing_key
 from autopilot.cli import exposure_warning
 from autopilot.cli import main as autopilot_main
+from autopilot.links.signing import SigningKeyError, load_signing_key
+from autopilot.links.vehicle import exposed_host
 from messages import mav
 from messages.mav import Message
 from sitl.gcs import RawGcs

@@ -10,10 +10,11 @@ import numpy as np
 import pytest
 from test_fuzz import _FakeGcs, _FakeLink, _sensor_step
 
-from autopilot.app import MAX_TIMED_SETPOINTS, AppConfig, Autopilot
+from autopilot.app import AppConfig, Autopilot
 from autopilot.control.factory import Kind
+from autopilot.manager.params import ParamTable
+from autopilot.manager.setpoints import MAX_TIMED_SETPOINTS
 from autopilot.model.vehicle import load_vehicle
-from autopilot.params import ParamTable
 from messages import mav
 from messages.mav import Message
 from sitl.procrun import command, run_processes, setpoint, timed_profile, timed_setpoint
@@ -39,7 +40,7 @@ def app() -> Autopilot:
     core = Autopilot(AppConfig(vehicle=vehicle, params=ParamTable(vehicle, Kind.LPV_MPC)), _FakeGcs(), _FakeLink())  # type: ignore[arg-type]
     step(core, 0)
     core.on_gcs(from_gcs(command(mav.MAV_CMD_COMPONENT_ARM_DISARM, 1.0, 21196.0)))
-    assert core.armed
+    assert core.core.armed
     return core
 
 
@@ -49,7 +50,7 @@ def step(core: Autopilot, k: int) -> None:
 
 
 def texts(core: Autopilot) -> list[str]:
-    return list(core.count.status)
+    return list(core.core.count.status)
 
 
 def test_timed_setpoints_take_effect_at_their_vehicle_time_in_order(app: Autopilot) -> None:
@@ -60,19 +61,19 @@ def test_timed_setpoints_take_effect_at_their_vehicle_time_in_order(app: Autopil
     seen = []
     for k in range(1, 13):
         step(app, k)
-        seen.append(tuple(float(v) for v in app.ref))
+        seen.append(tuple(float(v) for v in app.core.ref))
     assert seen[:4] == [(1.0, 0.0, 0.0)] * 4  # the boot default until 50 ms
     assert seen[4:9] == [(1.25, 0.0625, 0.1875)] * 5
     assert seen[9:] == [(1.375, 0.0, 0.25)] * 3
-    assert app.count.late_setpoints == 0 and app.count.rejected_setpoints == 0
-    assert app._last_setpoint_s == pytest.approx(0.1)  # the timeout runs from the time it took effect
+    assert app.core.count.late_setpoints == 0 and app.core.count.rejected_setpoints == 0
+    assert app.core.last_setpoint_s == pytest.approx(0.1)  # the timeout runs from the time it took effect
 
 
 def test_a_late_timed_setpoint_takes_effect_at_once_and_is_counted(app: Autopilot) -> None:
     for k in range(1, 4):
         step(app, k)
     app.on_gcs(timed(2 * STEP_US, r=0.125))
-    assert app.count.late_setpoints == 1 and float(app.ref[2]) == 0.125
+    assert app.core.count.late_setpoints == 1 and float(app.core.ref[2]) == 0.125
     assert any("late" in t for t in texts(app))
 
 
@@ -87,7 +88,7 @@ def test_a_late_timed_setpoint_takes_effect_at_once_and_is_counted(app: Autopilo
 )
 def test_bad_timed_setpoints_are_rejected(app: Autopilot, t_usec: int, u: float, q: float, why: str) -> None:
     app.on_gcs(timed(t_usec, u=u, q=q))
-    assert app.count.rejected_setpoints == 1 and not app._timed
+    assert app.core.count.rejected_setpoints == 1 and not app.core.timed
     assert any(why in t for t in texts(app))
 
 
@@ -96,14 +97,14 @@ def test_a_full_schedule_rejects_new_times_and_keeps_what_it_holds(app: Autopilo
         app.on_gcs(timed((2 * i + 2) * STEP_US, r=0.25 if i == 0 else 0.0))
     app.on_gcs(timed((2 * MAX_TIMED_SETPOINTS + 2) * STEP_US))  # after all held ones
     app.on_gcs(timed(3 * STEP_US))  # between held ones: must not push the earliest out
-    assert len(app._timed) == MAX_TIMED_SETPOINTS and app.count.rejected_setpoints == 2
+    assert len(app.core.timed) == MAX_TIMED_SETPOINTS and app.core.count.rejected_setpoints == 2
     app.on_gcs(timed(4 * STEP_US, r=0.125))  # a time already held: replaced, not rejected
-    assert app.count.rejected_setpoints == 2
+    assert app.core.count.rejected_setpoints == 2
     step(app, 1)
     step(app, 2)
-    assert float(app.ref[2]) == 0.25
+    assert float(app.core.ref[2]) == 0.25
     step(app, 4)
-    assert float(app.ref[2]) == 0.125
+    assert float(app.core.ref[2]) == 0.125
 
 
 def test_a_stale_duplicate_does_not_bring_an_old_reference_back(app: Autopilot) -> None:
@@ -112,9 +113,9 @@ def test_a_stale_duplicate_does_not_bring_an_old_reference_back(app: Autopilot) 
     for k in range(1, 6):
         step(app, k)
     app.on_gcs(timed(2 * STEP_US, r=0.25))  # the step-2 frame again, long after
-    assert float(app.ref[2]) == 0.0 and app.count.late_setpoints == 0
+    assert float(app.core.ref[2]) == 0.0 and app.core.count.late_setpoints == 0
     app.on_gcs(timed(5 * STEP_US, r=0.125))  # newer than the last applied but already due: late, applied
-    assert float(app.ref[2]) == 0.125 and app.count.late_setpoints == 1
+    assert float(app.core.ref[2]) == 0.125 and app.core.count.late_setpoints == 1
 
 
 def test_arming_drops_timed_setpoints_queued_by_another_gcs() -> None:
@@ -134,7 +135,7 @@ def test_arming_drops_timed_setpoints_queued_by_another_gcs() -> None:
     core.on_gcs(foreign)
     core.on_gcs(timed(6 * STEP_US, r=0.125))  # ours (255/190)
     core.on_gcs(from_gcs(command(mav.MAV_CMD_COMPONENT_ARM_DISARM, 1.0, 21196.0)))
-    assert [e[0] for e in core._timed] == [6 * STEP_US]
+    assert [e.time_usec for e in core.core.timed.held()] == [6 * STEP_US]
     assert any("other GCSs dropped" in t for t in texts(core))
 
 
@@ -147,11 +148,11 @@ def test_live_setpoints_and_disarming_cancel_the_schedule(app: Autopilot, how: s
         app.on_gcs(from_gcs(command(mav.MAV_CMD_DO_CHANGE_SPEED, 1.0, 1.1, -1.0)))
     else:
         app.on_gcs(from_gcs(command(mav.MAV_CMD_COMPONENT_ARM_DISARM, 0.0)))
-    assert not app._timed
+    assert not app.core.timed
     assert any(t.startswith("timed setpoints cancelled") for t in texts(app))
     for k in range(1, 60):
         step(app, k)
-    assert float(app.ref[2]) != 0.25
+    assert float(app.core.ref[2]) != 0.25
 
 
 def test_lockstep_runs_of_a_time_varying_profile_are_byte_identical(tmp_path: Path) -> None:

@@ -1,0 +1,125 @@
+"""Setpoints: the envelope every setpoint is checked against, and the schedule of timed setpoints
+(REMUS_TIMED_SETPOINT: a reference that takes effect at a vehicle time; wire spec in messages/README.md)."""
+
+from __future__ import annotations
+
+import math
+from collections import deque
+from dataclasses import dataclass
+
+DEFAULT_SPEED_M_S = 1.0
+"""Speed reference at boot and for DO_CHANGE_SPEED param2 = -2 (m/s)."""
+MAX_SPEED_M_S = 2.5
+MAX_RATE_RAD_S = 0.35
+"""Setpoint envelope: |q|, |r| above this are rejected."""
+MAX_TIMED_SETPOINTS = 512
+"""REMUS_TIMED_SETPOINTs held for later (10 s of a 50 Hz profile); a full schedule rejects the newest."""
+MAX_TIMED_AHEAD_S = 60.0
+"""A REMUS_TIMED_SETPOINT further ahead of the vehicle clock than this is rejected (a clock mix-up)."""
+
+
+def finite(*values: float) -> bool:
+    return all(math.isfinite(float(v)) for v in values)
+
+
+def rates_in_envelope(q_rad_s: float, r_rad_s: float) -> bool:
+    """Pitch and yaw rate references inside the setpoint envelope (MAX_RATE_RAD_S)."""
+    return max(abs(q_rad_s), abs(r_rad_s)) <= MAX_RATE_RAD_S
+
+
+def speed_in_envelope(u_m_s: float) -> bool:
+    return 0.0 <= u_m_s <= MAX_SPEED_M_S
+
+
+@dataclass(frozen=True)
+class TimedSetpoint:
+    """A reference (speed, pitch rate, yaw rate) that takes effect at vehicle time `time_usec`."""
+
+    time_usec: int
+    u_m_s: float
+    q_rad_s: float
+    r_rad_s: float
+    sender: tuple[int, int]
+    """The (sysid, compid) of the GCS that sent it."""
+
+
+def timed_rejection(sp: TimedSetpoint, now_usec: int | None) -> str | None:
+    """Why a timed setpoint is refused outright (envelope, clock), None when it is acceptable."""
+    if not finite(sp.u_m_s, sp.q_rad_s, sp.r_rad_s):
+        return "non-finite field"
+    if not (speed_in_envelope(sp.u_m_s) and rates_in_envelope(sp.q_rad_s, sp.r_rad_s)):
+        return "out of envelope"
+    if sp.time_usec > (now_usec or 0) + MAX_TIMED_AHEAD_S * 1e6:
+        return f"more than {MAX_TIMED_AHEAD_S:.0f} s ahead of the vehicle clock"
+    return None
+
+
+class TimedSchedule:
+    """Timed setpoints held until their time, in time order. One for a time already held replaces it; one not
+    newer than the last that took effect is stale (a duplicate or reordered frame) and dropped."""
+
+    def __init__(self) -> None:
+        self._held: deque[TimedSetpoint] = deque()
+        self.applied_usec: int | None = None
+        """time_usec of the last timed setpoint that took effect: anything not newer is stale."""
+
+    def __len__(self) -> int:
+        return len(self._held)
+
+    def __bool__(self) -> bool:
+        return bool(self._held)
+
+    def held(self) -> list[TimedSetpoint]:
+        """The setpoints held, in time order (a copy)."""
+        return list(self._held)
+
+    def full_for(self, sp: TimedSetpoint) -> bool:
+        """Holding `sp` would exceed MAX_TIMED_SETPOINTS (a replacement of a held time never does)."""
+        held = self._held
+        if len(held) < MAX_TIMED_SETPOINTS:
+            return False
+        return not (sp.time_usec <= held[-1].time_usec and any(e.time_usec == sp.time_usec for e in held))
+
+    def stale(self, time_usec: int) -> bool:
+        return self.applied_usec is not None and time_usec <= self.applied_usec
+
+    def hold(self, sp: TimedSetpoint) -> None:
+        held = self._held
+        if not held or sp.time_usec > held[-1].time_usec:
+            held.append(sp)  # the usual case: a profile sent in time order
+            return
+        items = sorted([e for e in held if e.time_usec != sp.time_usec] + [sp], key=lambda e: e.time_usec)
+        held.clear()
+        held.extend(items)
+
+    def due(self, time_usec: int) -> list[TimedSetpoint]:
+        """Every held setpoint due by `time_usec`, in time order (taken out: they take effect now)."""
+        held, out = self._held, []
+        while held and held[0].time_usec <= time_usec:
+            out.append(held.popleft())
+        if out:
+            self.applied_usec = out[-1].time_usec
+        return out
+
+    def mark_applied(self, time_usec: int) -> None:
+        self.applied_usec = time_usec
+
+    def keep_from(self, sender: tuple[int, int]) -> bool:
+        """Drop the setpoints of every other sender; True if any were dropped."""
+        kept = [e for e in self._held if e.sender == sender]
+        if len(kept) == len(self._held):
+            return False
+        self._held.clear()
+        self._held.extend(kept)
+        return True
+
+    def clear(self) -> bool:
+        """Drop every held setpoint; True if there were any."""
+        had = bool(self._held)
+        self._held.clear()
+        return had
+
+    def restart(self) -> None:
+        """The vehicle clock restarted: nothing held, nothing applied."""
+        self._held.clear()
+        self.applied_usec = None
