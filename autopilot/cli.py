@@ -4,8 +4,8 @@ from __future__ import annotations
 
 import argparse
 import sys
-from pathlib import Path
 
+from autopilot import cliargs
 from autopilot.app import (
     GCS_LINK_ID,
     SIGNING_ALLOW_UNSIGNED,
@@ -17,8 +17,9 @@ from autopilot.app import (
     load_signing_key,
     open_vehicle_link,
 )
+from autopilot.cliargs import InputError, OneLineParser
 from autopilot.control.factory import Kind
-from autopilot.model.vehicle import load_vehicle
+from autopilot.model.vehicle import VehicleFileError, load_vehicle
 from autopilot.params import ParamTable
 from autopilot.shutdown import StopSignals, exit_code
 from autopilot.spin import SpinCpuError, spin_cpu_option
@@ -68,21 +69,29 @@ SIGTERM / SIGINT stop the loop, close both links and exit 0.
 
 
 def build_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(
+    p = OneLineParser(
         prog="autopilot",
         description="REMUS 100 autopilot: EKF + LPV-MPC/PID, MAVLink ground-station link, lockstep vehicle link. "
         "`autopilot bench [--json]` measures the controller tick instead (see `autopilot bench --help`).",
         epilog=EPILOG,
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
-    p.add_argument("--mavlink", default="udp:14550", help="ground-station link (default udp:14550, see below)")
+    p.add_argument(
+        "--mavlink",
+        default="udp:14550",
+        type=cliargs.gcs_link_spec,
+        help="ground-station link (default udp:14550, see below)",
+    )
     p.add_argument(
         "--vehicle",
         default="udpout:127.0.0.1:14560",
+        type=cliargs.vehicle_link_spec,
         help="vehicle link: pymavlink string or zenoh:ENDPOINT (default udpout:127.0.0.1:14560, where "
         "`sitl vehicle` listens by default)",
     )
-    p.add_argument("--vehicle-id", default="1", help="Zenoh key namespace remus/<id> (default 1)")
+    p.add_argument(
+        "--vehicle-id", default="1", type=cliargs.vehicle_id, help="Zenoh key namespace remus/<id> (default 1)"
+    )
     p.add_argument(
         "--controller",
         choices=[Kind.LPV_MPC.value, Kind.PID.value],  # the NMPC is a benchmark peer (sitl run --in-process)
@@ -90,8 +99,8 @@ def build_parser() -> argparse.ArgumentParser:
         help="controller above the engage speed (default lpv-mpc; parameter CTRL_KIND switches it at run time)",
     )
     p.add_argument("--vehicle-file", default=None, help="vehicle TOML (default: the built-in REMUS 100)")
-    p.add_argument("--ballast-n", type=float, default=None, help="W - B override of the model (N)")
-    p.add_argument("--sysid", type=int, default=1, help="MAVLink system id (default 1)")
+    p.add_argument("--ballast-n", type=cliargs.number_type(-100.0, 100.0), default=None, help="W - B override (N)")
+    p.add_argument("--sysid", type=cliargs.sysid, default=1, help="MAVLink system id 1..255 (default 1)")
     p.add_argument("--realtime", action="store_true", help="vehicle link in real time (enables sensor-stale failsafe)")
     p.add_argument(
         "--spin-us",
@@ -114,23 +123,30 @@ def build_parser() -> argparse.ArgumentParser:
         default="wall",
         help="clock pacing the 10 Hz telemetry streams (vehicle: for lockstep scripts); heartbeats stay wall",
     )
-    p.add_argument("--log", metavar="FILE", type=Path, default=None, help="run log CSV (appended; see RUN_LOG_COLUMNS)")
+    p.add_argument(
+        "--log",
+        metavar="FILE",
+        type=cliargs.output_file,
+        default=None,
+        help="run log CSV (appended; see RUN_LOG_COLUMNS)",
+    )
     p.add_argument(
         "--inject-solver-failure-every",
-        type=int,
+        type=non_negative_int,
         default=0,
         metavar="N",
         help="debug: every Nth QP solve fails (exercises the MPC fallback; counted in REMUS_MPC_STATUS)",
     )
     p.add_argument(
         "--inject-deadline-overrun-every",
-        type=int,
+        type=non_negative_int,
         default=0,
         metavar="N",
         help="debug: every Nth QP solve overruns the MPC deadline (2 ms unless set; status DEADLINE_OVERRUN)",
     )
     p.add_argument(
         "--debug-vehicle-listen",
+        type=cliargs.zenoh_endpoint,
         action="append",
         default=[],
         metavar="ENDPOINT",
@@ -177,16 +193,20 @@ def main(argv: list[str] | None = None) -> int:
         from autopilot.bench import main_bench
 
         return main_bench(argv[1:])
+    try:
+        return _main(argv)
+    except (InputError, VehicleFileError, SigningKeyError, SpinCpuError) as exc:
+        print(f"autopilot: error: {cliargs.one_line(exc)}", file=sys.stderr)
+        return 2
+
+
+def _main(argv: list[str]) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
     if args.spin_us and args.realtime:
         parser.error("--spin-us is for lockstep runs only (in real time the vehicle paces the link)")
     spin_cpu = spin_cpu_option(parser, args.spin_cpu, args.spin_us)
-    try:
-        gcs_key, vehicle_key = _keys(args)
-    except SigningKeyError as exc:
-        print(f"autopilot: {exc}", file=sys.stderr)
-        return 2
+    gcs_key, vehicle_key = _keys(args)
     vehicle = load_vehicle(args.vehicle_file)
     if args.ballast_n is not None:
         vehicle = vehicle.with_ballast(args.ballast_n)
@@ -196,8 +216,8 @@ def main(argv: list[str] | None = None) -> int:
         sysid=args.sysid,
         realtime=args.realtime,
         telemetry_clock=args.telemetry_clock,
-        inject_solver_failure_every=max(0, args.inject_solver_failure_every),
-        inject_deadline_overrun_every=max(0, args.inject_deadline_overrun_every),
+        inject_solver_failure_every=args.inject_solver_failure_every,
+        inject_deadline_overrun_every=args.inject_deadline_overrun_every,
         log_path=args.log,
         vehicle_spin_s=args.spin_us * 1e-6,
     )
@@ -210,7 +230,10 @@ def main(argv: list[str] | None = None) -> int:
     if warning is not None:
         print(warning, file=sys.stderr, flush=True)
         cfg.link_warning = f"UNSIGNED GCS link open to {exposed_host(gcs_str)}"[:50]
-    gcs = mav.Connection(gcs_str, *source)
+    try:
+        gcs = mav.Connection(gcs_str, *source)
+    except cliargs.LINK_OPEN_ERRORS as exc:
+        raise cliargs.open_error("--mavlink", args.mavlink, exc) from exc
     if gcs_key is not None:
         gcs.enable_signing(gcs_key, GCS_LINK_ID, lambda msg_id: msg_id in SIGNING_ALLOW_UNSIGNED)
     try:
@@ -223,6 +246,9 @@ def main(argv: list[str] | None = None) -> int:
             args.debug_vehicle_listen,
             busy_poll=args.spin_us > 0,
         )
+    except cliargs.LINK_OPEN_ERRORS as exc:
+        gcs.close()
+        raise cliargs.open_error("--vehicle", args.vehicle, exc) from exc
     except BaseException:
         gcs.close()
         raise
@@ -237,9 +263,6 @@ def main(argv: list[str] | None = None) -> int:
         app.send_message("HEARTBEAT")
         app.warm_up()
         app.run(stop)
-    except SpinCpuError as exc:
-        print(f"autopilot: {exc}", file=sys.stderr)
-        return 2
     finally:
         if app is not None:
             app.close()

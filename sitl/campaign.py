@@ -43,6 +43,7 @@ from typing import Any, Protocol
 
 import numpy as np
 
+from autopilot import cliargs
 from autopilot.control.factory import Kind
 from autopilot.model.state import PHI, PSI, THETA, P, Q, R, U, V, W
 from autopilot.model.vehicle import Hydrodynamics, Vehicle, load_vehicle
@@ -221,6 +222,10 @@ def load_spec(path: str | Path) -> CampaignSpec:
         text = p.read_text(encoding="utf-8")
     except OSError as exc:
         raise CampaignSpecError(str(p), None, f"cannot read: {exc.strerror}") from exc
+    except UnicodeDecodeError as exc:
+        raise CampaignSpecError(
+            str(p), None, f"not UTF-8 text (byte {exc.object[exc.start]:#04x} at offset {exc.start})"
+        ) from exc
     return parse_spec(text, str(p))
 
 
@@ -800,7 +805,7 @@ def make_executor(workers: int | None, ray_address: str | None) -> Executor:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(
+    p = cliargs.OneLineParser(
         prog="sitl campaign",
         description="Monte Carlo robustness campaign: the scenarios of SPEC flown by each controller against "
         "plants perturbed as SPEC says, the controllers keeping the nominal model. Rows are appended to "
@@ -810,10 +815,22 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument("spec", metavar="SPEC.toml", help="campaign spec (example: sitl/campaigns/mismatch20.toml)")
     p.add_argument("--out", metavar="DIR", help="output directory (default: runs/campaign-<name>)")
-    p.add_argument("--workers", type=int, default=None, help="local worker processes (default: all cores; 0: serial)")
+    p.add_argument(
+        "--workers",
+        type=cliargs.int_type(0, 4096),
+        default=None,
+        help="local worker processes (default: all cores; 0: serial)",
+    )
     p.add_argument("--ray", metavar="ADDRESS", default=None, help="run on Ray: 'local' or a cluster address")
-    p.add_argument("--runs", type=int, default=None, help="override the spec's number of draws")
-    p.add_argument("--max-runs", type=int, default=None, help="stop after this many runs (resume later)")
+    p.add_argument(
+        "--runs", type=cliargs.int_type(1, 10_000_000), default=None, help="override the spec's number of draws"
+    )
+    p.add_argument(
+        "--max-runs",
+        type=cliargs.int_type(0, 10_000_000),
+        default=None,
+        help="stop after this many runs (resume later)",
+    )
     p.add_argument("--no-figures", action="store_true", help="skip the figures")
     p.add_argument("--quiet", action="store_true", help="no progress bar, no table")
     return p

@@ -11,6 +11,7 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
+from autopilot import cliargs
 from autopilot.model.vehicle import VehicleFileError, load_vehicle
 from autopilot.shutdown import exit_code
 from sitl.scenario import ScenarioError
@@ -33,10 +34,9 @@ def _cmd_validate(args: argparse.Namespace) -> int:
 
 def _out_dir(path: str | None, scenario: str, force: bool) -> Path:
     out = Path(path) if path else Path("runs") / f"{scenario}-{time.strftime('%Y%m%d-%H%M%S')}"
-    if out.exists() and any(out.iterdir()) and not force:
+    if out.is_dir() and any(out.iterdir()) and not force:
         raise FileExistsError(f"output directory {out} exists and is not empty (use --force to overwrite)")
-    out.mkdir(parents=True, exist_ok=True)
-    return out
+    return cliargs.output_dir(out)
 
 
 def _cmd_run(args: argparse.Namespace) -> int:
@@ -123,7 +123,7 @@ def format_metrics_table(rows: list[dict[str, Any]]) -> str:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="sitl", description=__doc__)
+    p = cliargs.OneLineParser(prog="sitl", description=__doc__)
     sub = p.add_subparsers(dest="command", required=True, metavar="COMMAND")
 
     v = sub.add_parser(
@@ -161,7 +161,10 @@ def build_parser() -> argparse.ArgumentParser:
         "and busy-polling their link (the default with >= 2 CPUs: faster, but two cores at 100%% for the run)",
     )
     r.add_argument(
-        "--noise-scale", type=float, default=1.0, help="sensor noise multiplier for process runs (default 1)"
+        "--noise-scale",
+        type=cliargs.number_type(0.0, 100.0),
+        default=1.0,
+        help="sensor noise multiplier for process runs (default 1)",
     )
     r.add_argument(
         "--scenario", default="paper", metavar="NAME|FILE", help="built-in name or TOML file (default: paper)"
@@ -218,8 +221,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     try:
         rc: int = args.func(args)
-    except (VehicleFileError, ScenarioError, FileExistsError) as exc:
-        print(f"sitl: error: {exc}", file=sys.stderr)
+    except (VehicleFileError, ScenarioError, FileExistsError, cliargs.InputError) as exc:
+        print(f"sitl: error: {cliargs.one_line(exc)}", file=sys.stderr)
         return 2
     return rc
 

@@ -23,13 +23,14 @@ from typing import Any
 
 import numpy as np
 
+from autopilot import cliargs
 from autopilot.app import ACCEPTED_MASKS, GCS_LINK_ID, SIGNING_ALLOW_UNSIGNED, SigningKeyError, load_signing_key
 from autopilot.params import SPECS
 from autopilot.shutdown import exit_code
 from messages import mav
 from messages.mav import Message
 from sitl.procrun import GCS_COMPID, GCS_SYSID, SETPOINT_PERIOD_S, TIMED_AHEAD_S, command, setpoint, timed_profile
-from sitl.scenario import Scenario, load_scenario
+from sitl.scenario import Scenario, ScenarioError, load_scenario
 
 TELEMETRY_PERIOD_S = 1.0
 
@@ -246,11 +247,17 @@ class UdpRelay:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="sitl gcs", description=__doc__.splitlines()[0] if __doc__ else None)
-    p.add_argument("--connect", default="udpin:127.0.0.1:14550", help="pymavlink connection string")
+    p = cliargs.OneLineParser(prog="sitl gcs", description=__doc__.splitlines()[0] if __doc__ else None)
+    p.add_argument(
+        "--connect", default="udpin:127.0.0.1:14550", type=cliargs.mavlink_spec, help="pymavlink connection string"
+    )
     p.add_argument("--arm", action="store_true", help="arm once the vehicle link is up (retried)")
-    p.add_argument("--speed", type=float, default=None, metavar="M_S", help="DO_CHANGE_SPEED (m/s)")
-    p.add_argument("--rates", type=float, nargs=2, default=None, metavar=("Q_DEG_S", "R_DEG_S"))
+    p.add_argument(
+        "--speed", type=cliargs.number_type(-3.0, 3.0), default=None, metavar="M_S", help="DO_CHANGE_SPEED (m/s)"
+    )
+    p.add_argument(
+        "--rates", type=cliargs.number_type(-60.0, 60.0), nargs=2, default=None, metavar=("Q_DEG_S", "R_DEG_S")
+    )
     p.add_argument("--scenario", default=None, help="play this scenario's references")
     p.add_argument("--lockstep-time", action="store_true", help="scenario/setpoints in vehicle time")
     p.add_argument(
@@ -260,12 +267,20 @@ def build_parser() -> argparse.ArgumentParser:
         "(vehicle time; a lockstep run is then repeatable whatever the speed-up)",
     )
     p.add_argument("--param-list", action="store_true")
-    p.add_argument("--param-set", nargs=2, action="append", default=[], metavar=("NAME", "VALUE"))
+    p.add_argument("--param-set", nargs=2, action="append", default=[], metavar=("NAME", "VALUE"))  # checked in main
     p.add_argument(
-        "--duration", type=float, default=10.0, help="seconds to run (wall, or vehicle with --lockstep-time)"
+        "--duration",
+        type=cliargs.number_type(0.0, 1e7),
+        default=10.0,
+        help="seconds to run (wall, or vehicle with --lockstep-time)",
     )
-    p.add_argument("--tlog", default=None, help="telemetry log (tlog) file")
-    p.add_argument("--timeout", type=float, default=30.0, help="seconds to wait for the vehicle heartbeat")
+    p.add_argument("--tlog", default=None, type=cliargs.output_file, help="telemetry log (tlog) file")
+    p.add_argument(
+        "--timeout",
+        type=cliargs.number_type(0.0, 1e6, lo_open=True),
+        default=30.0,
+        help="seconds to wait for the vehicle heartbeat",
+    )
     p.add_argument(
         "--signing-key",
         metavar="FILE",
@@ -343,10 +358,25 @@ class Station:
 
 
 def main_gcs(argv: Sequence[str] | None = None) -> int:
+    try:
+        return _main_gcs(argv)
+    except (cliargs.InputError, ScenarioError, SigningKeyError) as exc:
+        print(f"sitl gcs: error: {cliargs.one_line(exc)}", file=sys.stderr)
+        return 2
+
+
+def _main_gcs(argv: Sequence[str] | None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
     if args.timed and not args.scenario:
         parser.error("--timed needs --scenario (the profile to schedule)")
+    for name, value in args.param_set:
+        try:
+            cliargs.finite_float(value)
+        except argparse.ArgumentTypeError as exc:
+            parser.error(f"argument --param-set {name}: {exc}")
+    if args.scenario:
+        load_scenario(args.scenario)  # a bad scenario is refused before the link opens
     args.lockstep_time = args.lockstep_time or args.timed
     stopping = False
 
@@ -356,12 +386,12 @@ def main_gcs(argv: Sequence[str] | None = None) -> int:
 
     signal.signal(signal.SIGTERM, on_signal)
     signal.signal(signal.SIGINT, on_signal)
+    key = load_signing_key(args.signing_key) if args.signing_key else None
     try:
-        key = load_signing_key(args.signing_key) if args.signing_key else None
-    except SigningKeyError as exc:
-        print(f"sitl gcs: {exc}", file=sys.stderr)
-        return 2
-    with mav.Connection(args.connect, GCS_SYSID, GCS_COMPID, tlog_path=args.tlog) as conn:
+        connection = mav.Connection(args.connect, GCS_SYSID, GCS_COMPID, tlog_path=args.tlog)
+    except cliargs.LINK_OPEN_ERRORS as exc:
+        raise cliargs.open_error("--connect", args.connect, exc) from exc
+    with connection as conn:
         if key is not None:
             conn.enable_signing(key, GCS_LINK_ID, lambda msg_id: msg_id in SIGNING_ALLOW_UNSIGNED)
         st = Station(conn, args)

@@ -21,6 +21,21 @@ from sitl import tomlcheck
 
 Array = NDArray[np.float64]
 
+# Semantic bounds: a scenario outside them is refused at load time, so that no run ends in NaN metrics or a
+# gigabyte allocation (the in-process and process runners preallocate one log row per 10 ms step).
+MAX_DURATION_S = 3600.0
+MIN_DURATION_S = 0.1
+MAX_SPEED_M_S = 3.0
+"""|u|, |v|, |w| and the speed reference's envelope (the REMUS 100 does 2.6 m/s flat out)."""
+MAX_RATE_DEG_S = 60.0
+"""Envelope of the q and r references."""
+MAX_INITIAL_RATE_DEG_S = 180.0
+MAX_CURRENT_M_S = 3.0
+MAX_DEPTH_M = 1000.0
+MAX_BALLAST_N = 100.0
+MAX_HORIZON = 200
+"""[controller.mpc] horizon, steps (a process run is further limited by the MPC_N parameter)."""
+
 
 class ScenarioError(tomlcheck.FieldError):
     """A scenario file error (see tomlcheck.FieldError)."""
@@ -111,8 +126,68 @@ def _num(path: str, where: str, v: object) -> float:
     return tomlcheck.number(ScenarioError, path, where, v)
 
 
-def _table(path: str, where: str, v: object, allowed: set[str]) -> dict[str, Any]:
+def _table(path: str, where: str, v: object, allowed: set[str] | None) -> dict[str, Any]:
     return tomlcheck.table(ScenarioError, path, where, v, allowed)
+
+
+def _bounded(path: str, where: str, v: object, limit: float, lo: float | None = None) -> float:
+    """A finite number in [lo, limit] (lo defaults to -limit)."""
+    x = _num(path, where, v)
+    low = -limit if lo is None else lo
+    if not low <= x <= limit:
+        raise ScenarioError(path, where, f"must be within [{low:g}, {limit:g}], got {x:g}")
+    return x
+
+
+def _envelope(profile: Profile) -> float:
+    """An upper bound of |profile(t)| over all t: every primitive at its peak at once."""
+    peaks = [abs(profile.offset), max((abs(v) for _, v in profile.table), default=0.0)]
+    peaks += [abs(row[1]) for row in profile.steps]
+    peaks += [abs(row[2]) for row in (*profile.ramps, *profile.sines, *profile.doublets)]
+    return sum(peaks)
+
+
+def _reference(path: str, ref: dict[str, Any], key: str, limit: float) -> Profile:
+    profile = _profile(path, f"reference.{key}", ref.get(key, {}))
+    if _envelope(profile) > limit:
+        raise ScenarioError(
+            path, f"reference.{key}", f"peak |offset| + sum |amplitude| {_envelope(profile):g} exceeds {limit:g}"
+        )
+    return profile
+
+
+def _initial_limit(key: str) -> tuple[float, float | None]:
+    """(limit, lower bound or None for -limit) of one [initial] field."""
+    if key.endswith("_m_s"):
+        return MAX_SPEED_M_S, None
+    if key.endswith("_deg_s"):
+        return MAX_INITIAL_RATE_DEG_S, None
+    if key == "theta_deg":
+        return 89.0, None  # the ZYX Euler kinematics are singular at +-90 deg
+    if key == "depth_m":
+        return MAX_DEPTH_M, 0.0
+    return 360.0, None
+
+
+def _controller(path: str, v: object) -> dict[str, Any]:
+    """The [controller] overrides, checked by building the settings they describe (on the built-in vehicle)."""
+    from autopilot.control.factory import mpc_settings, pid_settings
+    from autopilot.model.vehicle import load_vehicle
+
+    ctrl = _table(path, "controller", v, {"mpc", "pid", "engage_speed_m_s"})
+    if "engage_speed_m_s" in ctrl:
+        _bounded(path, "controller.engage_speed_m_s", ctrl["engage_speed_m_s"], MAX_SPEED_M_S, 0.0)
+    mpc = _table(path, "controller.mpc", ctrl.get("mpc", {}), None)
+    if "horizon" in mpc:
+        tomlcheck.integer(ScenarioError, path, "controller.mpc.horizon", mpc["horizon"], 1)
+        if mpc["horizon"] > MAX_HORIZON:
+            raise ScenarioError(path, "controller.mpc.horizon", f"must be <= {MAX_HORIZON}, got {mpc['horizon']}")
+    for name, check in (("mpc", lambda o: mpc_settings(load_vehicle(), o)), ("pid", pid_settings)):
+        try:
+            check(_table(path, f"controller.{name}", ctrl.get(name, {}), None))
+        except (ValueError, TypeError) as exc:
+            raise ScenarioError(path, f"controller.{name}", " ".join(str(exc).split())) from exc
+    return dict(ctrl)
 
 
 def _profile(path: str, where: str, v: object) -> Profile:
@@ -141,30 +216,28 @@ def _profile(path: str, where: str, v: object) -> Profile:
 def parse_scenario(text: str, path: str = "<string>") -> Scenario:
     allowed = {"name", "description", "duration_s", "seed", "reference", "initial", "current", "vehicle", "controller"}
     top = tomlcheck.document(ScenarioError, text, path, allowed, ("name", "duration_s", "reference"))
-    duration = _num(path, "duration_s", top["duration_s"])
-    if duration <= 0:
-        raise ScenarioError(path, "duration_s", "must be > 0")
+    duration = _bounded(path, "duration_s", top["duration_s"], MAX_DURATION_S, MIN_DURATION_S)
     seed = top.get("seed", 0)
     if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
         raise ScenarioError(path, "seed", "must be a non-negative integer")
     ref = _table(path, "reference", top["reference"], {"u_m_s", "q_deg_s", "r_deg_s"})
-    u_ref = _profile(path, "reference.u_m_s", ref.get("u_m_s", {}))
-    q_ref = _profile(path, "reference.q_deg_s", ref.get("q_deg_s", {})).scaled(math.pi / 180.0)
-    r_ref = _profile(path, "reference.r_deg_s", ref.get("r_deg_s", {})).scaled(math.pi / 180.0)
+    u_ref = _reference(path, ref, "u_m_s", MAX_SPEED_M_S)
+    q_ref = _reference(path, ref, "q_deg_s", MAX_RATE_DEG_S).scaled(math.pi / 180.0)
+    r_ref = _reference(path, ref, "r_deg_s", MAX_RATE_DEG_S).scaled(math.pi / 180.0)
     x0 = np.zeros(NX)
     for key, val in _table(path, "initial", top.get("initial", {}), set(_INITIAL)).items():
-        x = _num(path, f"initial.{key}", val)
+        x = _bounded(path, f"initial.{key}", val, *_initial_limit(key))
         x0[_INITIAL[key]] = math.radians(x) if key.endswith("_deg") or key.endswith("_deg_s") else x
     cur = _table(path, "current", top.get("current", {}), {"north_m_s", "east_m_s", "down_m_s"})
-    current = tuple(_num(path, f"current.{k}", cur.get(k, 0.0)) for k in ("north_m_s", "east_m_s", "down_m_s"))
+    current = tuple(
+        _bounded(path, f"current.{k}", cur.get(k, 0.0), MAX_CURRENT_M_S) for k in ("north_m_s", "east_m_s", "down_m_s")
+    )
     veh = _table(path, "vehicle", top.get("vehicle", {}), {"file", "ballast_n"})
-    ballast = None if "ballast_n" not in veh else _num(path, "vehicle.ballast_n", veh["ballast_n"])
+    ballast = None if "ballast_n" not in veh else _bounded(path, "vehicle.ballast_n", veh["ballast_n"], MAX_BALLAST_N)
     vfile = veh.get("file")
     if vfile is not None and not isinstance(vfile, str):
         raise ScenarioError(path, "vehicle.file", "must be a string path")
-    ctrl = top.get("controller", {})
-    if not isinstance(ctrl, dict):
-        raise ScenarioError(path, "controller", "must be a table")
+    ctrl = _controller(path, top.get("controller", {}))
     return Scenario(
         name=top["name"],
         description=str(top.get("description", "")),
@@ -204,4 +277,8 @@ def load_scenario(name_or_path: str) -> Scenario:
         text = p.read_text(encoding="utf-8")
     except OSError as exc:
         raise ScenarioError(str(p), None, f"cannot read: {exc.strerror}") from exc
+    except UnicodeDecodeError as exc:
+        raise ScenarioError(
+            str(p), None, f"not UTF-8 text (byte {exc.object[exc.start]:#04x} at offset {exc.start})"
+        ) from exc
     return parse_scenario(text, str(p))

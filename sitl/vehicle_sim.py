@@ -35,22 +35,25 @@ from typing import IO
 
 import numpy as np
 
+from autopilot import cliargs
 from autopilot.app import SPIN_IDLE_S, SigningKeyError, VehicleLink, load_signing_key, open_vehicle_link
 from autopilot.cli import non_negative_int
 from autopilot.control.base import Array
 from autopilot.model.plant_jit import JitPlant
 from autopilot.model.state import PHI, PSI, THETA, P, Q, R, U, W, X, Y, Z
-from autopilot.model.vehicle import Vehicle, load_vehicle
+from autopilot.model.vehicle import Vehicle, VehicleFileError, load_vehicle
 from autopilot.shutdown import StopSignals, exit_code
 from autopilot.spin import SpinCpuError, spin_cpu_option
 from messages import mav
 from messages.mav import Message
-from sitl.scenario import load_scenario
+from sitl.scenario import ScenarioError, load_scenario
 from sitl.sensors import SensorFrame, SensorSettings, SensorSuite
 
 DT_S = 0.01
 DT_USEC = 10_000
 RESEND_S = 0.5
+MAX_DURATION_S = 30 * 86_400.0
+"""--duration's bound (the process streams its log: nothing grows with the duration but the file)."""
 FLUSH_S = 1.0
 SITL_COMPONENT = 25  # MAV_COMP_ID_USER1
 STATE_COLUMNS = ("u", "v", "w", "p", "q", "r", "phi", "theta", "psi", "x", "y", "z")
@@ -146,7 +149,10 @@ def parse_stuck_fin(text: str) -> StuckFin:
     """`rudder:DEG:T0` or `stern:DEG:T0`."""
     try:
         fin, deg, t0 = text.split(":")
-        return StuckFin(_FINS[fin], math.radians(float(deg)), float(t0))
+        jam = StuckFin(_FINS[fin], math.radians(float(deg)), float(t0))
+        if not (math.isfinite(jam.angle_rad) and math.isfinite(jam.t0_s)):
+            raise ValueError(text)
+        return jam
     except (ValueError, KeyError) as exc:
         raise argparse.ArgumentTypeError(f"--stuck-fin wants FIN:DEG:T0 with FIN stern|rudder, got {text!r}") from exc
 
@@ -525,19 +531,25 @@ class VehicleSim:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="sitl vehicle", description="REMUS 100 SITL vehicle (plant + sensors + link)")
+    p = cliargs.OneLineParser(prog="sitl vehicle", description="REMUS 100 SITL vehicle (plant + sensors + link)")
     p.add_argument(
         "--link",
         default="udpin:127.0.0.1:14560",
+        type=cliargs.vehicle_link_spec,
         help="pymavlink string or zenoh:ENDPOINT to listen on (default udpin:127.0.0.1:14560, where the "
         "autopilot sends by default)",
     )
-    p.add_argument("--vehicle-id", default="1", help="Zenoh key namespace remus/<id>")
+    p.add_argument("--vehicle-id", default="1", type=cliargs.vehicle_id, help="Zenoh key namespace remus/<id>")
     p.add_argument("--scenario", default="paper", help="scenario name or TOML (initial state, current, ballast)")
     p.add_argument("--vehicle-file", default=None)
-    p.add_argument("--duration", type=float, default=None, help="sim time (s); default the scenario's")
-    p.add_argument("--seed", type=int, default=None, help="sensor noise seed; default the scenario's")
-    p.add_argument("--noise-scale", type=float, default=1.0)
+    p.add_argument(
+        "--duration",
+        type=cliargs.number_type(DT_S, MAX_DURATION_S),
+        default=None,
+        help="sim time (s); default the scenario's",
+    )
+    p.add_argument("--seed", type=non_negative_int, default=None, help="sensor noise seed; default the scenario's")
+    p.add_argument("--noise-scale", type=cliargs.number_type(0.0, 100.0), default=1.0, help="sensor noise multiplier")
     p.add_argument("--realtime", action="store_true", help="wall-clock paced instead of lockstep")
     p.add_argument(
         "--spin-us",
@@ -557,10 +569,10 @@ def build_parser() -> argparse.ArgumentParser:
         "on the other CPUs",
     )
     p.add_argument("--wait-armed", action="store_true", help="lockstep: hold at step 0 until an armed command")
-    p.add_argument("--log", type=Path, default=None, help="truth log CSV")
+    p.add_argument("--log", type=cliargs.output_file, default=None, help="truth log CSV")
     p.add_argument(
         "--stats-json",
-        type=Path,
+        type=cliargs.output_file,
         default=None,
         metavar="FILE",
         help="at exit, write the counters and the stepping speed (wall time first to last step, sim s per wall s) "
@@ -568,10 +580,21 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument("--signing-key", metavar="FILE", default=None, help="MAVLink 2 signing key of the vehicle link")
     p.add_argument(
-        "--dvl-outage", type=float, nargs=2, action="append", default=[], metavar=("T0", "T1"), help="DVL out (s)"
+        "--dvl-outage",
+        type=cliargs.finite_float,
+        nargs=2,
+        action="append",
+        default=[],
+        metavar=("T0", "T1"),
+        help="DVL out over [T0, T1) s",
     )
     p.add_argument("--stuck-fin", type=parse_stuck_fin, default=None, metavar="FIN:DEG:T0", help="jam a fin")
-    p.add_argument("--resend-s", type=float, default=RESEND_S, help="lockstep resend period (wall s)")
+    p.add_argument(
+        "--resend-s",
+        type=cliargs.number_type(0.0, 60.0, lo_open=True),
+        default=RESEND_S,
+        help="lockstep resend period (wall s)",
+    )
     p.add_argument("--link-faults", type=parse_link_faults, default=None, metavar="DROP,DUP,REORDER,SEED")
     p.add_argument(
         "--debug-events", action="store_true", help="debug: print each HELLO received, HELLO and missed counts at exit"
@@ -580,10 +603,21 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main_vehicle(argv: list[str] | None = None) -> int:
+    try:
+        return _main_vehicle(argv)
+    except (cliargs.InputError, VehicleFileError, ScenarioError, SigningKeyError, SpinCpuError) as exc:
+        print(f"sitl vehicle: error: {cliargs.one_line(exc)}", file=sys.stderr)
+        return 2
+
+
+def _main_vehicle(argv: list[str] | None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
     if args.spin_us and args.realtime:
         parser.error("--spin-us is for lockstep runs only (in real time the wall clock paces the steps)")
+    for t0, t1 in args.dvl_outage:
+        if t1 <= t0:
+            parser.error(f"argument --dvl-outage: T1 must be after T0, got {t0:g} {t1:g}")
     spin_cpu = spin_cpu_option(parser, args.spin_cpu, args.spin_us)
     sc = load_scenario(args.scenario)
     vehicle = load_vehicle(args.vehicle_file if args.vehicle_file is not None else sc.vehicle_file)
@@ -605,17 +639,16 @@ def main_vehicle(argv: list[str] | None = None) -> int:
         debug_events=args.debug_events,
         spin_s=args.spin_us * 1e-6,
     )
-    try:
-        key = load_signing_key(args.signing_key) if args.signing_key else None
-    except SigningKeyError as exc:
-        print(f"sitl vehicle: {exc}", file=sys.stderr)
-        return 2
+    key = load_signing_key(args.signing_key) if args.signing_key else None
     stop = StopSignals()  # before any link opens: threads started from here on cannot take the signals
     if spin_cpu is not None:
         spin_cpu.before_links()
-    link: VehicleLink = open_vehicle_link(
-        args.link, "sitl", args.vehicle_id, (1, SITL_COMPONENT), key, busy_poll=args.spin_us > 0
-    )
+    try:
+        link: VehicleLink = open_vehicle_link(
+            args.link, "sitl", args.vehicle_id, (1, SITL_COMPONENT), key, busy_poll=args.spin_us > 0
+        )
+    except cliargs.LINK_OPEN_ERRORS as exc:
+        raise cliargs.open_error("--link", args.link, exc) from exc
     if args.link_faults is not None:
         link = FaultyLink(link, args.link_faults)
     log = TruthLog(args.log)
@@ -640,9 +673,6 @@ def main_vehicle(argv: list[str] | None = None) -> int:
         )
         if cfg.debug_events:
             print(f"sitl: debug: {s.hellos} hellos, {s.missed} steps without a fresh command", file=sys.stderr)
-    except SpinCpuError as exc:
-        print(f"sitl vehicle: {exc}", file=sys.stderr)
-        return 2
     finally:
         log.close()
         link.close()

@@ -232,4 +232,8 @@ def load_vehicle(path: str | Path | None = None) -> Vehicle:
         text = p.read_text(encoding="utf-8")
     except OSError as exc:
         raise VehicleFileError(str(p), None, f"cannot read: {exc.strerror}") from exc
+    except UnicodeDecodeError as exc:
+        raise VehicleFileError(
+            str(p), None, f"not UTF-8 text (byte {exc.object[exc.start]:#04x} at offset {exc.start})"
+        ) from exc
     return parse_vehicle(text, str(p))

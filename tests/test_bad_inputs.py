@@ -1,0 +1,336 @@
+"""Every bad input to the command lines is one line on stderr and exit status 2, naming the argument, file or
+field (issue 15). Parse and file errors run the CLI's main in this process; errors that need a link to open
+(ports in use, refused connections) run the real process, since the shells block SIGTERM before opening links."""
+
+from __future__ import annotations
+
+import socket
+import subprocess
+import sys
+from collections.abc import Callable, Iterator
+from pathlib import Path
+
+import pytest
+
+from autopilot.cli import main as autopilot_main
+from sitl.campaign import main_campaign
+from sitl.cli import main as sitl_main
+from sitl.gcs import main_gcs
+from sitl.vehicle_sim import main_vehicle
+
+Main = Callable[[list[str]], int]
+
+NOT_UTF8 = b'name = "x"\n# \xff\xfe caf\xe9\n'
+GOOD_SCENARIO = 'name = "s"\nduration_s = 1.0\n[reference.u_m_s]\noffset = 1.0\n'
+
+
+def one_error_line(main: Main, argv: list[str], capsys: pytest.CaptureFixture[str]) -> str:
+    """Run main(argv); assert exit status 2 and exactly one stderr line, and return it."""
+    try:
+        rc = main(argv)
+    except SystemExit as exc:
+        rc = exc.code if isinstance(exc.code, int) else 1
+    err = capsys.readouterr().err
+    lines = err.splitlines()
+    assert rc == 2, err
+    assert len(lines) == 1, err
+    assert "Traceback" not in err
+    return lines[0]
+
+
+@pytest.fixture
+def files(tmp_path: Path) -> dict[str, str]:
+    """Paths of bad files, by name."""
+    (tmp_path / "not_utf8.toml").write_bytes(NOT_UTF8)
+    (tmp_path / "not_toml.toml").write_text("this is = = not toml\n")
+    (tmp_path / "good.toml").write_text(GOOD_SCENARIO)
+    (tmp_path / "a_file").write_text("x")
+    (tmp_path / "a_dir").mkdir()
+    return {
+        "missing": str(tmp_path / "nosuch.toml"),
+        "not_utf8": str(tmp_path / "not_utf8.toml"),
+        "not_toml": str(tmp_path / "not_toml.toml"),
+        "good": str(tmp_path / "good.toml"),
+        "dir": str(tmp_path / "a_dir"),
+        "file": str(tmp_path / "a_file"),
+        "no_parent": str(tmp_path / "nosuch" / "out.csv"),
+        "under_file": str(tmp_path / "a_file" / "out.csv"),
+        "read_only": "/proc/version",  # refused even to root (chmod is not)
+        "tmp": str(tmp_path),
+    }
+
+
+AUTOPILOT_ARGS = [
+    (["--mavlink", "bogus"], "--mavlink"),
+    (["--mavlink", "udp:notaport"], "--mavlink"),
+    (["--mavlink", "udp:99999"], "--mavlink"),
+    (["--mavlink", "udpout:"], "--mavlink"),
+    (["--mavlink", "zenoh:tcp/127.0.0.1:7447"], "--mavlink"),
+    (["--vehicle", "bogus:thing"], "--vehicle"),
+    (["--vehicle", "zenoh:notanendpoint"], "--vehicle"),
+    (["--vehicle", "zenoh:tcp/127.0.0.1:0"], "--vehicle"),
+    (["--vehicle", "udpout:127.0.0.1"], "--vehicle"),
+    (["--vehicle", "/dev/nosuch-serial"], "--vehicle"),
+    (["--vehicle-id", "a/b"], "--vehicle-id"),
+    (["--sysid", "300"], "--sysid"),
+    (["--sysid", "0"], "--sysid"),
+    (["--sysid", "one"], "--sysid"),
+    (["--ballast-n", "nan"], "--ballast-n"),
+    (["--ballast-n", "1e300"], "--ballast-n"),
+    (["--inject-solver-failure-every", "-1"], "--inject-solver-failure-every"),
+    (["--debug-vehicle-listen", "nowhere"], "--debug-vehicle-listen"),
+    (["--controller", "nmpc"], "--controller"),
+]
+
+
+@pytest.mark.parametrize(("argv", "needle"), AUTOPILOT_ARGS, ids=[" ".join(a) for a, _ in AUTOPILOT_ARGS])
+def test_autopilot_bad_argument(argv: list[str], needle: str, capsys: pytest.CaptureFixture[str]) -> None:
+    line = one_error_line(autopilot_main, argv, capsys)
+    assert line.startswith("autopilot: error:") and needle in line
+
+
+@pytest.mark.parametrize(
+    ("arg", "which", "needle"),
+    [
+        ("--vehicle-file", "missing", "nosuch.toml"),
+        ("--vehicle-file", "not_utf8", "not UTF-8"),
+        ("--vehicle-file", "not_toml", "not_toml.toml"),
+        ("--vehicle-file", "dir", "a_dir"),
+        ("--log", "dir", "--log"),
+        ("--log", "no_parent", "--log"),
+        ("--log", "under_file", "--log"),
+        ("--log", "read_only", "--log"),
+        ("--signing-key", "missing", "nosuch.toml"),
+    ],
+)
+def test_autopilot_bad_file(
+    arg: str, which: str, needle: str, files: dict[str, str], capsys: pytest.CaptureFixture[str]
+) -> None:
+    line = one_error_line(autopilot_main, [arg, files[which]], capsys)
+    assert needle in line
+
+
+VEHICLE_ARGS = [
+    (["--duration", "nan"], "--duration"),
+    (["--duration", "-5"], "--duration"),
+    (["--duration", "0"], "--duration"),
+    (["--duration", "1e300"], "--duration"),
+    (["--noise-scale", "nan"], "--noise-scale"),
+    (["--noise-scale", "-1"], "--noise-scale"),
+    (["--dvl-outage", "5", "2"], "--dvl-outage"),
+    (["--dvl-outage", "nan", "2"], "--dvl-outage"),
+    (["--scenario", "nosuch"], "nosuch"),
+    (["--seed", "-1"], "--seed"),
+    (["--resend-s", "0"], "--resend-s"),
+    (["--stuck-fin", "rudder:nan:0"], "--stuck-fin"),
+    (["--link", "bogus"], "--link"),
+    (["--link", "udpin:127.0.0.1:70000"], "--link"),
+    (["--vehicle-id", "*"], "--vehicle-id"),
+]
+
+
+@pytest.mark.parametrize(("argv", "needle"), VEHICLE_ARGS, ids=[" ".join(a) for a, _ in VEHICLE_ARGS])
+def test_sitl_vehicle_bad_argument(argv: list[str], needle: str, capsys: pytest.CaptureFixture[str]) -> None:
+    line = one_error_line(main_vehicle, argv, capsys)
+    assert line.startswith("sitl vehicle: error:") and needle in line
+
+
+@pytest.mark.parametrize(
+    ("arg", "which", "needle"),
+    [
+        ("--vehicle-file", "missing", "nosuch.toml"),
+        ("--vehicle-file", "not_utf8", "not UTF-8"),
+        ("--scenario", "not_utf8", "not UTF-8"),
+        ("--scenario", "not_toml", "not valid TOML"),
+        ("--log", "dir", "--log"),
+        ("--log", "read_only", "--log"),
+        ("--stats-json", "dir", "--stats-json"),
+        ("--stats-json", "no_parent", "--stats-json"),
+        ("--stats-json", "read_only", "--stats-json"),
+    ],
+)
+def test_sitl_vehicle_bad_file(
+    arg: str, which: str, needle: str, files: dict[str, str], capsys: pytest.CaptureFixture[str]
+) -> None:
+    line = one_error_line(main_vehicle, [arg, files[which]], capsys)
+    assert needle in line
+
+
+SCENARIO_FIELDS = [
+    ("duration_s = 1e300", "duration_s"),
+    ("duration_s = 1e9", "duration_s"),
+    ("duration_s = 0.001", "duration_s"),
+    ("duration_s = nan", "duration_s"),
+    ("[initial]\nu_m_s = 1e200", "initial.u_m_s"),
+    ("[initial]\ntheta_deg = 90", "initial.theta_deg"),
+    ("[initial]\ndepth_m = -5", "initial.depth_m"),
+    ("[current]\nnorth_m_s = 1e6", "current.north_m_s"),
+    ("[vehicle]\nballast_n = 1e9", "vehicle.ballast_n"),
+    ("[reference.q_deg_s]\noffset = 1e6", "reference.q_deg_s"),
+    ("[[reference.r_deg_s.steps]]\nt_s = 1.0\namplitude = 1e6", "reference.r_deg_s"),
+    ("[controller.mpc]\nhorizon = -3", "controller.mpc.horizon"),
+    ("[controller.mpc]\nhorizon = 100000", "controller.mpc.horizon"),
+    ("[controller.mpc]\nhorizon = 2.5", "controller.mpc.horizon"),
+    ("[controller.mpc]\nunknown_key = 1", "controller.mpc"),
+    ('[controller.mpc]\nbackend = "nosuch"', "controller.mpc"),
+    ("[controller.pid]\nq = { kp = nan }", "controller.pid"),
+    ("[controller.pid]\nq = { kq = 1.0 }", "controller.pid"),
+    ("[controller]\nlqr = {}", "controller.lqr"),
+    ("[controller]\nengage_speed_m_s = -1", "controller.engage_speed_m_s"),
+]
+
+
+def _scenario_text(field: str) -> str:
+    """GOOD_SCENARIO with one field set (top-level keys replace the good one; tables are appended)."""
+    if field.startswith("duration_s"):
+        return GOOD_SCENARIO.replace("duration_s = 1.0", field)
+    return f"{GOOD_SCENARIO}{field}\n"
+
+
+@pytest.mark.parametrize(("field", "needle"), SCENARIO_FIELDS, ids=[f for f, _ in SCENARIO_FIELDS])
+def test_sitl_run_bad_scenario_field(
+    field: str, needle: str, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    path = tmp_path / "bad.toml"
+    path.write_text(_scenario_text(field))
+    line = one_error_line(sitl_main, ["run", "--in-process", "--scenario", str(path), "--out", str(tmp_path)], capsys)
+    assert line.startswith("sitl: error:") and f"bad.toml: {needle}" in line
+
+
+@pytest.mark.parametrize(
+    ("argv", "needle"),
+    [
+        (["run", "--scenario", "{not_utf8}"], "not UTF-8"),
+        (["run", "--scenario", "nosuch"], "nosuch"),
+        (["run", "--scenario", "{good}", "--out", "{file}"], "a_file"),
+        (["run", "--scenario", "{good}", "--out", "{under_file}"], "a_file"),
+        (["run", "--scenario", "{good}", "--out", "/proc/nosuch-dir"], "/proc/nosuch-dir"),
+        (["run", "--noise-scale", "nan"], "--noise-scale"),
+        (["run", "--noise-scale", "-1"], "--noise-scale"),
+        (["run", "--controller", "lqr"], "--controller"),
+        (["validate", "--vehicle", "{not_utf8}"], "not UTF-8"),
+        (["nosuch"], "nosuch"),
+    ],
+)
+def test_sitl_bad_argument(
+    argv: list[str], needle: str, files: dict[str, str], capsys: pytest.CaptureFixture[str]
+) -> None:
+    line = one_error_line(sitl_main, [a.format(**files) for a in argv], capsys)
+    assert line.startswith("sitl") and needle in line
+
+
+@pytest.mark.parametrize(
+    ("argv", "needle"),
+    [
+        (["--connect", "bogus"], "--connect"),
+        (["--connect", "udpin:127.0.0.1:notaport"], "--connect"),
+        (["--speed", "nan"], "--speed"),
+        (["--rates", "1", "inf"], "--rates"),
+        (["--timeout", "0"], "--timeout"),
+        (["--duration", "-1"], "--duration"),
+        (["--tlog", "{dir}"], "--tlog"),
+        (["--param-set", "MPC_N", "nan"], "--param-set"),
+        (["--scenario", "{not_utf8}"], "not UTF-8"),
+    ],
+)
+def test_sitl_gcs_bad_argument(
+    argv: list[str], needle: str, files: dict[str, str], capsys: pytest.CaptureFixture[str]
+) -> None:
+    line = one_error_line(main_gcs, [a.format(**files) for a in argv], capsys)
+    assert line.startswith("sitl gcs: error:") and needle in line
+
+
+@pytest.mark.parametrize(
+    ("argv", "needle"),
+    [
+        (["{missing}"], "nosuch.toml"),
+        (["{not_utf8}"], "not UTF-8"),
+        (["{good}", "--workers", "-1"], "--workers"),
+        (["{good}", "--runs", "0"], "--runs"),
+    ],
+)
+def test_sitl_campaign_bad_argument(
+    argv: list[str], needle: str, files: dict[str, str], capsys: pytest.CaptureFixture[str]
+) -> None:
+    line = one_error_line(main_campaign, [a.format(**files) for a in argv], capsys)
+    assert line.startswith("sitl campaign") and needle in line
+
+
+# ------------------------------------------------------------------------------------------------ links
+@pytest.fixture
+def busy_udp() -> Iterator[int]:
+    """A loopback UDP port bound by this test (in use for anyone else)."""
+    s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    s.bind(("127.0.0.1", 0))
+    try:
+        yield int(s.getsockname()[1])
+    finally:
+        s.close()
+
+
+@pytest.fixture
+def busy_tcp() -> Iterator[int]:
+    """A loopback TCP port listened on by this test."""
+    s = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
+    s.bind(("127.0.0.1", 0))
+    s.listen()
+    try:
+        yield int(s.getsockname()[1])
+    finally:
+        s.close()
+
+
+def _closed_tcp_port() -> int:
+    s = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
+    s.bind(("127.0.0.1", 0))
+    port = int(s.getsockname()[1])
+    s.close()
+    return port
+
+
+def process_error_line(argv: list[str]) -> str:
+    """Run a console entry point as a process; assert exit 2 and one stderr line, and return it."""
+    proc = subprocess.run([sys.executable, "-c", _ENTRY, *argv], capture_output=True, text=True, timeout=60)
+    lines = proc.stderr.splitlines()
+    assert proc.returncode == 2, proc.stderr
+    assert len(lines) == 1, proc.stderr
+    return lines[0]
+
+
+_ENTRY = (
+    "import sys\n"
+    "from autopilot.cli import main\n"
+    "from sitl.cli import main as sitl\n"
+    "argv = sys.argv[1:]\n"
+    "sys.exit(sitl(argv[1:]) if argv[0] == 'sitl' else main(argv[1:]))\n"
+)
+
+
+@pytest.mark.processes
+def test_autopilot_gcs_port_in_use(busy_udp: int) -> None:
+    line = process_error_line(["autopilot", "--mavlink", f"udpin:127.0.0.1:{busy_udp}"])
+    assert "--mavlink" in line and "in use" in line
+
+
+@pytest.mark.processes
+def test_autopilot_vehicle_port_in_use(busy_udp: int) -> None:
+    line = process_error_line(["autopilot", "--mavlink", "udp:1", "--vehicle", f"udpin:127.0.0.1:{busy_udp}"])
+    assert "--vehicle" in line and "in use" in line
+
+
+@pytest.mark.processes
+def test_autopilot_tcp_to_a_closed_port() -> None:
+    line = process_error_line(["autopilot", "--mavlink", f"tcp:127.0.0.1:{_closed_tcp_port()}"])
+    assert "--mavlink" in line and "refused" in line
+
+
+@pytest.mark.processes
+def test_sitl_vehicle_port_in_use(busy_udp: int) -> None:
+    line = process_error_line(["sitl", "vehicle", "--link", f"udpin:127.0.0.1:{busy_udp}"])
+    assert "--link" in line and "in use" in line
+
+
+@pytest.mark.processes
+def test_sitl_vehicle_zenoh_port_in_use(busy_tcp: int) -> None:
+    line = process_error_line(["sitl", "vehicle", "--link", f"zenoh:tcp/127.0.0.1:{busy_tcp}"])
+    assert "--link" in line
