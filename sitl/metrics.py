@@ -1,4 +1,4 @@
-"""Closed-loop metrics with the stable metrics.json schema (README "metrics.json")."""
+"""Closed-loop metrics with the stable metrics.json schema (docs/running.md "metrics.json")."""
 
 from __future__ import annotations
 

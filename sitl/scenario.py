@@ -1,6 +1,6 @@
 """Experiment scenarios: reference profiles for u, q, r, initial state, duration, current, seed, overrides.
 
-A scenario is a TOML file (format in README "Scenarios"); built-in ones live in ``sitl/scenarios/``. Every
+A scenario is a TOML file (format in docs/running.md "Scenarios"); built-in ones live in ``sitl/scenarios/``. Every
 field is checked: an unknown, missing or mistyped field raises :class:`ScenarioError` naming the file and the
 field path (``reference.q_deg_s.doublets[0].width_s``).
 """
