@@ -1,4 +1,9 @@
-"""The run log: preallocated arrays written once per tick, saved as CSV (one row per tick)."""
+"""The run log: preallocated arrays written once per tick, saved as CSV (one row per tick).
+
+``inputs`` are the controller's commands at t; ``actual`` are the actuator positions the plant held over
+[t, t + dt] (the actuator model's output: slew-limited fins, lagged thrust). Travel and effort are measured on
+``actual``; the command-side figures (increment limits, saturation of the command) on ``inputs``.
+"""
 
 from __future__ import annotations
 
@@ -14,6 +19,8 @@ from autopilot.model.state import INPUT_NAMES, NX, STATE_NAMES
 
 Array = NDArray[np.float64]
 
+ACTUAL_NAMES = tuple(f"actual_{name}" for name in INPUT_NAMES)
+
 COLUMNS = (
     "t_s",
     *STATE_NAMES,
@@ -21,6 +28,7 @@ COLUMNS = (
     "ref_q",
     "ref_r",
     *INPUT_NAMES,
+    *ACTUAL_NAMES,
     "mode",
     "status",
     "fallback",
@@ -46,6 +54,7 @@ class RunLog:
         self.states = np.zeros((n, NX))
         self.refs = np.zeros((n, 3))
         self.inputs = np.zeros((n, 3))
+        self.actual = np.zeros((n, 3))
         self.mode = np.zeros(n, dtype=np.int8)
         self.status = np.zeros(n, dtype=np.int8)
         self.fallback = np.zeros(n, dtype=bool)
@@ -56,12 +65,14 @@ class RunLog:
         self.solve_us = np.zeros(n)
         self.tick_us = np.zeros(n)
 
-    def record(self, t: float, x: Array, ref: Array, tick: Tick, tick_us: float) -> None:
+    def record(self, t: float, x: Array, ref: Array, tick: Tick, tick_us: float, actual: Array) -> None:
+        """Tick k: the true state at t, the references, the controller's tick and the positions held over the step."""
         k = self.k
         self.t[k] = t
         self.states[k] = x
         self.refs[k] = ref
         self.inputs[k] = tick.u
+        self.actual[k] = actual
         self.mode[k] = tick.mode
         self.status[k] = tick.status
         self.fallback[k] = tick.fallback
@@ -83,6 +94,7 @@ class RunLog:
                     + [f"{v:.9g}" for v in self.states[k]]
                     + [f"{v:.9g}" for v in self.refs[k]]
                     + [f"{v:.9g}" for v in self.inputs[k]]
+                    + [f"{v:.9g}" for v in self.actual[k]]
                     + [int(self.mode[k]), int(self.status[k]), int(self.fallback[k]), int(self.iterations[k])]
                     + [f"{self.cost[k]:.6g}", int(self.active[k])]
                     + [f"{self.build_us[k]:.1f}", f"{self.solve_us[k]:.1f}", f"{self.tick_us[k]:.1f}"]

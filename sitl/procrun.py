@@ -32,7 +32,7 @@ from messages.mav import Message
 from sitl.log import RunLog
 from sitl.runner import RunResult, scenario_vehicle
 from sitl.scenario import Scenario
-from sitl.vehicle_sim import CMD_COLUMNS, DT_S, STATE_COLUMNS
+from sitl.vehicle_sim import APPLIED_COLUMNS, CMD_COLUMNS, DT_S, STATE_COLUMNS
 
 SETPOINT_PERIOD_S = 0.02  # 50 Hz rate setpoints (ATTITUDE requested at 50 Hz to pace them)
 SETPOINT_LEAD_S = 0.01  # half a period: centres the autopilot's zero-order hold on the profile
@@ -421,6 +421,7 @@ def read_truth(
     log.t[:] = t
     log.states[:] = [[float(r[c]) for c in STATE_COLUMNS] for r in rows[:k]]
     log.inputs[:] = [[float(r[c]) for c in CMD_COLUMNS] for r in rows[:k]]
+    log.actual[:] = [[float(r[c]) for c in APPLIED_COLUMNS] for r in rows[:k]]
     log.refs[:] = scenario.references(t)
     for time_usec, solve_us, status, controller in mpc_status or []:
         i = round(time_usec * 1e-6 / DT_S)

@@ -10,8 +10,7 @@ import numpy as np
 
 from autopilot.control.base import Array, Limits, Supervisor
 from autopilot.control.factory import Kind, build_controller, limits_of
-from autopilot.model.dynamics import derivative, saturate
-from autopilot.model.integrate import rk4_step
+from autopilot.model.plant import Plant
 from autopilot.model.vehicle import Vehicle, load_vehicle
 from sitl.log import RunLog
 from sitl.scenario import Scenario
@@ -81,10 +80,9 @@ def run_in_process(
     n = round(scenario.duration_s / DT_S)
     t_grid: Array = np.arange(n, dtype=np.float64) * DT_S
     refs = scenario.references(t_grid)
-    current = np.array(scenario.current_ned_m_s)
-    cur = current if np.any(current != 0.0) else None
-    x = np.array(scenario.x0, dtype=float)
-    u_prev = np.array([0.0, 0.0, _trim_thrust(plant_vehicle, float(x[0]))])
+    plant = Plant(plant_vehicle, np.array(scenario.current_ned_m_s, dtype=float))
+    state = plant.initial(np.array(scenario.x0, dtype=float))
+    u_prev = state.actuators.copy()  # the command in force at t = 0: fins centred, thrust at trim
     ctrl.reset(u_prev)
     log = RunLog(n, DT_S, u_initial=u_prev.copy())
     bar = Progress(kind.value, n, progress and scenario.duration_s > 5.0)
@@ -93,23 +91,14 @@ def run_in_process(
     if feedback_noise is not None:
         noise[:, [0, 4, 5]] = rng.normal(0.0, 1.0, (n, 3)) * np.asarray(feedback_noise)
     for k in range(n):
+        x = state.x
         measured, ref = x + noise[k], refs[k]  # the sensor model, not the controller: outside the timing
         t0 = time.perf_counter_ns()
         tick = ctrl.step(measured, ref)
         tick_us = (time.perf_counter_ns() - t0) / 1e3
-        log.record(float(t_grid[k]), x, refs[k], tick, tick_us)
-        Uk = saturate(tick.u, plant_vehicle)
-
-        def f(s: Array, Uk: Array = Uk) -> Array:
-            return derivative(s, Uk, plant_vehicle, cur)
-
-        x = rk4_step(f, x, DT_S)
+        state = plant.step(state, tick.u, DT_S)
+        log.record(float(t_grid[k]), x, refs[k], tick, tick_us, state.actuators)
         if k % 50 == 0:
             bar.update(k)
     bar.close()
     return RunResult(kind.value, scenario, plant_vehicle, limits_of(model_vehicle), log)
-
-
-def _trim_thrust(vehicle: Vehicle, u: float) -> float:
-    """Thrust that holds forward speed u in a straight run (N): the command in force at t = 0."""
-    return min(max(-vehicle.hydro.X_uu * u * abs(u), vehicle.limits.thrust_min_n), vehicle.limits.thrust_max_n)

@@ -29,7 +29,7 @@ import random
 import sys
 import time
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 from typing import IO
 
@@ -38,7 +38,7 @@ import numpy as np
 from autopilot.app import SPIN_IDLE_S, SigningKeyError, VehicleLink, load_signing_key, open_vehicle_link
 from autopilot.cli import non_negative_int
 from autopilot.control.base import Array
-from autopilot.model.plant_jit import JitPlant
+from autopilot.model.plant import Plant
 from autopilot.model.state import PHI, PSI, THETA, P, Q, R, U, W, X, Y, Z
 from autopilot.model.vehicle import Vehicle, load_vehicle
 from autopilot.shutdown import StopSignals, exit_code
@@ -93,28 +93,6 @@ class SimStats:
         """The counters and the stepping figures, for --stats-json."""
         out: dict[str, float | int] = {k: v for k, v in vars(self).items() if isinstance(v, int)}
         return {**out, "stepping_wall_s": self.stepping_s(), "speedup": self.speedup()}
-
-
-@dataclass
-class Actuators:
-    """Fin slew-rate limit, saturation and a first-order thrust lag (the vehicle's actuator model)."""
-
-    vehicle: Vehicle
-    position: Array = field(default_factory=lambda: np.zeros(3))
-
-    def apply(self, command: Array, dt: float) -> Array:
-        """Advance the actuators over dt toward `command` [stern rad, rudder rad, thrust N]; returns the new inputs."""
-        lim = self.vehicle.limits
-        fin, step = lim.fin_max_rad, math.radians(lim.fin_rate_max_deg_s) * dt
-        stern, rudder, thrust = self.position.tolist()  # plain floats: the same IEEE operations as np.clip, faster
-        stern_cmd, rudder_cmd, thrust_cmd = (float(v) for v in command[:3])
-        stern += min(max(min(max(stern_cmd, -fin), fin) - stern, -step), step)
-        rudder += min(max(min(max(rudder_cmd, -fin), fin) - rudder, -step), step)
-        thrust_cmd = min(max(thrust_cmd, lim.thrust_min_n), lim.thrust_max_n)
-        alpha = 1.0 - math.exp(-dt / lim.thrust_time_constant_s) if lim.thrust_time_constant_s > 0 else 1.0
-        thrust += alpha * (thrust_cmd - thrust)
-        self.position = np.array([stern, rudder, thrust])
-        return self.position.copy()
 
 
 _FINS = {"stern": 0, "rudder": 1}
@@ -381,12 +359,12 @@ class VehicleSim:
 
     def __init__(self, cfg: SimConfig, link: VehicleLink, log: TruthLog) -> None:
         self.cfg, self.link, self.log = cfg, link, log
-        self.plant = JitPlant(cfg.vehicle)
+        self.plant = Plant(cfg.vehicle, cfg.current_ned)
         self.sensors = SensorSuite(cfg.sensors, cfg.seed)
-        self.act = Actuators(cfg.vehicle)
         self.stats = SimStats()
         self.k = 0
-        self.x = np.array(cfg.x0, dtype=float)
+        self.state = self.plant.initial(cfg.x0)  # fins centred, thrust at trim: as the in-process runner starts
+        self.x = self.state.x
         self._frames: list[Message] = []
         self._seq = 0
         self._started = False
@@ -394,7 +372,7 @@ class VehicleSim:
         self._stepped_wall = 0.0  # wall time of the last step taken (busy polling only while they come)
         self._cmd = np.zeros(3)  # real time: the command in force (zero-order hold)
         self._cmd_usec = -1
-        self.plant.rk4_step(self.x, np.zeros(3), DT_S, cfg.current_ned)  # compile before the link carries traffic
+        self.plant.body.rk4_step(self.x, np.zeros(3), DT_S, cfg.current_ned)  # compile before the link carries traffic
 
     def _control(self, command: int) -> None:
         t = self.k * DT_USEC
@@ -413,13 +391,12 @@ class VehicleSim:
         """Integrate step k with `command` and move to k + 1; returns step k's truth-log row, for the caller to
         write once the next step's frames are out (off the lockstep's critical path)."""
         cmd = command if armed and np.all(np.isfinite(command)) else np.zeros(3)
-        applied = self.act.apply(cmd, DT_S)
         jam = self.cfg.stuck_fin
-        if jam is not None and self.k * DT_S >= jam.t0_s:
-            applied[jam.index] = jam.angle_rad
-            self.act.position[jam.index] = jam.angle_rad
-        row = (self.k * DT_S, self.x, command if np.all(np.isfinite(command)) else cmd, armed, applied)
-        self.x = self.plant.rk4_step(self.x, applied, DT_S, self.cfg.current_ned)
+        stuck = (jam.index, jam.angle_rad) if jam is not None and self.k * DT_S >= jam.t0_s else None
+        x = self.x
+        self.state = self.plant.step(self.state, cmd, DT_S, stuck)
+        self.x = self.state.x
+        row = (self.k * DT_S, x, command if np.all(np.isfinite(command)) else cmd, armed, self.state.actuators)
         self.k += 1
         st = self.stats
         st.steps += 1
