@@ -1,19 +1,24 @@
 """`autopilot bench`: cost of one LPV-MPC controller tick (schedule + condense + QP), per backend and horizon.
 
-The states and references come from a closed-loop LPV-MPC run of the paper scenario (in-process, nominal
-settings); every backend/horizon pair then replays the same ticks, so the figures are comparable within one
-run. Wall-clock figures on a shared machine are noisy: compare ratios from one run, not across runs.
+The states and references come from the paper scenario's LPV-MPC closed loop (autopilot.replay: the stored
+scenario flown on the autopilot's own plant model, N = 10, the scenario's controller settings). Two windows of
+it are replayed (autopilot.replay.choose_windows): "free", where no constraint row is active, and
+"constrained", the stretch with the most ticks with active rows (the thrust at its 0 N limit in the paper
+scenario). Every backend/horizon pair replays the same ticks, with the scenario's weights, so the figures are
+comparable within one run; each row also gives the fraction of its ticks with an active row and the
+percentiles over those ticks alone. Each window is replayed a few times and a tick's time is the least of its
+replays (they solve the same problems). Wall-clock figures on a shared machine are noisy: compare ratios from
+one run, not across runs.
 
 `autopilot bench --compare` instead runs the paper scenario closed loop (in-process, noise-free, the scenario's
 controller overrides) once per controller: LPV-MPC on each QP backend, the nonlinear MPC peer (CasADi + IPOPT,
 optional extra `bench`) and the PID, and prints tick-time percentiles, 10 ms deadline misses, tracking RMSE and
-the ratios against the NMPC.
+the ratios against the NMPC, over the whole run and over the same two windows.
 """
 
 from __future__ import annotations
 
 import argparse
-import dataclasses
 import gc
 import importlib.util
 import json
@@ -25,61 +30,120 @@ from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
+from numpy.typing import NDArray
 
 from autopilot.control.base import Array, Supervisor
-from autopilot.control.factory import Kind, build_controller, mpc_settings
+from autopilot.control.factory import Kind, mpc_settings
 from autopilot.control.mpc import Backend, LpvMpc
 from autopilot.model.lpv import RemusLpv
 from autopilot.model.state import TRACKED, TRACKED_NAMES
 from autopilot.model.vehicle import Vehicle
-
-
-def _trajectory(ticks: int) -> tuple[Vehicle, Array, Array]:
-    # Imported here: the trajectory is produced by the simulator, which the autopilot does not need at run time.
-    from sitl.runner import run_in_process, scenario_vehicle
-    from sitl.scenario import load_scenario
-
-    scenario = load_scenario("paper")
-    res = run_in_process(scenario, Kind.LPV_MPC, progress=False)
-    start = int(10.0 / 0.01)
-    return scenario_vehicle(scenario), res.log.states[start : start + ticks], res.log.refs[start : start + ticks]
-
-
-def bench_one(vehicle: Vehicle, states: Array, refs: Array, backend: Backend, horizon: int) -> dict[str, Any]:
-    settings = mpc_settings(vehicle, {"backend": backend, "horizon": horizon})
-    mpc = LpvMpc(RemusLpv(vehicle), settings, TRACKED)
-    mpc.reset(np.array([0.0, 0.0, 3.0]))
-    for k in range(20):  # compile / warm caches
-        mpc.step(states[k, :9], refs[k])
-    mpc.reset(np.array([0.0, 0.0, 3.0]))
-    n = len(states)
-    total, build, solve = np.zeros(n), np.zeros(n), np.zeros(n)
-    gc_was = gc.isenabled()
-    gc.disable()  # measured separately by the hot-loop discipline work; keep the tick figures about the tick
-    try:
-        for k in range(n):
-            t0 = time.perf_counter_ns()
-            out = mpc.step(states[k, :9], refs[k])
-            total[k] = (time.perf_counter_ns() - t0) / 1e3
-            build[k], solve[k] = out.build_us, out.solve_us
-    finally:
-        if gc_was:
-            gc.enable()
-    return {
-        "backend": backend.name.lower(),
-        "N": horizon,
-        "ticks": n,
-        "p50_us": float(np.percentile(total, 50)),
-        "p99_us": float(np.percentile(total, 99)),
-        "max_us": float(np.max(total)),
-        "build_p50_us": float(np.percentile(build, 50)),
-        "solve_p50_us": float(np.percentile(solve, 50)),
-        "failures": mpc.failures,
-    }
-
+from autopilot.replay import (
+    WINDOW_NAMES,
+    ClosedLoop,
+    ScenarioData,
+    Window,
+    closed_loop,
+    load_scenario,
+    replay_windows,
+    scenario_controller,
+)
 
 DEADLINE_US = 10_000.0
 """The controller period (10 ms): a tick longer than this is a deadline miss."""
+
+
+def _percentile(values: Array, q: float) -> float | None:
+    return float(np.percentile(values, q)) if values.size else None
+
+
+def window_stats(tick_us: Array, active: NDArray[np.bool_]) -> dict[str, Any]:
+    """ticks, active_fraction (ticks with ≥ 1 active row ÷ ticks), p50/p99/max over all ticks (µs) and
+    p50/p99 over the active ticks alone (None when there are none)."""
+    on = tick_us[active]
+    return {
+        "ticks": int(tick_us.size),
+        "active_fraction": float(np.mean(active)) if active.size else 0.0,
+        "p50_us": float(np.percentile(tick_us, 50)),
+        "p99_us": float(np.percentile(tick_us, 99)),
+        "max_us": float(np.max(tick_us)),
+        "p50_active_us": _percentile(on, 50),
+        "p99_active_us": _percentile(on, 99),
+    }
+
+
+def bench_settings(data: ScenarioData, backend: Backend, horizon: int) -> dict[str, Any]:
+    """The scenario's MPC overrides with this backend and horizon (what the closed loop flew, at N = 10)."""
+    return {**data.controller.get("mpc", {}), "backend": backend, "horizon": horizon}
+
+
+def bench_one(
+    vehicle: Vehicle, window: Window, settings: dict[str, Any], repeats: int = 3, ticks: int | None = None
+) -> dict[str, Any]:
+    """Replay ``window`` ``repeats`` times through one fresh controller (reset to the logged command, the lead
+    ticks untimed each time), collector off during the timed ticks. ``ticks``: time only the first so many.
+
+    The replays solve the same problems (the controller is deterministic), so a tick's time is the least of
+    its ``repeats`` timings: the one least disturbed by other jobs on the machine; the percentiles are over
+    the window's ticks. Failures count the timed ticks of every replay.
+    """
+    s = mpc_settings(vehicle, settings)
+    mpc = LpvMpc(RemusLpv(vehicle), s, TRACKED)
+    n = window.ticks if ticks is None else min(ticks, window.ticks)
+    states, refs = window.states[: window.lead + n], window.refs[: window.lead + n]
+    for k in range(min(20, n)):  # compile / warm caches
+        mpc.step(states[k], refs[k])
+    total, build, solve = np.zeros((repeats, n)), np.zeros((repeats, n)), np.zeros((repeats, n))
+    active = np.zeros((repeats, n), dtype=bool)
+    failures = 0
+    gc_was = gc.isenabled()
+    gc.disable()  # measured separately by the hot-loop discipline work; keep the tick figures about the tick
+    try:
+        for rep in range(repeats):
+            mpc.reset(window.u_prev)
+            for k in range(window.lead):
+                mpc.step(states[k], refs[k])
+            failures -= mpc.failures
+            for k in range(n):
+                x, r = states[window.lead + k], refs[window.lead + k]
+                t0 = time.perf_counter_ns()
+                out = mpc.step(x, r)
+                total[rep, k] = (time.perf_counter_ns() - t0) / 1e3
+                build[rep, k], solve[rep, k] = out.build_us, out.solve_us
+                active[rep, k] = out.active_constraints > 0
+            failures += mpc.failures
+    finally:
+        if gc_was:
+            gc.enable()
+    if not np.all(active == active[0]):
+        raise RuntimeError("the replays of one window differ: the controller is not deterministic")
+    solve_min = solve.min(axis=0)
+    return {
+        "window": window.name,
+        "t0_s": window.t0_s,
+        "backend": s.backend.value,
+        "N": s.horizon,
+        "repeats": repeats,
+        **window_stats(total.min(axis=0), active[0]),
+        "build_p50_us": float(np.percentile(build.min(axis=0), 50)),
+        "solve_p50_us": float(np.percentile(solve_min, 50)),
+        "solve_p99_active_us": _percentile(solve_min[active[0]], 99),
+        "failures": failures,
+    }
+
+
+def bench(
+    backends: Sequence[Backend], horizons: Sequence[int], repeats: int = 3, ticks: int | None = None
+) -> list[dict[str, Any]]:
+    """Every window × backend × horizon row, in one process and one run."""
+    data = load_scenario()
+    vehicle = data.vehicle
+    rows = []
+    for w in replay_windows(data):
+        for b in backends:
+            for n in horizons:
+                rows.append(bench_one(vehicle, w, bench_settings(data, b, n), repeats, ticks))
+    return rows
 
 
 class GcPauses:
@@ -144,26 +208,25 @@ def default_cases(with_nmpc: bool = True) -> list[CompareCase]:
 
 
 def compare_one(
-    case: CompareCase, duration_s: float | None = None, gc_mode: str = "default", controller: Supervisor | None = None
+    case: CompareCase,
+    duration_s: float | None = None,
+    gc_mode: str = "default",
+    controller: Supervisor | None = None,
+    data: ScenarioData | None = None,
 ) -> dict[str, Any]:
-    """Closed-loop paper scenario with one controller: tick statistics (runner-measured) and RMSE on u, q, r.
+    """Closed-loop paper scenario with one controller: tick statistics and RMSE on u, q, r.
 
     ``gc_mode``: "default" (the interpreter's), "freeze" (gc.freeze() after the warm-up: the objects built so
     far are never scanned again) or "off" (collector disabled for the measured run). ``controller``: use this
     one instead of building ``case`` from the scenario's overrides (e.g. an NMPC with other IPOPT options).
+    The row keeps the run under "run" (not in the JSON schema) for the window figures and plots.
     """
-    from sitl.runner import run_in_process, scenario_vehicle
-    from sitl.scenario import load_scenario
-
-    scenario = load_scenario("paper")
-    vehicle = scenario_vehicle(scenario)
-    overrides = {k: dict(v) if isinstance(v, dict) else v for k, v in scenario.controller.items()}
-    if case.backend is not None:
-        overrides["mpc"] = {**overrides.get("mpc", {}), "backend": case.backend}
-    ctrl = controller if controller is not None else build_controller(case.kind, vehicle, overrides)
+    data = data if data is not None else load_scenario()
+    mpc = {"backend": case.backend} if case.backend is not None else None
+    ctrl = controller if controller is not None else scenario_controller(data, case.kind, mpc)
     # Warm-up on the same controller: compiled kernels loaded, solver workspaces touched (the run resets it).
-    run_in_process(dataclasses.replace(scenario, duration_s=0.5), case.kind, controller=ctrl, progress=False)
-    run = scenario if duration_s is None else dataclasses.replace(scenario, duration_s=duration_s)
+    closed_loop(data, ctrl, round(0.5 / data.dt_s))
+    ticks = None if duration_s is None else round(duration_s / data.dt_s)
     gc_was = gc.isenabled()
     if gc_mode == "freeze":
         gc.collect()
@@ -172,27 +235,43 @@ def compare_one(
         gc.disable()
     try:
         with GcPauses() as pauses:
-            res = run_in_process(run, case.kind, controller=ctrl, progress=False)
+            run = closed_loop(data, ctrl, ticks)
     finally:
         if gc_mode == "freeze":
             gc.unfreeze()
         if gc_was:
             gc.enable()
-    log = res.log
-    err = log.refs - log.states[:, list(TRACKED)]
+    err = run.refs - run.states[:, list(TRACKED)]
     rmse = np.sqrt(np.mean(err**2, axis=0))
-    mpc = overrides.get("mpc", {})
+    n = run.tick_us.size
     return {
         "controller": case.kind.value,
         "backend": None if case.backend is None else case.backend.value,
-        "N": int(mpc.get("horizon", 10)) if case.kind is not Kind.PID else 0,
-        **tick_stats(log.tick_us),
+        "N": int(data.controller.get("mpc", {}).get("horizon", 10)) if case.kind is not Kind.PID else 0,
+        **tick_stats(run.tick_us),
         "rmse": {name: float(rmse[i]) for i, name in enumerate(TRACKED_NAMES)},
-        "duration_s": float(log.n * log.dt_s),
-        "ticks": int(log.n),
+        "duration_s": float(n * run.dt_s),
+        "ticks": int(n),
         "gc": pauses.summary(),
-        "tick_us": log.tick_us.copy(),  # not in the JSON schema: for plots
+        "tick_us": run.tick_us.copy(),  # not in the JSON schema: for plots
+        "run": run,  # not in the JSON schema
     }
+
+
+def with_windows(rows: list[dict[str, Any]], windows: Sequence[Window], dt_s: float) -> list[dict[str, Any]]:
+    """Add "windows": {name: window_stats over that window's ticks of the row's run} for each window inside
+    the run (the controller's own active rows; the PID reports none)."""
+    out = []
+    for r in rows:
+        run: ClosedLoop = r["run"]
+        stats = {}
+        for w in windows:
+            s = round(w.t0_s / dt_s)
+            if s + w.ticks <= run.tick_us.size:
+                sel = slice(s, s + w.ticks)
+                stats[w.name] = {"t0_s": w.t0_s, **window_stats(run.tick_us[sel], run.active[sel] > 0)}
+        out.append({**r, "windows": stats})
+    return out
 
 
 def nmpc_available() -> bool:
@@ -202,8 +281,16 @@ def nmpc_available() -> bool:
 def compare(
     duration_s: float | None = None, cases: Sequence[CompareCase] | None = None, gc_mode: str = "default"
 ) -> list[dict[str, Any]]:
-    """All comparison rows, in one process and one run (compare ratios within the run)."""
-    return [compare_one(c, duration_s, gc_mode) for c in (cases if cases is not None else default_cases())]
+    """All comparison rows, in one process and one run (compare ratios within the run), with the window
+    figures (the windows of the scenario's own LPV-MPC closed loop, as `autopilot bench` replays them)."""
+    data = load_scenario()
+    rows = [compare_one(c, duration_s, gc_mode, data=data) for c in (cases if cases is not None else default_cases())]
+    scenario_run = next(
+        (r["run"] for r in rows if r["controller"] == Kind.LPV_MPC.value and r["backend"] == Backend.GI.value), None
+    )
+    full = scenario_run is not None and scenario_run.tick_us.size == data.refs.shape[0]
+    windows = replay_windows(data, scenario_run if full else None)
+    return with_windows(rows, windows, data.dt_s)
 
 
 TARGETS = {"p50_speedup": 90.0, "p99_speedup": 50.0, "rmse_ratio_max": 1.1}
@@ -272,9 +359,43 @@ def format_compare(rows: list[dict[str, Any]]) -> str:
     return "\n".join(lines)
 
 
+def format_compare_windows(rows: list[dict[str, Any]]) -> str:
+    """The comparison's tick figures over the replay windows (µs): all ticks, and the ticks with active rows."""
+    names = [w for w in WINDOW_NAMES if any(w in r["windows"] for r in rows)]
+    if not names:
+        return "windows: none inside this run (they are chosen on the whole scenario)"
+    t0 = {w: next(r["windows"][w]["t0_s"] for r in rows if w in r["windows"]) for w in names}
+    lines = [
+        "the same run over the replay windows ("
+        + ", ".join(f"{w} {t0[w]:.1f} s on" for w in names)
+        + "); act = fraction of ticks with an active row; p50/p99 act = over those ticks (µs)",
+        f"{'controller':<18}"
+        + "".join(f" {w:>12} {'act':>5} {'p50':>7} {'p99':>7} {'p50 act':>8} {'p99 act':>8}" for w in names),
+    ]
+    for r in rows:
+        label = r["controller"] if r["backend"] is None else f"{r['controller']}/{r['backend']}"
+        line = f"{label:<18}"
+        for w in names:
+            s = r["windows"].get(w)
+            if s is None:
+                line += f" {'':>12} {'–':>5} {'–':>7} {'–':>7} {'–':>8} {'–':>8}"
+                continue
+            line += (
+                f" {'':>12} {s['active_fraction']:>5.2f} {s['p50_us']:>7.1f} {s['p99_us']:>7.1f}"
+                f" {_fmt(s['p50_active_us'], 8)} {_fmt(s['p99_active_us'], 8)}"
+            )
+        lines.append(line)
+    return "\n".join(lines)
+
+
+def _fmt(v: float | None, width: int) -> str:
+    return f"{'–':>{width}}" if v is None else f"{v:>{width}.1f}"
+
+
 def _schema_row(r: dict[str, Any]) -> dict[str, Any]:
-    """The --json object: controller, backend (None but for the LPV-MPC), N (0 for the PID), tick figures, RMSE."""
-    keys = ("controller", "backend", "N", "p50_us", "p99_us", "p999_us", "max_us", "deadline_misses", "rmse")
+    """The --json object: controller, backend (None but for the LPV-MPC), N (0 for the PID), tick figures, RMSE,
+    and the tick figures over each replay window inside the run ("windows": {name: window_stats + t0_s})."""
+    keys = ("controller", "backend", "N", "p50_us", "p99_us", "p999_us", "max_us", "deadline_misses", "rmse", "windows")
     return {k: r[k] for k in keys}
 
 
@@ -286,17 +407,45 @@ def main_compare(args: argparse.Namespace) -> int:
         print(format_compare(rows).splitlines()[0], file=sys.stderr)  # what was run; stdout stays pure JSON
         return 0
     print(format_compare(rows))
+    print(format_compare_windows(rows))
     if args.gc != "default":
         print(f"garbage collector: {args.gc} during the measured runs")
     return 0
 
 
+def format_bench(rows: list[dict[str, Any]]) -> str:
+    """The replay rows as a text table, one block per window."""
+    lines = []
+    for w in dict.fromkeys(r["window"] for r in rows):
+        sel = [r for r in rows if r["window"] == w]
+        lines.append(
+            f"window {w} ({sel[0]['t0_s']:.1f} s on, {sel[0]['ticks']} ticks, each timed as the least of "
+            f"{sel[0]['repeats']} replays): LPV-MPC tick (µs), all constraints; act = fraction of ticks with an "
+            "active row, p50/p99 act over those ticks"
+        )
+        lines.append(
+            f"{'backend':<9} {'N':>3} {'act':>5} {'p50':>8} {'p99':>8} {'max':>8} {'p50 act':>8} {'p99 act':>8} "
+            f"{'build p50':>10} {'solve p50':>10} {'fail':>5}"
+        )
+        for r in sel:
+            build = f"{'–':>10}" if r["backend"] == Backend.GI.value else f"{r['build_p50_us']:>10.1f}"
+            lines.append(
+                f"{r['backend']:<9} {r['N']:>3} {r['active_fraction']:>5.2f} {r['p50_us']:>8.1f} {r['p99_us']:>8.1f} "
+                f"{r['max_us']:>8.1f} {_fmt(r['p50_active_us'], 8)} {_fmt(r['p99_active_us'], 8)} "
+                f"{build} {r['solve_p50_us']:>10.1f} {r['failures']:>5}"
+            )
+    if any(r["backend"] == Backend.GI.value for r in rows):
+        lines.append("gi: schedule, condensing and solve run as one compiled call, timed as the solve")
+    return "\n".join(lines)
+
+
 def main_bench(argv: Sequence[str] | None = None) -> int:
     p = argparse.ArgumentParser(prog="autopilot bench", description=__doc__)
-    p.add_argument("--json", action="store_true", help="print a JSON list, one object per backend and horizon")
-    p.add_argument("--ticks", type=int, default=2000, help="ticks per measurement (>= 2000 recommended)")
-    p.add_argument("--horizons", type=int, nargs="+", default=[10, 20, 50])
-    p.add_argument("--backends", nargs="+", default=[b.name.lower() for b in Backend])
+    p.add_argument("--json", action="store_true", help="print a JSON list, one object per window, backend and horizon")
+    p.add_argument("--repeats", type=int, default=3, help="replays of each window per measurement (default 3)")
+    p.add_argument("--ticks", type=int, default=None, help="time only the first TICKS ticks of each window")
+    p.add_argument("--horizons", type=int, nargs="+", default=[10, 30, 50])
+    p.add_argument("--backends", nargs="+", default=[b.value for b in Backend], choices=[b.value for b in Backend])
     p.add_argument(
         "--compare",
         action="store_true",
@@ -312,22 +461,10 @@ def main_bench(argv: Sequence[str] | None = None) -> int:
     args = p.parse_args(argv)
     if args.duration is not None and not args.duration > 0.0:
         p.error("--duration must be positive")
+    if args.repeats < 1 or (args.ticks is not None and args.ticks < 1):
+        p.error("--repeats and --ticks must be positive")
     if args.compare:
         return main_compare(args)
-    vehicle, states, refs = _trajectory(args.ticks)
-    rows = [bench_one(vehicle, states, refs, Backend[b.upper()], n) for b in args.backends for n in args.horizons]
-    if args.json:
-        print(json.dumps(rows, indent=2))
-        return 0
-    print(f"LPV-MPC tick over {len(states)} ticks of the paper scenario (all constraints; µs)")
-    print(f"{'backend':<9} {'N':>3} {'p50':>8} {'p99':>8} {'max':>8} {'build p50':>10} {'solve p50':>10} {'fail':>5}")
-    for r in rows:
-        one_call = r["backend"] == Backend.GI.value
-        build = f"{'–':>10}" if one_call else f"{r['build_p50_us']:>10.1f}"
-        print(
-            f"{r['backend']:<9} {r['N']:>3} {r['p50_us']:>8.1f} {r['p99_us']:>8.1f} {r['max_us']:>8.1f} "
-            f"{build} {r['solve_p50_us']:>10.1f} {r['failures']:>5}"
-        )
-    if any(r["backend"] == Backend.GI.value for r in rows):
-        print("gi: schedule, condensing and solve run as one compiled call, timed as the solve")
+    rows = bench([Backend(b) for b in args.backends], args.horizons, args.repeats, args.ticks)
+    print(json.dumps(rows, indent=2) if args.json else format_bench(rows))
     return 0

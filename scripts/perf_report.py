@@ -37,8 +37,8 @@ from autopilot.bench import (  # noqa: E402
     DEADLINE_US,
     TARGETS,
     CompareCase,
-    _trajectory,
     bench_one,
+    bench_settings,
     compare,
     compare_one,
     default_cases,
@@ -51,6 +51,7 @@ from autopilot.control.mpc import Backend, LpvMpc  # noqa: E402
 from autopilot.model.lpv import RemusLpv  # noqa: E402
 from autopilot.model.state import TRACKED  # noqa: E402
 from autopilot.model.vehicle import Vehicle  # noqa: E402
+from autopilot.replay import WINDOW_NAMES, Window, closed_loop, load_scenario, replay_windows, scenario_controller  # noqa: E402
 
 
 @dataclasses.dataclass(frozen=True)
@@ -59,7 +60,9 @@ class Plan:
 
     compare_s: float | None  # None: the whole 80 s paper scenario
     horizons: tuple[int, ...]
-    replay_ticks: int  # ticks per horizon up to N = 30; a third of it above
+    replay_repeats: int  # replays of each window per horizon up to N = 30; one above
+    replay_ticks: int | None  # timed ticks of each window (None: the whole window)
+    trajectory_ticks: int  # closed-loop ticks (from 10 s on) for the NMPC, fleet and memory measurements
     nmpc_horizons: tuple[int, ...]
     nmpc_ticks: int
     fleet: tuple[int, ...]
@@ -72,7 +75,9 @@ class Plan:
 FULL = Plan(
     compare_s=None,
     horizons=(5, 10, 20, 30, 50, 75, 100),
-    replay_ticks=1500,
+    replay_repeats=3,
+    replay_ticks=None,
+    trajectory_ticks=2600,
     nmpc_horizons=(5, 10, 20, 50),
     nmpc_ticks=400,
     fleet=(1, 4, 16),
@@ -84,7 +89,9 @@ FULL = Plan(
 QUICK = Plan(
     compare_s=2.0,
     horizons=(5, 10, 20),
-    replay_ticks=200,
+    replay_repeats=1,
+    replay_ticks=100,
+    trajectory_ticks=1100,
     nmpc_horizons=(5, 10),
     nmpc_ticks=50,
     fleet=(1, 4),
@@ -103,15 +110,27 @@ def _stats(us: Sequence[float] | np.ndarray) -> dict[str, float]:
 # Measurements
 
 
-def horizon_scaling(plan: Plan, vehicle: Vehicle, states: np.ndarray, refs: np.ndarray) -> list[dict[str, Any]]:
-    """LPV-MPC tick (replayed paper-scenario states) against N, each backend; condensed formulation only."""
+def trajectory(plan: Plan) -> tuple[Vehicle, np.ndarray, np.ndarray, list[Window]]:
+    """The paper scenario's LPV-MPC closed loop (autopilot.replay): states and references from 10 s on, and the
+    bench's replay windows of the same run."""
+    data = load_scenario()
+    run = closed_loop(data, scenario_controller(data, Kind.LPV_MPC))
+    start = round(10.0 / data.dt_s)
+    sel = slice(start, start + plan.trajectory_ticks)
+    return data.vehicle, run.states[sel], run.refs[sel], replay_windows(data, run)
+
+
+def horizon_scaling(plan: Plan, vehicle: Vehicle, windows: list[Window]) -> list[dict[str, Any]]:
+    """LPV-MPC tick (`autopilot bench`'s replay windows) against N, each backend; condensed formulation only."""
+    data = load_scenario()
     rows = []
-    for n in plan.horizons:
-        ticks = plan.replay_ticks if n <= 30 else max(plan.replay_ticks // 3, 50)
-        for b in Backend:
-            row = bench_one(vehicle, states[:ticks], refs[:ticks], b, n)
-            rows.append(row)
-            print(f"  horizon N={n:3d} {row['backend']:<8} p50 {row['p50_us']:9.1f} µs", file=sys.stderr)
+    for w in windows:
+        for n in plan.horizons:
+            repeats = plan.replay_repeats if n <= 30 else 1
+            for b in Backend:
+                row = bench_one(vehicle, w, bench_settings(data, b, n), repeats, plan.replay_ticks)
+                rows.append(row)
+                print(f"  {w.name:<11} N={n:3d} {row['backend']:<8} p50 {row['p50_us']:9.1f} µs", file=sys.stderr)
     return rows
 
 
@@ -277,17 +296,20 @@ def plot_ticks(rows: list[dict[str, Any]], path: Path) -> None:
 def plot_horizon(rows: list[dict[str, Any]], nmpc_rows: list[dict[str, Any]], path: Path) -> None:
     fig, ax = plt.subplots(figsize=(7, 4))
     for b in Backend:
-        sel = [r for r in rows if r["backend"] == b.value]
-        n = [r["N"] for r in sel]
-        line = ax.plot(n, [r["p50_us"] for r in sel], "o-", label=f"lpv-mpc/{b.value} p50")[0]
-        ax.plot(n, [r["p99_us"] for r in sel], "x:", color=line.get_color(), label=f"lpv-mpc/{b.value} p99")
+        free = [r for r in rows if r["backend"] == b.value and r["window"] == "free"]
+        con = [r for r in rows if r["backend"] == b.value and r["window"] == "constrained"]
+        line = ax.plot([r["N"] for r in free], [r["p50_us"] for r in free], "o-", label=f"{b.value} free p50")[0]
+        act = [(r["N"], r["p99_active_us"]) for r in con if r["p99_active_us"] is not None]
+        if act:
+            n, us = zip(*act, strict=True)
+            ax.plot(n, us, "x:", color=line.get_color(), label=f"{b.value} constrained p99 act")
     if nmpc_rows:
         n = [r["N"] for r in nmpc_rows]
         ax.plot(n, [r["p50_us"] for r in nmpc_rows], "s-", color="k", label="nmpc p50")
         ax.plot(n, [r["p99_us"] for r in nmpc_rows], "+:", color="k", label="nmpc p99")
     ax.axhline(DEADLINE_US, color="r", ls="--", lw=0.8, label="10 ms deadline")
     ax.set(xscale="log", yscale="log", xlabel="horizon N (steps of 10 ms)", ylabel="tick time (µs)")
-    ax.set_title("Tick cost against horizon (condensed LPV-MPC; NMPC multiple shooting)")
+    ax.set_title("Tick cost against horizon: free window p50, constrained window p99 over active ticks")
     ax.grid(True, which="both", alpha=0.3)
     ax.legend(fontsize=7, ncol=2)
     fig.tight_layout()
@@ -382,6 +404,33 @@ def _compare_section(rows: list[dict[str, Any]], duration: str) -> list[str]:
     return [*out, ""]
 
 
+def _compare_windows_section(rows: list[dict[str, Any]]) -> list[str]:
+    names = [w for w in WINDOW_NAMES if any(w in r["windows"] for r in rows)]
+    if not names:
+        return ["The replay windows lie beyond this run: no per-window figures.", ""]
+    t0 = {w: next(r["windows"][w]["t0_s"] for r in rows if w in r["windows"]) for w in names}
+    out = [
+        "The same runs over the replay windows of `autopilot bench` ("
+        + ", ".join(f"*{w}* {t0[w]:.1f}–{t0[w] + 5.0:.1f} s" for w in names)
+        + "); act = fraction of the controller's ticks with an active row (the PID reports none), p99 act = "
+        "p99 over those ticks (µs):",
+        "",
+        "| controller | " + " | ".join(f"{w} act | {w} p50 | {w} p99 | {w} p99 act" for w in names) + " |",
+        "|---|" + "---|---|---|---|" * len(names),
+    ]
+    for r in rows:
+        cells = [_label(r)]
+        for w in names:
+            s = r["windows"].get(w)
+            cells.append(
+                "– | – | – | –"
+                if s is None
+                else f"{s['active_fraction']:.2f} | {s['p50_us']:.0f} | {s['p99_us']:.0f} | {_act(s['p99_active_us'])}"
+            )
+        out.append("| " + " | ".join(cells) + " |")
+    return [*out, ""]
+
+
 def _tolerance_section(tol_rows: list[dict[str, Any]], compare_rows: list[dict[str, Any]]) -> list[str]:
     ref = next((r for r in compare_rows if r["controller"] == Kind.NMPC.value), None)
     if not tol_rows or ref is None:
@@ -406,33 +455,69 @@ def _tolerance_section(tol_rows: list[dict[str, Any]], compare_rows: list[dict[s
     return [*out, ""]
 
 
+def _act(v: float | None) -> str:
+    return "–" if v is None else f"{v:.0f}"
+
+
 def _horizon_section(rows: list[dict[str, Any]], nmpc_rows: list[dict[str, Any]]) -> list[str]:
+    t0 = {r["window"]: r["t0_s"] for r in rows}
     out = [
-        "## Tick cost against the horizon",
+        "## Tick cost against the horizon (`autopilot bench`)",
         "",
         "![tick cost against N](perf_horizon.png)",
         "",
-        "Replay of the paper scenario's closed-loop states (from 10 s on) through a fresh controller per "
-        "backend and N, collector disabled during the timed ticks (its pauses are measured separately below); "
-        "µs. Condensed formulation (dense QP in the N·3 increments). A sparse, stage-wise formulation was probed "
-        "(`scripts/sparse_probe.py`: OSQP on the same problems, 288 / 2514 / 14483 µs at N = 10 / 50 / 100) and "
-        "lost to the condensed GI tick at every N, so it was not added.",
+        "`autopilot bench`'s replay: two 5 s windows of the paper scenario's LPV-MPC closed loop (N = 10, the "
+        "scenario's weights), chosen by the fraction of ticks with an active constraint row: *free* "
+        f"({t0.get('free', math.nan):.1f} s on: the fewest, here none, with the most reference motion) and "
+        f"*constrained* ({t0.get('constrained', math.nan):.1f} s on: the most; the thrust at its 0 N limit). "
+        "Each backend and N replays the window's states through a fresh controller with the scenario's weights "
+        "(3 times up to N = 30, once above; 0.5 s untimed lead from the logged command each time; a tick's time is "
+        "the least of its replays, which solve the same problems), collector disabled during the timed ticks "
+        "(its pauses are measured separately below); µs. *act* = fraction of "
+        "the ticks with at least one active row, *p99 act* = p99 over those ticks alone. Condensed formulation "
+        "(dense QP in the N·3 increments). A sparse, stage-wise formulation was probed (`scripts/sparse_probe.py`: "
+        "OSQP on the same problems, 288 / 2514 / 14483 µs at N = 10 / 50 / 100) and lost to the condensed GI "
+        "tick at every N, so it was not added.",
         "",
-        "| N | ticks | " + " | ".join(f"{b.value} p50 | {b.value} p99" for b in Backend) + " | NMPC p50 | NMPC p99 |",
-        "|---|---|" + "---|---|" * len(Backend) + "---|---|",
     ]
     nm = {r["N"]: r for r in nmpc_rows}
-    for n in sorted({r["N"] for r in rows}):
-        sel = {r["backend"]: r for r in rows if r["N"] == n}
-        cells = [str(n), str(sel[Backend.GI.value]["ticks"])]
-        cells += [f"{sel[b.value]['p50_us']:.0f} | {sel[b.value]['p99_us']:.0f}" for b in Backend]
-        cells.append(f"{nm[n]['p50_us']:.0f} | {nm[n]['p99_us']:.0f}" if n in nm else "– | –")
-        out.append("| " + " | ".join(cells) + " |")
-    growth = [r for r in rows if r["backend"] == Backend.GI.value]
+    for w in WINDOW_NAMES:
+        sel_w = [r for r in rows if r["window"] == w]
+        if not sel_w:
+            continue
+        if w == "free":
+            out += [
+                f"Window *free* ({t0[w]:.1f} s on); the NMPC on the closed loop's states from 10 s on:",
+                "",
+                "| N | ticks | "
+                + " | ".join(f"{b.value} p50 | {b.value} p99" for b in Backend)
+                + " | NMPC p50 | NMPC p99 |",
+                "|---|---|" + "---|---|" * len(Backend) + "---|---|",
+            ]
+        else:
+            out += [
+                f"Window *constrained* ({t0[w]:.1f} s on):",
+                "",
+                "| N | ticks | act | " + " | ".join(f"{b.value} p50 | {b.value} p99 act" for b in Backend) + " |",
+                "|---|---|---|" + "---|---|" * len(Backend),
+            ]
+        for n in sorted({r["N"] for r in sel_w}):
+            sel = {r["backend"]: r for r in sel_w if r["N"] == n}
+            gi = sel[Backend.GI.value]
+            if w == "free":
+                cells = [str(n), str(gi["ticks"])]
+                cells += [f"{sel[b.value]['p50_us']:.0f} | {sel[b.value]['p99_us']:.0f}" for b in Backend]
+                cells.append(f"{nm[n]['p50_us']:.0f} | {nm[n]['p99_us']:.0f}" if n in nm else "– | –")
+            else:
+                cells = [str(n), str(gi["ticks"]), f"{gi['active_fraction']:.2f}"]
+                cells += [f"{sel[b.value]['p50_us']:.0f} | {_act(sel[b.value]['p99_active_us'])}" for b in Backend]
+            out.append("| " + " | ".join(cells) + " |")
+        out.append("")
+    growth = [r for r in rows if r["backend"] == Backend.GI.value and r["window"] == "free"]
     if len(growth) >= 2:
         a, b = growth[0], growth[-1]
         expo = math.log(b["p50_us"] / a["p50_us"]) / math.log(b["N"] / a["N"])
-        out += ["", f"GI p50 grows like N^{expo:.2f} between N = {a['N']} and N = {b['N']}."]
+        out += [f"GI p50 (free window) grows like N^{expo:.2f} between N = {a['N']} and N = {b['N']}."]
     over = [r for r in rows if r["p50_us"] > DEADLINE_US]
     if over:
         first = min(r["N"] for r in over)
@@ -575,6 +660,7 @@ def write_report(out_dir: Path, data: dict[str, Any], plan: Plan, elapsed_s: flo
         "![tick-time exceedance](perf_ticks.png)",
         "",
         *_compare_section(data["compare"], duration),
+        *_compare_windows_section(data["compare"]),
         *_tolerance_section(data["nmpc_tol"], data["compare"]),
         *_horizon_section(data["horizon"], data["nmpc_horizon"]),
         *_fleet_section(data["fleet"], plan.fleet_ticks),
@@ -598,8 +684,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     rows = compare(plan.compare_s, default_cases(with_nmpc=nmpc_available()))
     data: dict[str, Any] = {"compare": with_ratios(rows)}
     print("replay trajectory ...", file=sys.stderr)
-    vehicle, states, refs = _trajectory(max(plan.replay_ticks, plan.fleet_ticks + 37 * max(plan.fleet), 1100))
-    data["horizon"] = horizon_scaling(plan, vehicle, states, refs)
+    vehicle, states, refs, windows = trajectory(plan)
+    data["horizon"] = horizon_scaling(plan, vehicle, windows)
     data["nmpc_horizon"] = nmpc_scaling(plan, vehicle, states, refs)
     data["fleet"] = fleet_scaling(plan, vehicle, states, refs)
     data["inproc"] = throughput_in_process(plan)

@@ -6,23 +6,36 @@ properties of the hot path that do not depend on the machine.
 
 from __future__ import annotations
 
+import ast
 import gc
 import importlib.util
 import json
 import sys
 import tracemalloc
+from pathlib import Path
 from types import FrameType
 from typing import Any
 
 import numpy as np
 import pytest
 
-from autopilot.bench import GcPauses, main_bench, tick_stats
-from autopilot.control.factory import mpc_settings
+from autopilot.bench import GcPauses, main_bench, tick_stats, window_stats, with_windows
+from autopilot.control.factory import Kind, mpc_settings
 from autopilot.control.mpc import Backend, LpvMpc
 from autopilot.model.lpv import RemusLpv
 from autopilot.model.state import TRACKED
 from autopilot.model.vehicle import Vehicle, load_vehicle
+from autopilot.replay import (
+    WINDOW_NAMES,
+    ClosedLoop,
+    Window,
+    choose_windows,
+    closed_loop,
+    load_scenario,
+    scenario_controller,
+)
+
+ROOT = Path(__file__).resolve().parent.parent
 
 HAS_CASADI = importlib.util.find_spec("casadi") is not None
 
@@ -52,12 +65,145 @@ def test_compare_json_schema(capsys: pytest.CaptureFixture[str]) -> None:
             "max_us",
             "deadline_misses",
             "rmse",
+            "windows",
         }
+        assert r["windows"] == {}  # the windows lie beyond the first 2 s
         assert isinstance(r["N"], int) and isinstance(r["deadline_misses"], int)
         assert r["N"] == (10 if r["controller"] != "pid" else 0)
         assert 0.0 < r["p50_us"] <= r["p99_us"] <= r["p999_us"] <= r["max_us"]
         assert set(r["rmse"]) == {"u", "q", "r"}
         assert all(isinstance(v, float) and np.isfinite(v) and v >= 0.0 for v in r["rmse"].values())
+
+
+BENCH_KEYS = {
+    "window",
+    "t0_s",
+    "backend",
+    "N",
+    "repeats",
+    "ticks",
+    "active_fraction",
+    "p50_us",
+    "p99_us",
+    "max_us",
+    "p50_active_us",
+    "p99_active_us",
+    "build_p50_us",
+    "solve_p50_us",
+    "solve_p99_active_us",
+    "failures",
+}
+
+
+def test_bench_json_has_both_windows_and_the_active_figures(capsys: pytest.CaptureFixture[str]) -> None:
+    argv = ["--json", "--horizons", "10", "--backends", "gi", "daqp", "--repeats", "2", "--ticks", "40"]
+    assert main_bench(argv) == 0
+    rows = json.loads(capsys.readouterr().out)
+    assert [(r["window"], r["backend"]) for r in rows] == [(w, b) for w in WINDOW_NAMES for b in ("gi", "daqp")]
+    for r in rows:
+        assert set(r) == BENCH_KEYS
+        assert (r["N"], r["repeats"], r["ticks"], r["failures"]) == (10, 2, 40, 0)
+        assert 0.0 < r["p50_us"] <= r["p99_us"] <= r["max_us"]
+        if r["window"] == "free":
+            assert r["active_fraction"] == 0.0 and r["p50_active_us"] is None and r["p99_active_us"] is None
+        else:
+            assert r["active_fraction"] > 0.2
+            assert 0.0 < r["p50_active_us"] <= r["p99_active_us"] <= r["max_us"]
+    # GI and DAQP find the same optimum, so the same ticks have active rows.
+    assert rows[2]["active_fraction"] == rows[3]["active_fraction"]
+
+
+def test_bench_text_names_the_windows(capsys: pytest.CaptureFixture[str]) -> None:
+    assert main_bench(["--horizons", "5", "--backends", "analytic", "--repeats", "1", "--ticks", "10"]) == 0
+    out = capsys.readouterr().out
+    assert "window free (" in out and "window constrained (" in out and "p99 act" in out
+
+
+def test_window_stats_over_the_active_ticks() -> None:
+    s = window_stats(np.array([10.0, 20.0, 30.0, 40.0]), np.array([False, True, False, True]))
+    assert s["active_fraction"] == 0.5 and s["p50_active_us"] == 30.0 and s["ticks"] == 4
+    none = window_stats(np.array([10.0, 20.0]), np.array([False, False]))
+    assert none["active_fraction"] == 0.0 and none["p50_active_us"] is None and none["p99_active_us"] is None
+
+
+def test_choose_windows_by_active_fraction() -> None:
+    active = np.zeros(1000, dtype=bool)
+    active[600:700] = True
+    active[640:660] = False
+    refs = np.zeros((1000, 3))
+    refs[300:400, 0] = np.linspace(0.0, 1.0, 100)  # the only motion: the free window should include it
+    refs[400:, 0] = 1.0
+    w = choose_windows(active, refs, length=100, stride=50, lead=50)
+    assert w["constrained"] in (600, 650) and w["free"] == 300
+    with pytest.raises(ValueError, match="no window"):
+        choose_windows(active[:120], refs[:120], length=100, stride=50, lead=50)
+
+
+def test_with_windows_takes_each_window_s_ticks_of_the_run() -> None:
+    n = 300
+    run = ClosedLoop(
+        np.zeros((n, 12)), np.zeros((n, 3)), np.zeros((n, 3)), np.zeros(n, np.int64), np.arange(n) * 1.0, 0.01
+    )
+    run.active[200:] = 2
+    w = [
+        Window("free", 0.5, 10, np.zeros((110, 9)), np.zeros((110, 3)), np.zeros(3), 0.0),
+        Window("constrained", 2.0, 10, np.zeros((110, 9)), np.zeros((110, 3)), np.zeros(3), 1.0),
+        Window("late", 2.5, 10, np.zeros((110, 9)), np.zeros((110, 3)), np.zeros(3), 1.0),  # beyond the run
+    ]
+    (row,) = with_windows([{"run": run}], w, 0.01)
+    assert set(row["windows"]) == {"free", "constrained"}
+    assert row["windows"]["free"]["max_us"] == 149.0 and row["windows"]["free"]["active_fraction"] == 0.0
+    assert row["windows"]["constrained"]["p50_active_us"] == pytest.approx(249.5)
+
+
+# -- the stored scenario and the autopilot's own closed loop (autopilot.replay) ---------------------------------
+
+
+def test_stored_scenario_agrees_with_the_sitl_scenario() -> None:
+    """Regenerating autopilot/data/paper_scenario.npz from sitl/scenarios/paper.toml gives the stored data."""
+    spec = importlib.util.spec_from_file_location("gen_paper_scenario", ROOT / "scripts" / "gen_paper_scenario.py")
+    assert spec is not None and spec.loader is not None
+    gen = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(gen)
+    from sitl.scenario import load_scenario as load_sitl_scenario
+
+    fresh, stored = gen.evaluate(load_sitl_scenario("paper")), load_scenario()
+    np.testing.assert_allclose(stored.refs, fresh.refs, rtol=0.0, atol=1e-12)
+    np.testing.assert_allclose(stored.x0, fresh.x0, rtol=0.0, atol=1e-12)
+    np.testing.assert_allclose(stored.u0, fresh.u0, rtol=1e-12, atol=1e-12)
+    np.testing.assert_array_equal(stored.current_ned_m_s, fresh.current_ned_m_s)
+    assert (stored.name, stored.dt_s, stored.ballast_n, stored.controller) == (
+        fresh.name,
+        fresh.dt_s,
+        fresh.ballast_n,
+        fresh.controller,
+    )
+
+
+def test_closed_loop_reproduces_the_sitl_runner() -> None:
+    """The bench's closed loop on the stored scenario is sitl run --in-process's, within rounding."""
+    import dataclasses
+
+    from sitl.runner import run_in_process
+    from sitl.scenario import load_scenario as load_sitl_scenario
+
+    data = load_scenario()
+    ours = closed_loop(data, scenario_controller(data, Kind.LPV_MPC), ticks=300)
+    theirs = run_in_process(
+        dataclasses.replace(load_sitl_scenario("paper"), duration_s=3.0), Kind.LPV_MPC, progress=False
+    )
+    np.testing.assert_allclose(ours.states, theirs.log.states, rtol=1e-9, atol=1e-12)
+    np.testing.assert_allclose(ours.inputs, theirs.log.inputs, rtol=1e-9, atol=1e-12)
+    np.testing.assert_array_equal(ours.active, theirs.log.active)
+
+
+def test_the_autopilot_never_imports_the_simulator() -> None:
+    for path in sorted((ROOT / "autopilot").rglob("*.py")):
+        for node in ast.walk(ast.parse(path.read_text(), str(path))):
+            names = [a.name for a in node.names] if isinstance(node, ast.Import) else []
+            if isinstance(node, ast.ImportFrom) and node.module is not None:
+                names = [node.module]
+            assert not any(n == "sitl" or n.startswith("sitl.") for n in names), f"{path} imports {names}"
 
 
 def test_compare_text_names_the_run_and_the_targets(capsys: pytest.CaptureFixture[str]) -> None:

@@ -1,0 +1,214 @@
+"""The paper scenario as data, its closed loop on the autopilot's own plant model, and the benchmarks' windows.
+
+`autopilot bench` replays ticks of the paper scenario. The autopilot never imports the simulator, so the
+scenario is stored evaluated (``autopilot/data/paper_scenario.npz``, written by
+``scripts/gen_paper_scenario.py`` from ``sitl/scenarios/paper.toml``): the reference samples every 10 ms, the
+initial state and command, the ballast and the scenario's controller overrides. The closed loop here is the
+one `sitl run --in-process` runs (true state fed back, RK4 on autopilot.model.dynamics, commands saturated),
+so it reproduces the simulator's trajectory; tests/test_bench.py checks both against sitl.
+
+Windows: stretches of WINDOW_S of that closed loop, chosen by the fraction of ticks with at least one active
+constraint row (``choose_windows``): "free" has the fewest (none in the paper scenario), "constrained" the
+most. A scenario change moves the windows with it.
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from autopilot.control.base import Array, Supervisor
+from autopilot.control.factory import Kind, build_controller
+from autopilot.model.dynamics import derivative, saturate
+from autopilot.model.integrate import rk4_step
+from autopilot.model.state import NX
+from autopilot.model.vehicle import Vehicle, load_vehicle
+
+DATA_PATH = Path(__file__).parent / "data" / "paper_scenario.npz"
+WINDOW_S = 5.0
+"""Length of a replay window (s)."""
+LEAD_S = 0.5
+"""Untimed ticks replayed before a window (s): the controller's plan settles from the logged command."""
+STRIDE_S = 0.5
+"""Spacing of the candidate window starts (s)."""
+WINDOW_NAMES = ("free", "constrained")
+
+
+@dataclass(frozen=True)
+class ScenarioData:
+    """The paper scenario, evaluated: what a closed-loop run needs, nothing of how it was specified."""
+
+    name: str
+    dt_s: float
+    """Controller period and plant step (s)."""
+    refs: Array
+    """(n, 3) references [u m/s, q rad/s, r rad/s] at t = k·dt_s."""
+    x0: Array
+    """(12,) initial plant state (SI, rad)."""
+    u0: Array
+    """(3,) command in force at t = 0 [stern rad, rudder rad, thrust N] (trim thrust for the initial speed)."""
+    current_ned_m_s: Array
+    """(3,) constant ocean current (m/s, NED)."""
+    ballast_n: float | None
+    """W − B override of the vehicle file (N), or None."""
+    controller: dict[str, Any]
+    """The scenario's controller overrides (as in the TOML's [controller] table)."""
+
+    @property
+    def vehicle(self) -> Vehicle:
+        """The nominal vehicle file with the scenario's ballast (plant and controller model alike)."""
+        v = load_vehicle(None)
+        return v.with_ballast(self.ballast_n) if self.ballast_n is not None else v
+
+
+def save_scenario(path: Path, data: ScenarioData) -> None:
+    """Write ``data`` as a compressed npz (plain arrays and one JSON string: no pickles)."""
+    meta = {"name": data.name, "dt_s": data.dt_s, "ballast_n": data.ballast_n, "controller": data.controller}
+    np.savez_compressed(
+        path,
+        refs=data.refs,
+        x0=data.x0,
+        u0=data.u0,
+        current_ned_m_s=data.current_ned_m_s,
+        meta=np.array(json.dumps(meta, sort_keys=True)),
+    )
+
+
+def load_scenario(path: Path = DATA_PATH) -> ScenarioData:
+    """The stored scenario (default: the paper's)."""
+    with np.load(path, allow_pickle=False) as z:
+        meta = json.loads(str(z["meta"]))
+        return ScenarioData(
+            name=meta["name"],
+            dt_s=float(meta["dt_s"]),
+            refs=z["refs"].astype(np.float64),
+            x0=z["x0"].astype(np.float64),
+            u0=z["u0"].astype(np.float64),
+            current_ned_m_s=z["current_ned_m_s"].astype(np.float64),
+            ballast_n=None if meta["ballast_n"] is None else float(meta["ballast_n"]),
+            controller=meta["controller"],
+        )
+
+
+@dataclass
+class ClosedLoop:
+    """One closed-loop run, one row per tick k (state and reference before the tick, its command after)."""
+
+    states: Array
+    """(n, 12) plant state fed to the controller."""
+    refs: Array
+    """(n, 3) reference of the tick."""
+    inputs: Array
+    """(n, 3) command the tick applied."""
+    active: NDArray[np.int64]
+    """(n,) active constraint rows reported by the tick."""
+    tick_us: Array
+    """(n,) wall time of the controller step (µs)."""
+    dt_s: float
+
+
+def closed_loop(data: ScenarioData, controller: Supervisor, ticks: int | None = None) -> ClosedLoop:
+    """Run ``controller`` on the plant model over the scenario (or its first ``ticks``): the loop of
+    sitl.runner.run_in_process without sensor noise, timing each step like it does."""
+    vehicle, dt = data.vehicle, data.dt_s
+    n = data.refs.shape[0] if ticks is None else min(ticks, data.refs.shape[0])
+    current = data.current_ned_m_s if np.any(data.current_ned_m_s != 0.0) else None
+    out = ClosedLoop(np.zeros((n, NX)), data.refs[:n].copy(), np.zeros((n, 3)), np.zeros(n, np.int64), np.zeros(n), dt)
+    x = data.x0.copy()
+    controller.reset(data.u0.copy())
+    for k in range(n):
+        t0 = time.perf_counter_ns()
+        tick = controller.step(x, data.refs[k])
+        out.tick_us[k] = (time.perf_counter_ns() - t0) / 1e3
+        out.states[k], out.inputs[k], out.active[k] = x, tick.u, tick.active_constraints
+        Uk = saturate(tick.u, vehicle)
+
+        def f(s: Array, Uk: Array = Uk) -> Array:
+            return derivative(s, Uk, vehicle, current)
+
+        x = rk4_step(f, x, dt)
+    return out
+
+
+def scenario_controller(data: ScenarioData, kind: Kind, mpc: dict[str, Any] | None = None) -> Supervisor:
+    """The controller the scenario flies (its overrides), with ``mpc`` settings on top for the LPV-MPC."""
+    overrides = {k: dict(v) if isinstance(v, dict) else v for k, v in data.controller.items()}
+    if mpc:
+        overrides["mpc"] = {**overrides.get("mpc", {}), **mpc}
+    return build_controller(kind, data.vehicle, overrides)
+
+
+# ----------------------------------------------------------------------------------------------------------
+# Windows
+
+
+def choose_windows(active: NDArray[np.bool_], refs: Array, length: int, stride: int, lead: int) -> dict[str, int]:
+    """Start ticks of the "free" and "constrained" windows of ``length`` ticks among the starts lead, lead +
+    stride, …: constrained has the largest fraction of ``active`` ticks; free the smallest, ties broken by the
+    largest reference motion (Σ|Δref| per channel, normalised by the run's), so that it still manoeuvres."""
+    n = active.size
+    starts = np.arange(lead, n - length + 1, stride)
+    if starts.size == 0:
+        raise ValueError(f"a run of {n} ticks has no window of {length} after a lead of {lead}")
+    frac = np.array([np.mean(active[s : s + length]) for s in starts])
+    step = np.abs(np.diff(refs, axis=0))
+    scale = np.maximum(step.sum(axis=0), 1e-300)
+    motion = np.array([float(np.sum(step[s : s + length - 1].sum(axis=0) / scale)) for s in starts])
+    free = np.lexsort((-motion, frac))[0]  # smallest fraction first, then most motion
+    return {"free": int(starts[free]), "constrained": int(starts[int(np.argmax(frac))])}
+
+
+@dataclass(frozen=True)
+class Window:
+    """A replay window: the closed loop's states and references over ``lead`` untimed then the timed ticks."""
+
+    name: str
+    """"free" or "constrained"."""
+    t0_s: float
+    """Time of the first timed tick (s)."""
+    lead: int
+    """Ticks replayed untimed before the window."""
+    states: Array
+    """(lead + ticks, 9) the quasi-LPV model's states (position dropped)."""
+    refs: Array
+    """(lead + ticks, 3)."""
+    u_prev: Array
+    """(3,) the closed loop's command in force before the first (lead) tick."""
+    closed_loop_active_fraction: float
+    """Fraction of the window's ticks with an active row in the closed loop (N = 10, scenario settings)."""
+
+    @property
+    def ticks(self) -> int:
+        return int(self.states.shape[0]) - self.lead
+
+
+def replay_windows(data: ScenarioData | None = None, run: ClosedLoop | None = None) -> list[Window]:
+    """The free and constrained windows of the scenario's LPV-MPC closed loop (run here unless given)."""
+    data = data if data is not None else load_scenario()
+    if run is None:
+        run = closed_loop(data, scenario_controller(data, Kind.LPV_MPC))
+    length, stride, lead = (round(v / data.dt_s) for v in (WINDOW_S, STRIDE_S, LEAD_S))
+    active = run.active > 0
+    starts = choose_windows(active, run.refs, length, stride, lead)
+    out = []
+    for name in WINDOW_NAMES:
+        s = starts[name]
+        u_prev = run.inputs[s - lead - 1] if s - lead > 0 else data.u0
+        out.append(
+            Window(
+                name=name,
+                t0_s=s * data.dt_s,
+                lead=lead,
+                states=run.states[s - lead : s + length, :9].copy(),
+                refs=run.refs[s - lead : s + length].copy(),
+                u_prev=np.array(u_prev, dtype=np.float64),
+                closed_loop_active_fraction=float(np.mean(active[s : s + length])),
+            )
+        )
+    return out
