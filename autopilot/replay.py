@@ -3,8 +3,8 @@
 `autopilot bench` replays ticks of the paper scenario. The autopilot never imports the simulator, so the
 scenario is stored evaluated (``autopilot/data/paper_scenario.npz``, written by
 ``scripts/gen_paper_scenario.py`` from ``sitl/scenarios/paper.toml``): the reference samples every 10 ms, the
-initial state and command, the ballast and the scenario's controller overrides. The closed loop here is the
-one `sitl run --in-process` runs (true state fed back, RK4 on autopilot.model.dynamics, commands saturated),
+initial state, the current, the ballast and the scenario's controller overrides. The closed loop here is the
+one `sitl run --in-process` runs (true state fed back, the vehicle advanced by autopilot.model.plant.Plant),
 so it reproduces the simulator's trajectory; tests/test_bench.py checks both against sitl.
 
 Windows: stretches of WINDOW_S of that closed loop, chosen by the fraction of ticks with at least one active
@@ -16,7 +16,7 @@ from __future__ import annotations
 
 import json
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -25,8 +25,7 @@ from numpy.typing import NDArray
 
 from autopilot.control.base import Array, Supervisor
 from autopilot.control.factory import Kind, build_controller
-from autopilot.model.dynamics import derivative, saturate
-from autopilot.model.integrate import rk4_step
+from autopilot.model.plant import Plant
 from autopilot.model.state import NX
 from autopilot.model.vehicle import Vehicle, load_vehicle
 
@@ -51,8 +50,6 @@ class ScenarioData:
     """(n, 3) references [u m/s, q rad/s, r rad/s] at t = k·dt_s."""
     x0: Array
     """(12,) initial plant state (SI, rad)."""
-    u0: Array
-    """(3,) command in force at t = 0 [stern rad, rudder rad, thrust N] (trim thrust for the initial speed)."""
     current_ned_m_s: Array
     """(3,) constant ocean current (m/s, NED)."""
     ballast_n: float | None
@@ -74,7 +71,6 @@ def save_scenario(path: Path, data: ScenarioData) -> None:
         path,
         refs=data.refs,
         x0=data.x0,
-        u0=data.u0,
         current_ned_m_s=data.current_ned_m_s,
         meta=np.array(json.dumps(meta, sort_keys=True)),
     )
@@ -89,7 +85,6 @@ def load_scenario(path: Path = DATA_PATH) -> ScenarioData:
             dt_s=float(meta["dt_s"]),
             refs=z["refs"].astype(np.float64),
             x0=z["x0"].astype(np.float64),
-            u0=z["u0"].astype(np.float64),
             current_ned_m_s=z["current_ned_m_s"].astype(np.float64),
             ballast_n=None if meta["ballast_n"] is None else float(meta["ballast_n"]),
             controller=meta["controller"],
@@ -111,28 +106,26 @@ class ClosedLoop:
     tick_us: Array
     """(n,) wall time of the controller step (µs)."""
     dt_s: float
+    u0: Array = field(default_factory=lambda: np.zeros(3))
+    """(3,) the command in force before the first tick."""
 
 
 def closed_loop(data: ScenarioData, controller: Supervisor, ticks: int | None = None) -> ClosedLoop:
     """Run ``controller`` on the plant model over the scenario (or its first ``ticks``): the loop of
     sitl.runner.run_in_process without sensor noise, timing each step like it does."""
-    vehicle, dt = data.vehicle, data.dt_s
+    dt = data.dt_s
     n = data.refs.shape[0] if ticks is None else min(ticks, data.refs.shape[0])
-    current = data.current_ned_m_s if np.any(data.current_ned_m_s != 0.0) else None
     out = ClosedLoop(np.zeros((n, NX)), data.refs[:n].copy(), np.zeros((n, 3)), np.zeros(n, np.int64), np.zeros(n), dt)
-    x = data.x0.copy()
-    controller.reset(data.u0.copy())
+    plant = Plant(data.vehicle, data.current_ned_m_s)
+    state = plant.initial(data.x0)
+    controller.reset(state.actuators.copy())  # the command in force at t = 0: fins centred, thrust at trim
+    out.u0 = state.actuators.copy()
     for k in range(n):
         t0 = time.perf_counter_ns()
-        tick = controller.step(x, data.refs[k])
+        tick = controller.step(state.x, data.refs[k])
         out.tick_us[k] = (time.perf_counter_ns() - t0) / 1e3
-        out.states[k], out.inputs[k], out.active[k] = x, tick.u, tick.active_constraints
-        Uk = saturate(tick.u, vehicle)
-
-        def f(s: Array, Uk: Array = Uk) -> Array:
-            return derivative(s, Uk, vehicle, current)
-
-        x = rk4_step(f, x, dt)
+        out.states[k], out.inputs[k], out.active[k] = state.x, tick.u, tick.active_constraints
+        state = plant.step(state, tick.u, dt)
     return out
 
 
@@ -199,7 +192,7 @@ def replay_windows(data: ScenarioData | None = None, run: ClosedLoop | None = No
     out = []
     for name in WINDOW_NAMES:
         s = starts[name]
-        u_prev = run.inputs[s - lead - 1] if s - lead > 0 else data.u0
+        u_prev = run.inputs[s - lead - 1] if s - lead > 0 else run.u0
         out.append(
             Window(
                 name=name,

@@ -7,7 +7,6 @@ stored data still agrees with the scenario and that the autopilot's closed loop 
 
 from __future__ import annotations
 
-import dataclasses
 import sys
 from pathlib import Path
 
@@ -16,9 +15,8 @@ import numpy as np
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
-from autopilot.control.factory import Kind  # noqa: E402
 from autopilot.replay import DATA_PATH, ScenarioData, save_scenario  # noqa: E402
-from sitl.runner import DT_S, run_in_process  # noqa: E402
+from sitl.runner import DT_S  # noqa: E402
 from sitl.scenario import Scenario, load_scenario  # noqa: E402
 
 
@@ -27,14 +25,11 @@ def evaluate(scenario: Scenario) -> ScenarioData:
     if scenario.vehicle_file is not None:
         raise ValueError("the stored scenario uses the nominal vehicle file")
     n = round(scenario.duration_s / DT_S)
-    # The command in force at t = 0 (the runner's trim thrust), read from a one-tick run.
-    first = run_in_process(dataclasses.replace(scenario, duration_s=DT_S), Kind.PID, progress=False)
     return ScenarioData(
         name=scenario.name,
         dt_s=DT_S,
         refs=scenario.references(np.arange(n, dtype=np.float64) * DT_S),
         x0=np.array(scenario.x0, dtype=np.float64),
-        u0=np.array(first.log.u_initial, dtype=np.float64),
         current_ned_m_s=np.array(scenario.current_ned_m_s, dtype=np.float64),
         ballast_n=scenario.ballast_n,
         controller=scenario.controller,

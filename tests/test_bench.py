@@ -170,7 +170,6 @@ def test_stored_scenario_agrees_with_the_sitl_scenario() -> None:
     fresh, stored = gen.evaluate(load_sitl_scenario("paper")), load_scenario()
     np.testing.assert_allclose(stored.refs, fresh.refs, rtol=0.0, atol=1e-12)
     np.testing.assert_allclose(stored.x0, fresh.x0, rtol=0.0, atol=1e-12)
-    np.testing.assert_allclose(stored.u0, fresh.u0, rtol=1e-12, atol=1e-12)
     np.testing.assert_array_equal(stored.current_ned_m_s, fresh.current_ned_m_s)
     assert (stored.name, stored.dt_s, stored.ballast_n, stored.controller) == (
         fresh.name,
@@ -192,6 +191,7 @@ def test_closed_loop_reproduces_the_sitl_runner() -> None:
     theirs = run_in_process(
         dataclasses.replace(load_sitl_scenario("paper"), duration_s=3.0), Kind.LPV_MPC, progress=False
     )
+    np.testing.assert_array_equal(ours.u0, theirs.log.u_initial)
     np.testing.assert_allclose(ours.states, theirs.log.states, rtol=1e-9, atol=1e-12)
     np.testing.assert_allclose(ours.inputs, theirs.log.inputs, rtol=1e-9, atol=1e-12)
     np.testing.assert_array_equal(ours.active, theirs.log.active)
