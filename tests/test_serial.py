@@ -1,0 +1,98 @@
+"""A serial radio link as the autopilot sees one: `--mavlink DEVICE,57600` on one end of a pty pair (pyserial opens
+it as it opens /dev/ttyUSB0), a MAVLink client (pymavlink's parser, through messages.mav.Codec in stream mode) on
+the other. The session must speak the same protocol as the UDP one."""
+
+from __future__ import annotations
+
+import os
+import select
+import time
+import tty
+from collections import deque
+from collections.abc import Callable, Iterator
+from pathlib import Path
+
+import pytest
+from proc_pair import realtime_pair
+
+from autopilot.params import SPECS
+from messages import mav
+from messages.mav import Message
+from sitl.procrun import command, free_port
+
+pytestmark = pytest.mark.processes
+
+
+class PtyGcs:
+    """A ground station on the master side of a pty pair; the autopilot opens the slave by its path."""
+
+    def __init__(self) -> None:
+        self.master, self._slave = os.openpty()
+        tty.setraw(self._slave)  # no echo or line editing before pyserial configures the port
+        self.device = os.ttyname(self._slave)
+        self.codec = mav.Codec(255, 190, stream=True)
+        self.texts: list[str] = []
+        self._pending: deque[Message] = deque()
+
+    def send(self, m: Message) -> None:
+        os.write(self.master, self.codec.encode(m))
+
+    def wait(self, pred: Callable[[Message], bool], timeout_s: float = 10.0) -> Message:
+        deadline = time.monotonic() + timeout_s
+        while time.monotonic() < deadline:
+            if not self._pending:
+                ready, _, _ = select.select([self.master], [], [], 0.05)
+                if ready:
+                    self._pending.extend(self.codec.decode(os.read(self.master, 4096)))
+            while self._pending:
+                m = self._pending.popleft()
+                if mav.msg_type(m) == "STATUSTEXT":
+                    self.texts.append(str(m.text))
+                if mav.source(m) == (1, 1) and pred(m):
+                    return m
+        raise TimeoutError("no matching message")
+
+    def close(self) -> None:
+        os.close(self.master)
+        os.close(self._slave)
+
+
+def _is(kind: str, **fields: object) -> Callable[[Message], bool]:
+    return lambda m: mav.msg_type(m) == kind and all(getattr(m, k) == v for k, v in fields.items())
+
+
+@pytest.fixture
+def pty_pair(tmp_path: Path) -> Iterator[PtyGcs]:
+    gcs = PtyGcs()
+    veh_port = free_port()
+    try:
+        with realtime_pair(tmp_path, 0, veh_port, veh_port, 60.0, mavlink=f"{gcs.device},57600"):
+            yield gcs
+    finally:
+        gcs.close()
+
+
+def test_serial_session_heartbeat_parameters_commands_and_arming(pty_pair: PtyGcs) -> None:
+    gcs = pty_pair
+    hb = gcs.wait(_is("HEARTBEAT"), timeout_s=60.0)
+    assert hb.type == mav.MAV_TYPE_SUBMARINE
+
+    gcs.send(mav.message("PARAM_REQUEST_LIST", target_system=1, target_component=1))
+    seen: set[str] = set()
+    while len(seen) < len(SPECS):
+        seen.add(str(gcs.wait(_is("PARAM_VALUE")).param_id))
+    assert seen == {s.name for s in SPECS}
+
+    gcs.send(command(31000, 1.0))
+    assert gcs.wait(_is("COMMAND_ACK", command=31000)).result == mav.MAV_RESULT_UNSUPPORTED
+
+    for _ in range(80):  # until the vehicle link is up
+        gcs.send(command(mav.MAV_CMD_COMPONENT_ARM_DISARM, 1.0))
+        ack = gcs.wait(_is("COMMAND_ACK", command=mav.MAV_CMD_COMPONENT_ARM_DISARM))
+        if ack.result == mav.MAV_RESULT_ACCEPTED:
+            break
+        time.sleep(0.25)
+    assert ack.result == mav.MAV_RESULT_ACCEPTED
+    gcs.wait(lambda m: mav.msg_type(m) == "HEARTBEAT" and bool(m.base_mode & mav.MAV_MODE_FLAG_SAFETY_ARMED))
+    gcs.send(command(mav.MAV_CMD_COMPONENT_ARM_DISARM, 0.0))
+    assert gcs.wait(_is("COMMAND_ACK", command=mav.MAV_CMD_COMPONENT_ARM_DISARM)).result == mav.MAV_RESULT_ACCEPTED
