@@ -294,6 +294,14 @@ def msg_id(name: str) -> int:
     return int(_message_class(name).id)
 
 
+def frame_max_len(name: str, *, signed: bool = False) -> int:
+    """Bytes of the longest MAVLink 2 frame of message `name` (header, the whole payload with its extensions,
+    CRC, and the signature if `signed`): what a link budget must allow for (trailing zeros are truncated on the
+    wire, so real frames are often shorter)."""
+    n = _MIN_FRAME + int(_message_class(name).unpacker.size)
+    return n + _SIGNATURE_LEN if signed else n
+
+
 def msg_name(message_id: int) -> str | None:
     """Name of the message with this id in the remus dialect, None if the dialect has no such message."""
     cls = _r.mavlink_map.get(message_id)
