@@ -298,7 +298,7 @@ def frame_max_len(name: str, *, signed: bool = False) -> int:
     """Bytes of the longest MAVLink 2 frame of message `name` (header, the whole payload with its extensions,
     CRC, and the signature if `signed`): what a link budget must allow for (trailing zeros are truncated on the
     wire, so real frames are often shorter)."""
-    n = _MIN_FRAME + int(_message_class(name).unpacker.size)
+    n: int = _MIN_FRAME + int(_message_class(name).unpacker.size)
     return n + _SIGNATURE_LEN if signed else n
 
 
