@@ -1,0 +1,1 @@
+"""The vehicle manager: modes, setpoints, failsafes, arming and parameters around the pure control core."""
