@@ -5,6 +5,15 @@
   <include>common.xml</include>
   <version>3</version>
   <enums>
+    <enum name="MAV_MODE_PROPERTY" bitmask="true">
+      <description>Mode properties (copied from pymavlink's development.xml, for AVAILABLE_MODES).</description>
+      <entry value="1" name="MAV_MODE_PROPERTY_ADVANCED">
+        <description>If set, this mode is an advanced mode.</description>
+      </entry>
+      <entry value="2" name="MAV_MODE_PROPERTY_NOT_USER_SELECTABLE">
+        <description>If set, this mode should not be added to the list of selectable modes.</description>
+      </entry>
+    </enum>
     <enum name="REMUS_SOLVER_STATUS">
       <description>Outcome of one MPC quadratic-program solve.</description>
       <entry value="0" name="REMUS_SOLVER_STATUS_OK">
@@ -58,6 +67,23 @@
     </enum>
   </enums>
   <messages>
+    <!-- Copied unchanged from pymavlink's development.xml (same ids, fields and CRC): the standard-modes
+         protocol, so ground stations can list the modes by name. Drop these when common.xml has them. -->
+    <message id="435" name="AVAILABLE_MODES">
+      <description>Get information about a particular flight mode (MAV_CMD_REQUEST_MESSAGE, param2: 0 for all, else the index).</description>
+      <field type="uint8_t" name="number_modes">The total number of available modes for the current vehicle type.</field>
+      <field type="uint8_t" name="mode_index">The current mode index within number_modes, indexed from 1.</field>
+      <field type="uint8_t" name="standard_mode" enum="MAV_STANDARD_MODE">Standard mode.</field>
+      <field type="uint32_t" name="custom_mode">A bitfield for use for autopilot-specific flags</field>
+      <field type="uint32_t" name="properties" enum="MAV_MODE_PROPERTY">Mode properties.</field>
+      <field type="char[35]" name="mode_name">Name of custom mode, with null termination character. Should be omitted for standard modes.</field>
+    </message>
+    <message id="436" name="CURRENT_MODE">
+      <description>Get the current mode: on any mode change and at a low rate.</description>
+      <field type="uint8_t" name="standard_mode" enum="MAV_STANDARD_MODE">Standard mode.</field>
+      <field type="uint32_t" name="custom_mode">A bitfield for use for autopilot-specific flags</field>
+      <field type="uint32_t" name="intended_custom_mode" invalid="0">The custom_mode of the mode that was last commanded by the user. 0 indicates the intended custom mode is unknown/not supplied</field>
+    </message>
     <message id="42000" name="REMUS_MPC_STATUS">
       <description>Autopilot to GCS: health of the model predictive controller, one per control step (decimated to the stream rate). No standard message reports QP solve time, iterations, solver outcome or the active controller.</description>
       <field type="uint64_t" name="time_usec" units="us">Vehicle time of the control step (the lockstep clock in simulation).</field>

@@ -325,3 +325,15 @@ def test_datagram_fast_path_checks_signatures() -> None:
     frames = signer.encode(heartbeat()) + plain + signer.encode(mpc_status())
     assert [mav.msg_type(m) for m in decoder.decode(frames)] == ["HEARTBEAT", "REMUS_MPC_STATUS"]
     assert decoder.good_signatures == 2 and decoder.unsigned_rejected == 1
+
+
+def test_standard_modes_messages_match_pymavlink_development_xml() -> None:
+    # AVAILABLE_MODES / CURRENT_MODE are copied into remus.xml from development.xml: same id and CRC extra, so
+    # any ground station built on the development dialect decodes them.
+    from pymavlink.dialects.v20 import development
+
+    from messages.generated import remus
+
+    for name in ("available_modes", "current_mode"):
+        ours, theirs = getattr(remus, f"MAVLink_{name}_message"), getattr(development, f"MAVLink_{name}_message")
+        assert (ours.id, ours.crc_extra, ours.fieldnames) == (theirs.id, theirs.crc_extra, theirs.fieldnames)
