@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import inspect
 import warnings
+from typing import Any
 
 
 def _probe() -> None:  # pragma: no cover - never called: its file is what the locators are asked about
@@ -22,7 +23,8 @@ def cache_writable() -> bool:
     from numba.core.caching import CacheImpl
 
     source = inspect.getfile(_probe)
-    for locator in CacheImpl._locator_classes:
+    locators: list[Any] = list(CacheImpl._locator_classes)
+    for locator in locators:
         try:
             if locator.from_function(_probe, source) is not None:
                 return True
@@ -37,7 +39,8 @@ def ensure_jit_cache() -> str | None:
         return None
     from numba.core.dispatcher import Dispatcher
 
-    Dispatcher.enable_caching = lambda self: None  # cache=True kernels keep their NullCache: in memory
+    # cache=True kernels then keep the NullCache every dispatcher starts with: compiled in memory.
+    setattr(Dispatcher, "enable_caching", lambda self: None)  # noqa: B010 (a method replaced on purpose)
     text = "numba cache not writable (NUMBA_CACHE_DIR, package __pycache__, user cache): compiling in memory"
     warnings.warn(text, RuntimeWarning, stacklevel=2)
     return text

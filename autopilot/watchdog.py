@@ -9,14 +9,23 @@ loop becomes a restart instead of a silent vehicle.
 
 Without ``$NOTIFY_SOCKET`` (not under systemd, tests, the SITL) every call is a no-op. Sending never raises: the
 autopilot must not stop because the service manager's socket went away.
+
+Containers have no sd_notify: with ``$REMUS_HEALTH_FILE`` set, `ping` also touches that file (at most once per
+HEALTH_TOUCH_S), and the image's HEALTHCHECK calls the container unhealthy when the file is older than 10 s: the
+same liveness the systemd watchdog checks.
 """
 
 from __future__ import annotations
 
+import contextlib
 import os
 import socket
 import time
 from collections.abc import Callable, Mapping
+from pathlib import Path
+
+HEALTH_TOUCH_S = 1.0
+"""Shortest interval between two touches of the health file (s)."""
 
 
 def _address(spec: str) -> str | None:
@@ -55,6 +64,9 @@ class SystemdNotifier:
         self._clock = clock
         self._last_ping: float | None = None
         self._sock: socket.socket | None = None
+        health = env.get("REMUS_HEALTH_FILE", "")
+        self._health_file = Path(health) if health else None
+        self._last_touch: float | None = None
 
     @property
     def enabled(self) -> bool:
@@ -77,14 +89,23 @@ class SystemdNotifier:
         return self.notify("READY=1")
 
     def ping(self) -> bool:
-        """WATCHDOG=1, at most once per half watchdog period; call it every loop iteration. True if sent."""
+        """WATCHDOG=1, at most once per half watchdog period; call it every loop iteration. True if sent.
+        Also touches the health file, if there is one (never raises)."""
+        now = self._clock()
+        self._touch_health(now)
         if self.ping_period_s is None:
             return False
-        now = self._clock()
         if self._last_ping is not None and now - self._last_ping < self.ping_period_s:
             return False
         self._last_ping = now
         return self.notify("WATCHDOG=1")
+
+    def _touch_health(self, now: float) -> None:
+        if self._health_file is None or (self._last_touch is not None and now - self._last_touch < HEALTH_TOUCH_S):
+            return
+        self._last_touch = now
+        with contextlib.suppress(OSError):  # a full or read-only disk must not stop the autopilot
+            self._health_file.touch()
 
     def status(self, text: str) -> bool:
         """Free-form one-line status (``systemctl status`` shows it)."""

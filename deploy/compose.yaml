@@ -24,11 +24,19 @@ services:
       - sitl-state:/var/lib/remus
     restart: on-failure
     stop_signal: SIGTERM
+    # Healthy once its Zenoh listen endpoint accepts connections (the vehicle link the others connect to).
+    healthcheck:
+      test: ["CMD", "python", "-c", "import socket; socket.create_connection(('172.28.0.10', 7447), 2).close()"]
+      interval: 5s
+      timeout: 3s
+      start_period: 120s
+      retries: 3
 
   autopilot:
     image: remus-autopilot:latest
     depends_on:
-      - sitl
+      sitl:
+        condition: service_healthy
     entrypoint: ["autopilot"]
     command:
       - "--mavlink"
@@ -52,7 +60,8 @@ services:
   zenoh-router:
     image: eclipse/zenoh:1.10.2
     depends_on:
-      - sitl
+      sitl:
+        condition: service_healthy
     command: ["--no-multicast-scouting", "-l", "tcp/0.0.0.0:7447", "-e", "tcp/172.28.0.10:7447"]
     networks:
       remus:

@@ -191,3 +191,60 @@ def test_readme_covers_operations() -> None:
     text = (DEPLOY / "README.md").read_text().lower()
     for topic in ("install", "journalctl", "logrotate", "update", "roll back", "watchdog"):
         assert topic in text, topic
+
+
+def test_signing_key_is_wired_end_to_end(tmp_path: Path) -> None:
+    """The env file names the key file, the unit loads /etc/remus/signing.key as a credential and passes it,
+    and install.sh's key step creates a mode-600 passphrase file the autopilot accepts (and keeps an existing one)."""
+    from autopilot.app import load_signing_key
+
+    d = _directives("remus-autopilot.service")
+    assert d["LoadCredential"] == ["signing.key:/etc/remus/signing.key"]
+    assert "--signing-key ${AUTOPILOT_SIGNING_KEY}" in d["ExecStart"][0]
+    env = (DEPLOY / "systemd" / "autopilot.env.example").read_text()
+    assert re.search(r"^AUTOPILOT_SIGNING_KEY=/run/credentials/remus-autopilot\.service/signing\.key$", env, re.M)
+    script = (DEPLOY / "systemd" / "install.sh").read_text()
+    m = re.search(
+        r"^if \[\[ ! -e /etc/remus/signing\.key \]\].*?^chmod 0600 /etc/remus/signing\.key$", script, re.M | re.S
+    )
+    assert m, "install.sh has no signing-key step"
+    step = m.group(0).replace("/etc/remus/", f"{tmp_path}/")
+    keys = []
+    for _ in range(2):  # the second run keeps the key
+        subprocess.run(["bash", "-euo", "pipefail", "-c", step], check=True, capture_output=True, timeout=30)
+        keys.append((tmp_path / "signing.key").read_bytes())
+    key_file = tmp_path / "signing.key"
+    assert keys[0] == keys[1]
+    assert key_file.stat().st_mode & 0o777 == 0o600
+    assert len(load_signing_key(key_file)) == 32
+
+
+def test_container_healthcheck_judges_the_health_file(tmp_path: Path) -> None:
+    """The image's HEALTHCHECK command, run here: healthy while the file is fresh, not when stale or missing."""
+    import json
+
+    text = (DEPLOY / "Containerfile").read_text()
+    assert re.search(r"^\s+REMUS_HEALTH_FILE=/var/lib/remus/alive", text, re.M)
+    m = re.search(r"^HEALTHCHECK .*\\\n\s+CMD (\[.*\])$", text, re.M)
+    assert m, "no HEALTHCHECK"
+    cmd = json.loads(m.group(1))
+    health = tmp_path / "alive"
+    env = dict(os.environ, REMUS_HEALTH_FILE=str(health))
+
+    def run() -> int:
+        return subprocess.run(cmd, env=env, check=False, timeout=30).returncode
+
+    assert run() == 1
+    health.touch()
+    assert run() == 0
+    old = health.stat().st_mtime - 30
+    os.utime(health, (old, old))
+    assert run() == 1
+
+
+def test_compose_waits_for_a_healthy_sitl() -> None:
+    yaml = pytest.importorskip("yaml")
+    services = yaml.safe_load((DEPLOY / "compose.yaml").read_text())["services"]
+    assert services["sitl"]["healthcheck"]["test"][0] == "CMD"
+    for name in ("autopilot", "zenoh-router"):
+        assert services[name]["depends_on"] == {"sitl": {"condition": "service_healthy"}}

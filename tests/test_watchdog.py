@@ -166,3 +166,20 @@ def test_stop_signals_are_taken_even_by_a_process_whose_threads_came_later() -> 
     )
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60, check=True)
     assert out.stdout.strip() == str(int(signal.SIGTERM))
+
+
+def test_health_file_is_touched_by_ping_at_most_once_a_second(tmp_path: Path) -> None:
+    health = tmp_path / "alive"
+    now = [100.0]
+    n = SystemdNotifier(env={"REMUS_HEALTH_FILE": str(health)}, clock=lambda: now[0])
+    assert not n.enabled
+    n.ping()
+    assert health.exists()
+    health.unlink()
+    now[0] += 0.5
+    n.ping()
+    assert not health.exists()  # rate-limited
+    now[0] += 0.6
+    n.ping()
+    assert health.exists()
+    SystemdNotifier(env={"REMUS_HEALTH_FILE": str(tmp_path / "no" / "dir")}).ping()  # never raises

@@ -78,6 +78,13 @@ install -d -m 0755 /etc/remus
 if [[ $WITH_SITL -eq 1 && ! -e /etc/remus/sitl.env ]]; then
     install -m 0640 "$REPO/deploy/systemd/sitl.env.example" /etc/remus/sitl.env
 fi
+# The GCS link's MAVLink signing key: a random passphrase line (MAVProxy's `signing key` takes it as typed),
+# created once, root-only (the unit passes it to the service as a credential).
+if [[ ! -e /etc/remus/signing.key ]]; then
+    (umask 077 && head -c 24 /dev/urandom | base64 > /etc/remus/signing.key)
+    echo "created /etc/remus/signing.key: give its passphrase to the ground station (MAVProxy: signing key ...)"
+fi
+chmod 0600 /etc/remus/signing.key
 [[ -e /etc/logrotate.d/remus ]] || install -m 0644 "$REPO/deploy/logrotate/remus" /etc/logrotate.d/remus
 
 for u in "${units[@]}"; do
