@@ -19,7 +19,7 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from types import TracebackType
-from typing import IO, Any, Final, Protocol
+from typing import IO, Any, Final, Literal, Protocol
 
 from messages.generated import remus as _remus
 
@@ -528,8 +528,11 @@ class Connection:
       A vehicle pushing telemetry to a GCS listening on 14550 uses `udpout:127.0.0.1:14550`.
     - `tcp:HOST:PORT` (client), `tcpin:HOST:PORT` (server), or a serial device path (with `baud`).
     Only the transport is pymavlink's: frames go through `self.codec` (counters, signing). With `tlog_path`,
-    every sent and received message is logged in pymavlink's tlog format (8-byte big-endian wall-clock
-    microseconds + frame), readable by `mavlogdump.py`.
+    every sent and received message is logged in pymavlink's tlog format (8-byte big-endian microseconds since
+    the epoch + frame), readable by `mavlogdump.py`. `tlog_clock` stamps the frames: "wall" (the wall clock, as
+    every ground station does) or "vehicle" (for lockstep runs, where the vehicle runs faster than real time:
+    the wall time the log was opened plus the latest vehicle time received, from any message's `time_usec` or
+    `time_boot_ms`, never going back), so that a tool's time axis is the vehicle's.
     """
 
     def __init__(
@@ -540,6 +543,7 @@ class Connection:
         *,
         baud: int = 115200,
         tlog_path: str | Path | None = None,
+        tlog_clock: Literal["wall", "vehicle"] = "wall",
     ) -> None:
         mavutil = _mavutil()
         self._conn: Any = mavutil.mavlink_connection(
@@ -548,6 +552,9 @@ class Connection:
         datagram = isinstance(self._conn, mavutil.mavudp | mavutil.mavmcast)
         self.codec = Codec(source_system, source_component, stream=not datagram)
         self._tlog: IO[bytes] | None = None
+        self._tlog_vehicle = tlog_clock == "vehicle"
+        self._tlog_epoch_us = int(time.time() * 1e6)
+        self._vehicle_us = 0
         if tlog_path is not None:
             try:
                 self._tlog = open(tlog_path, "wb")  # noqa: SIM115 (lives as long as the connection)
@@ -628,10 +635,24 @@ class Connection:
                 break
             msgs = self.codec.decode(bytes(data))
             for m in msgs:
+                if self._tlog_vehicle:
+                    self._observe_vehicle_time(m)
                 self._log(m.get_msgbuf())
             out.extend(msgs)
         return out
 
+    def _observe_vehicle_time(self, m: Message) -> None:
+        fields = m.get_fieldnames()
+        if "time_usec" in fields:
+            t = int(m.time_usec)
+        elif "time_boot_ms" in fields:
+            t = int(m.time_boot_ms) * 1000
+        else:
+            return
+        if 0 < t < 2**40:  # not a Unix time (some messages carry one in time_usec), at most ~12 days of boot
+            self._vehicle_us = max(self._vehicle_us, t)
+
     def _log(self, frame: bytes | bytearray) -> None:
         if self._tlog is not None:
-            self._tlog.write(struct.pack(">Q", int(time.time() * 1e6)) + bytes(frame))
+            stamp = self._tlog_epoch_us + self._vehicle_us if self._tlog_vehicle else int(time.time() * 1e6)
+            self._tlog.write(struct.pack(">Q", stamp) + bytes(frame))

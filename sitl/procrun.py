@@ -233,7 +233,13 @@ def run_processes(
     limit = timeout_s if timeout_s is not None else 60.0 + 3.0 * duration
     procs: dict[str, subprocess.Popen[bytes]] = {}
     files: list[IO[bytes]] = []
-    gcs = mav.Connection(f"udpin:127.0.0.1:{gcs_port}", GCS_SYSID, GCS_COMPID, tlog_path=out_dir / "telemetry.tlog")
+    gcs = mav.Connection(
+        f"udpin:127.0.0.1:{gcs_port}",
+        GCS_SYSID,
+        GCS_COMPID,
+        tlog_path=out_dir / "telemetry.tlog",
+        tlog_clock="wall" if realtime else "vehicle",  # lockstep: the log's time axis is the vehicle's
+    )
     try:
         for name, cmd in (("sitl", sitl_cmd), ("autopilot", ap_cmd)):
             out: IO[bytes] = (out_dir / f"{name}.log").open("wb")

@@ -337,3 +337,42 @@ def test_standard_modes_messages_match_pymavlink_development_xml() -> None:
     for name in ("available_modes", "current_mode"):
         ours, theirs = getattr(remus, f"MAVLink_{name}_message"), getattr(development, f"MAVLink_{name}_message")
         assert (ours.id, ours.crc_extra, ours.fieldnames) == (theirs.id, theirs.crc_extra, theirs.fieldnames)
+
+
+def test_tlog_in_vehicle_time(tmp_path: Path) -> None:
+    """tlog_clock="vehicle": received frames are stamped at the log's opening time plus the vehicle time they
+    carry, so 4 s of vehicle time are 4 s in the log however fast they were sent."""
+    port = free_udp_port()
+    with (
+        mav.Connection(f"udpin:127.0.0.1:{port}", 255, 190, tlog_path=tmp_path / "g.tlog", tlog_clock="vehicle") as g,
+        mav.Connection(f"udpout:127.0.0.1:{port}", 1, 1) as ap,
+    ):
+        for t_ms in (1000, 5000):
+            ap.send(
+                mav.message(
+                    "ATTITUDE", time_boot_ms=t_ms, roll=0, pitch=0, yaw=0, rollspeed=0, pitchspeed=0, yawspeed=0
+                )
+            )
+        ap.send(heartbeat())  # no time field: stamped with the latest vehicle time
+        got: list[mav.Message] = []
+        while len(got) < 3:
+            got += poll_until(g, "HEARTBEAT")
+    out = subprocess.run(
+        [sys.executable, "-c", _READ_TLOG, str(tmp_path / "g.tlog")], check=True, capture_output=True, text=True
+    ).stdout.split("\n")
+    stamps = [float(line.split()[1]) for line in out if line]
+    assert len(stamps) == 3
+    assert stamps[1] - stamps[0] == pytest.approx(4.0, abs=1e-6) and stamps[2] == stamps[1]
+
+
+def test_pymavlink_tools_read_remus_messages_with_the_dialect(
+    tmp_path: Path, udp_pair: tuple[mav.Connection, mav.Connection]
+) -> None:
+    """The documented way to read REMUS_* with pymavlink's tools: python -m messages.with_dialect mavlogdump.py."""
+    gcs, autopilot = udp_pair
+    autopilot.send(mpc_status())
+    poll_until(gcs, "REMUS_MPC_STATUS")
+    autopilot.close()
+    cmd = [sys.executable, "-m", "messages.with_dialect", "mavlogdump.py", "--types", "REMUS_MPC_STATUS"]
+    out = subprocess.run([*cmd, str(tmp_path / "ap.tlog")], check=True, capture_output=True, text=True, timeout=60)
+    assert "REMUS_MPC_STATUS {" in out.stdout and "solve_time_us" in out.stdout
