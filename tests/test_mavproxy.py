@@ -1,0 +1,70 @@
+"""MAVProxy (the `gcs` extra), unmodified, against the real autopilot + `sitl vehicle` pair: the README's session
+(`mavproxy.py --master=udpin:127.0.0.1:PORT`) connects, names the mode from the heartbeat, and downloads every
+parameter (its FTP attempt is NAKed at once, so it falls back to the parameter protocol)."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+import threading
+import time
+from collections.abc import Callable
+from pathlib import Path
+
+import pytest
+from proc_pair import realtime_pair
+
+from autopilot.params import SPECS
+from sitl.procrun import free_port, stop_process
+
+pytestmark = pytest.mark.processes
+
+
+class Console:
+    """MAVProxy's console output, collected line by line from a reader thread."""
+
+    def __init__(self, proc: subprocess.Popen[str]) -> None:
+        self.lines: list[str] = []
+        self._lock = threading.Lock()
+        assert proc.stdout is not None
+        self._thread = threading.Thread(target=self._read, args=(proc.stdout,), daemon=True)
+        self._thread.start()
+
+    def _read(self, stream: object) -> None:
+        for line in stream:  # type: ignore[attr-defined]
+            with self._lock:
+                self.lines.append(line.rstrip("\n"))
+
+    def close(self, proc: subprocess.Popen[str]) -> None:
+        """After the process has exited: the reader sees EOF; then the pipe is closed."""
+        self._thread.join(10.0)
+        assert proc.stdout is not None
+        proc.stdout.close()
+
+    def wait(self, pred: Callable[[str], bool], timeout_s: float) -> str:
+        deadline = time.monotonic() + timeout_s
+        while time.monotonic() < deadline:
+            with self._lock:
+                hit = next((line for line in self.lines if pred(line)), None)
+            if hit is not None:
+                return hit
+            time.sleep(0.1)
+        raise TimeoutError("MAVProxy never printed the line; it printed:\n" + "\n".join(self.lines[-40:]))
+
+
+def test_mavproxy_session_connects_and_downloads_every_parameter(tmp_path: Path) -> None:
+    gcs_port, veh_port = free_port(), free_port()
+    mavproxy = Path(sys.executable).parent / "mavproxy.py"
+    cmd = [sys.executable, str(mavproxy), f"--master=udpin:127.0.0.1:{gcs_port}", "--non-interactive"]
+    cmd += ["--state-basedir", str(tmp_path), "--cmd", "param fetch"]
+    with realtime_pair(tmp_path, gcs_port, veh_port, veh_port, 120.0):
+        proc = subprocess.Popen(
+            cmd, stdin=subprocess.DEVNULL, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, cwd=tmp_path
+        )
+        console = Console(proc)
+        try:
+            console.wait(lambda line: "Mode MANUAL" in line, 60.0)  # custom_mode 19 through MAVProxy's ArduSub table
+            console.wait(lambda line: f"Received {len(SPECS)} parameters" in line, 60.0)
+        finally:
+            stop_process(proc)  # type: ignore[arg-type]
+            console.close(proc)
