@@ -46,6 +46,7 @@ def _cmd_run(args: argparse.Namespace) -> int:
     from sitl.scenario import load_scenario
 
     scenario = load_scenario(args.scenario)
+    plant = load_vehicle(args.plant_file) if args.plant_file is not None else None  # bad file: one-line error
     kinds = [Kind.LPV_MPC, Kind.PID] if args.controller == "both" else [Kind(args.controller)]
     if Kind.NMPC in kinds and not args.in_process:
         print("sitl run: error: --controller nmpc is a benchmark peer and runs --in-process only", file=sys.stderr)
@@ -55,13 +56,14 @@ def _cmd_run(args: argparse.Namespace) -> int:
     table = []
     how = "in-process" if args.in_process else f"processes, {args.vehicle_link} vehicle link, "
     how += "" if args.in_process else ("real time" if args.realtime else "lockstep")
+    how += f", plant {args.plant_file}" if args.plant_file is not None else ""
     for kind in kinds:
         sub = out / kind.value if len(kinds) > 1 else out
         sub.mkdir(parents=True, exist_ok=True)
         if args.in_process:
             from sitl.runner import run_in_process
 
-            result = run_in_process(scenario, kind, progress=not args.quiet)
+            result = run_in_process(scenario, kind, progress=not args.quiet, plant_vehicle=plant)
         else:
             from sitl.procrun import run_processes
 
@@ -75,6 +77,7 @@ def _cmd_run(args: argparse.Namespace) -> int:
                 realtime=args.realtime,
                 noise_scale=args.noise_scale,
                 busy_poll=False if args.no_busy_poll else None,
+                plant_file=args.plant_file,
             )
             if not args.quiet and result.sitl_stats.get("speedup"):
                 sim_s = result.log.k * result.log.dt_s
@@ -171,6 +174,12 @@ def build_parser() -> argparse.ArgumentParser:
         default="both",
         choices=["lpv-mpc", "pid", "nmpc", "both"],
         help="controller(s) to run (default: both)",
+    )
+    r.add_argument(
+        "--plant-file",
+        metavar="FILE",
+        help="the simulated vehicle (SITL or in-process plant) flies this vehicle file while the autopilot keeps "
+        "the scenario's (model mismatch; e.g. sitl/plants/remus100_coeff20.toml, +-20 %% coefficient errors)",
     )
     r.add_argument("--out", metavar="DIR", help="output directory (default: runs/<scenario>-<timestamp>)")
     r.add_argument("--force", action="store_true", help="allow writing into an existing non-empty DIR")

@@ -27,6 +27,7 @@ from typing import IO, Literal
 import numpy as np
 
 from autopilot.control.factory import Kind, limits_of
+from autopilot.model.vehicle import load_vehicle
 from messages import mav
 from messages.mav import Message
 from sitl.log import RunLog
@@ -193,13 +194,19 @@ def run_processes(
     noise_scale: float = 1.0,
     timeout_s: float | None = None,
     busy_poll: bool | None = None,
+    plant_file: str | None = None,
 ) -> ProcRunResult:
     """Run `scenario` through the SITL and autopilot processes; files land in out_dir (truth CSV, tlog, logs).
+
+    ``plant_file``: the SITL flies this vehicle file while the autopilot keeps the scenario's (model mismatch
+    through the processes); the scenario's ballast applies to both.
 
     Lockstep on two or more CPUs (`busy_poll` None, the default; False turns it off): the SITL and the
     autopilot busy-poll their vehicle link (`--spin-us BUSY_POLL_US`), each from its main thread alone on a CPU
     of its own (`--spin-cpu`; the threads of a Zenoh session on the other one), which takes the wake-up
     latency out of every step. This process (the ground station) never spins."""
+    model = scenario_vehicle(scenario)
+    plant = scenario_vehicle(scenario, load_vehicle(plant_file)) if plant_file is not None else model  # checked now
     out_dir.mkdir(parents=True, exist_ok=True)
     duration = duration_s if duration_s is not None else scenario.duration_s
     n = round(duration / DT_S)
@@ -218,6 +225,7 @@ def run_processes(
     stats_path.unlink(missing_ok=True)  # a reused directory: never report an earlier run's figures
     sitl_cmd += ["--seed", str(seed if seed is not None else scenario.seed)]
     sitl_cmd += ["--realtime"] if realtime else ["--wait-armed"]
+    sitl_cmd += ["--vehicle-file", plant_file] if plant_file is not None else []
     ap_cmd = [sys.executable, "-m", "autopilot.cli", "--mavlink", f"udpout:127.0.0.1:{gcs_port}"]
     ap_cmd += ["--vehicle", ap_link, "--controller", kind.value]
     ap_cmd += ["--telemetry-clock", "wall" if realtime else "vehicle"]
@@ -255,12 +263,11 @@ def run_processes(
         stats = {k: v for k, v in raw.items() if isinstance(v, int | float)}
     except (OSError, ValueError, AttributeError):  # the SITL did not get to write it (killed, failed)
         stats = {}
-    vehicle = scenario_vehicle(scenario)
     return ProcRunResult(
         kind.value,
         scenario,
-        vehicle,
-        limits_of(vehicle),
+        plant,
+        limits_of(model),
         log,
         wall_s=wall_s,
         sitl_stats=stats,
