@@ -37,6 +37,7 @@ from autopilot.control.base import Array, Mode, Status, Supervisor, Tick
 from autopilot.control.factory import MpcController, build_controller
 from autopilot.control.qp import QpResult, QpSolver, SolveStatus
 from autopilot.estimation.ekf import EkfSettings, Estimator, Sensor
+from autopilot.model.actuators import trim_thrust_n
 from autopilot.model.state import PHI, PSI, THETA, P, Q, R, U, W, Z
 from autopilot.model.vehicle import Vehicle
 from autopilot.params import CONTROLLER_PARAMS, ParamError, ParamTable
@@ -347,10 +348,12 @@ RUN_LOG_COLUMNS = (
     "failsafes",
     "res_q",
     "res_r",
+    "solve_us",
 )
 """The autopilot run log: vehicle time, EKF estimate, references, command sent, mode (REMUS_CONTROLLER),
 solver status (REMUS_SOLVER_STATUS), fallback (0/1), failsafes (bits: 1 setpoint, 2 sensors, 4 estimator, 8 link),
-res_q/res_r: the fin monitor's filtered gyro residuals (measured minus EKF-predicted pitch/yaw rate, rad/s)."""
+res_q/res_r: the fin monitor's filtered gyro residuals (measured minus EKF-predicted pitch/yaw rate, rad/s),
+solve_us: the controller's solve time of the tick (us; 0 when it did not run)."""
 FLUSH_S = 1.0
 
 
@@ -843,7 +846,7 @@ class Autopilot:
         t = self.tick
         vals = [f"{t_s:.4f}", *(f"{v:.9g}" for v in self.ekf.x), *(f"{v:.9g}" for v in self.ref)]
         vals += [*(f"{v:.9g}" for v in u), str(int(armed)), str(int(t.mode)), str(int(t.status)), str(int(t.fallback))]
-        self._log.row([*vals, str(bits), *(f"{v:.6g}" for v in self.fins.residual)])
+        self._log.row([*vals, str(bits), *(f"{v:.6g}" for v in self.fins.residual), f"{t.solve_us:.1f}"])
 
     def close(self) -> None:
         """Close the run log (the links belong to the caller)."""
@@ -1165,8 +1168,10 @@ class Autopilot:
             self.statustext(mav.MAV_SEVERITY_WARNING, "arming refused: vehicle link or EKF not ready")
             return mav.MAV_RESULT_TEMPORARILY_REJECTED
         self.armed = arm
-        if arm:
-            self.ctrl.reset(self.u_last)
+        if arm:  # the command in force: what was sent, at least the trim thrust of the estimated speed (as in-process)
+            u_est = float(self.ekf.x[U])
+            trim = trim_thrust_n(self.cfg.vehicle, u_est) if math.isfinite(u_est) else 0.0
+            self.ctrl.reset(np.array([*self.u_last[:2], max(float(self.u_last[2]), trim)]))
             self._last_setpoint_s = self.vehicle_time_s()
             self.statustext(mav.MAV_SEVERITY_INFO, "armed")
             self.statustext(mav.MAV_SEVERITY_INFO, f"controller {self.params.kind.value} engaged")

@@ -46,6 +46,9 @@ class RunLog:
     n: int
     dt_s: float
     u_initial: Array = field(default_factory=lambda: np.zeros(3))
+    """The command in force before the first tick (the reference of the first commanded increment)."""
+    actual_initial: Array | None = None
+    """The actuator positions before the first tick (None: ``u_initial``), the reference of the first travel."""
     k: int = 0
 
     def __post_init__(self) -> None:

@@ -26,8 +26,12 @@ from typing import IO, Literal
 
 import numpy as np
 
+from autopilot.app import read_run_log
+from autopilot.control.base import Mode, Status
 from autopilot.control.factory import Kind, limits_of
-from autopilot.model.vehicle import load_vehicle
+from autopilot.model.actuators import trim_position
+from autopilot.model.state import U
+from autopilot.model.vehicle import Vehicle, load_vehicle
 from messages import mav
 from messages.mav import Message
 from sitl.log import RunLog
@@ -212,6 +216,8 @@ def run_processes(
     n = round(duration / DT_S)
     truth = out_dir / "sitl_truth.csv"
     stats_path = out_dir / "sitl_stats.json"
+    ap_log = out_dir / "autopilot_log.csv"
+    ap_log.unlink(missing_ok=True)  # the autopilot appends: a reused directory must not mix two runs
     gcs_port = free_port()
     if vehicle_link == "zenoh":
         endpoint = f"tcp/127.0.0.1:{free_port(socket.SOCK_STREAM)}"
@@ -227,7 +233,7 @@ def run_processes(
     sitl_cmd += ["--realtime"] if realtime else ["--wait-armed"]
     sitl_cmd += ["--vehicle-file", plant_file] if plant_file is not None else []
     ap_cmd = [sys.executable, "-m", "autopilot.cli", "--mavlink", f"udpout:127.0.0.1:{gcs_port}"]
-    ap_cmd += ["--vehicle", ap_link, "--controller", kind.value]
+    ap_cmd += ["--vehicle", ap_link, "--controller", kind.value, "--log", str(ap_log)]
     ap_cmd += ["--telemetry-clock", "wall" if realtime else "vehicle"]
     ap_cmd += ["--realtime"] if realtime else []
     if scenario.ballast_n is not None:
@@ -257,7 +263,7 @@ def run_processes(
         for f in files:
             f.close()
     returncodes["autopilot"] = procs["autopilot"].returncode
-    log = read_truth(truth, scenario, n, player.mpc_status)
+    log = read_truth(truth, scenario, n, ap_log, plant)
     try:
         raw = json.loads(stats_path.read_text())
         stats = {k: v for k, v in raw.items() if isinstance(v, int | float)}
@@ -414,14 +420,23 @@ class _Player:
 
 
 def read_truth(
-    path: Path, scenario: Scenario, n: int, mpc_status: list[tuple[int, int, int, int]] | None = None
+    path: Path, scenario: Scenario, n: int, autopilot_log: Path | None = None, plant: Vehicle | None = None
 ) -> RunLog:
-    """The SITL truth CSV as a RunLog: states, the scenario's references at t, the commands received."""
+    """The SITL truth CSV as a RunLog: states, the scenario's references at t, the commands received and the
+    actual actuator positions the SITL held. Mode, solver status, fallback and solve time come from the
+    autopilot's own run log (``autopilot --log``), row by row on the vehicle clock; a tick the autopilot did not
+    log keeps NOT_RUN and no solve time (never filled in from a neighbour or from the 10 Hz status stream)."""
     # A SITL killed mid-write leaves a cut last line: read up to the last complete one.
     text = path.read_text()
     rows = list(csv.DictReader(text[: text.rfind("\n") + 1].splitlines()))
     k = min(n, len(rows))
     log = RunLog(k, DT_S)
+    model = scenario_vehicle(scenario)
+    log.u_initial = trim_position(model, scenario.x0[U])  # the autopilot arms at trim thrust (its model's)
+    log.actual_initial = trim_position(plant if plant is not None else model, scenario.x0[U])  # the SITL's start
+    log.status[:] = Status.NOT_RUN
+    log.tick_us[:] = math.nan
+    log.solve_us[:] = math.nan
     if k == 0:
         return log
     t = np.array([float(r["t_s"]) for r in rows[:k]])
@@ -430,12 +445,16 @@ def read_truth(
     log.inputs[:] = [[float(r[c]) for c in CMD_COLUMNS] for r in rows[:k]]
     log.actual[:] = [[float(r[c]) for c in APPLIED_COLUMNS] for r in rows[:k]]
     log.refs[:] = scenario.references(t)
-    for time_usec, solve_us, status, controller in mpc_status or []:
-        i = round(time_usec * 1e-6 / DT_S)
-        if 0 <= i < k:
-            log.solve_us[i:] = solve_us
-            log.tick_us[i:] = solve_us
-            log.status[i:] = status
-            log.mode[i:] = controller
+    if autopilot_log is not None and autopilot_log.exists():
+        ap = read_run_log(autopilot_log)
+        i = np.rint(ap["t_s"] / DT_S).astype(np.int64)
+        ok = (i >= 0) & (i < k)
+        i = i[ok]
+        log.mode[i] = ap["mode"][ok]
+        log.status[i] = ap["solver_status"][ok]
+        log.fallback[i] = ap["fallback"][ok] != 0
+        ran = ap["mode"][ok] != Mode.NONE
+        log.solve_us[i[ran]] = ap["solve_us"][ok][ran]
+        log.tick_us[i[ran]] = ap["solve_us"][ok][ran]
     log.k = k
     return log

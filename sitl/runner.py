@@ -84,7 +84,7 @@ def run_in_process(
     state = plant.initial(np.array(scenario.x0, dtype=float))
     u_prev = state.actuators.copy()  # the command in force at t = 0: fins centred, thrust at trim
     ctrl.reset(u_prev)
-    log = RunLog(n, DT_S, u_initial=u_prev.copy())
+    log = RunLog(n, DT_S, u_initial=u_prev.copy(), actual_initial=u_prev.copy())
     bar = Progress(kind.value, n, progress and scenario.duration_s > 5.0)
     rng = np.random.default_rng(scenario.seed)
     noise = np.zeros((n, 12))

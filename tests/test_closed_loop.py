@@ -117,10 +117,11 @@ def test_metrics_schema_and_cli_outputs(tmp_path: Path) -> None:
     assert done.returncode == 0, done.stderr
     for sub in ("lpv-mpc", "pid"):
         m = json.loads((out / sub / "metrics.json").read_text())
-        assert set(m) == {"controller", "scenario", "duration_s", "channels", "effort", "constraints", "solver"}
+        keys = {"controller", "scenario", "duration_s", "channels", "effort", "effort_commanded", "constraints"}
+        assert set(m) == keys | {"solver"}
         assert set(m["channels"]) == {"u", "q", "r"}
         assert set(m["channels"]["q"]) == {"rmse", "iae", "max_abs"}
-        assert len(m["effort"]["sum_abs_du"]) == 3
+        assert len(m["effort"]["sum_abs_du"]) == 3 and set(m["effort_commanded"]) == set(m["effort"])
         assert set(m["solver"]) == {"p50_us", "p99_us", "max_us", "failures", "fallbacks"}
         assert (out / sub / "log.csv").stat().st_size > 0
         assert (out / sub / "fig6_controls.png").exists()
@@ -137,3 +138,20 @@ def test_compute_metrics_counts_violations() -> None:
     assert m["constraints"]["violations"] == 0
     res.log.inputs[10, 1] = 1.0  # a rudder jump far beyond the rate and absolute limits
     assert compute_metrics(res.log, res.limits, "pid", "s")["constraints"]["violations"] >= 1
+
+
+def test_travel_is_measured_on_the_actual_positions() -> None:
+    """Effort is what the actuators did (slew-limited), the commands' own figures are kept apart."""
+    scenario = parse_scenario(FROM_REST.replace("duration_s = 25.0", "duration_s = 20.0"), "s.toml")
+    res = run_in_process(scenario, Kind.PID, progress=False)
+    log = res.log
+    slew = math.radians(VEH.limits.fin_rate_max_deg_s) * log.dt_s
+    assert np.all(np.abs(np.diff(log.actual[:, :2], axis=0)) <= slew + 1e-12)
+    m = compute_metrics(log, res.limits, "pid", "s")
+    actual = np.sum(np.abs(np.diff(np.vstack([log.actual_initial, log.actual]), axis=0)), axis=0)
+    np.testing.assert_allclose(m["effort"]["sum_abs_du"], actual)
+    commanded = np.sum(np.abs(np.diff(np.vstack([log.u_initial, log.inputs]), axis=0)), axis=0)
+    np.testing.assert_allclose(m["effort_commanded"]["sum_abs_du"], commanded)
+    log.inputs[100:, 1] += 0.1  # a command the rudder could not follow within the tick: commanded travel only
+    m2 = compute_metrics(log, res.limits, "pid", "s")
+    assert m2["effort"] == m["effort"] and m2["effort_commanded"]["sum_abs_du"][1] > commanded[1] + 0.09
