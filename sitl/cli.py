@@ -57,6 +57,9 @@ def _cmd_run(args: argparse.Namespace) -> int:
     how = "in-process" if args.in_process else f"processes, {args.vehicle_link} vehicle link, "
     how += "" if args.in_process else ("real time" if args.realtime else "lockstep")
     how += f", plant {args.plant_file}" if args.plant_file is not None else ""
+    noise = "no noise" if args.in_process else f"sensor noise x{args.noise_scale:g}, EKF"
+    run_kind = f"{'in-process' if args.in_process else 'processes'}, {noise}"
+    run_kind += f", plant {Path(args.plant_file).name}" if args.plant_file is not None else ""
     for kind in kinds:
         sub = out / kind.value if len(kinds) > 1 else out
         sub.mkdir(parents=True, exist_ok=True)
@@ -95,11 +98,13 @@ def _cmd_run(args: argparse.Namespace) -> int:
         result.log.write_csv(sub / "log.csv")
         metrics = compute_metrics(result.log, result.limits, kind.value, scenario.name)
         (sub / "metrics.json").write_text(json.dumps(metrics, indent=2) + "\n")
-        write_figures({kind.value: result.log}, sub)
+        fin_rate = math.radians(result.vehicle.limits.fin_rate_max_deg_s)
+        write_figures({kind.value: result.log}, sub, run_kind, result.limits, fin_rate)
         logs[kind.value] = result.log
+        table_limits = result.limits
         table.append(metrics)
     if len(kinds) > 1:
-        write_figures(logs, out)
+        write_figures(logs, out, run_kind, table_limits, fin_rate)
         (out / "comparison.json").write_text(json.dumps(table, indent=2) + "\n")
     print(f"scenario {scenario.name} ({how}): {scenario.description}")
     print(format_metrics_table(table))
