@@ -84,6 +84,14 @@ class Stability:
     """Largest pitch-rate RMSE (deg/s)."""
     rmse_r_max_deg_s: float = 3.0
     """Largest yaw-rate RMSE (deg/s)."""
+    steady_rate_max_deg_s: float = 1.0
+    """Largest steady pitch- or yaw-rate error (deg/s): the error averaged over the last steady_window_s, at
+    every tick where the reference has held still for steady_settle_s (catches a run that holds a rate offset
+    while its RMSE stays under the bounds above)."""
+    steady_settle_s: float = 4.0
+    """How long the reference must have been constant before a tick counts as steady (s)."""
+    steady_window_s: float = 1.0
+    """Averaging window of the steady error (s), at most steady_settle_s."""
 
 
 @dataclass(frozen=True)
@@ -368,11 +376,38 @@ def _flatten(prefix: str, v: Any, out: dict[str, Any]) -> None:
         out[prefix] = v
 
 
-def verdict(states: np.ndarray, metrics: dict[str, Any], s: Stability) -> dict[str, Any]:
-    """``s.*`` columns: finite, largest |theta| and |phi| (deg), stable, and the first reason if not."""
+def steady_rate_error(refs: np.ndarray, states: np.ndarray, dt_s: float, s: Stability) -> float:
+    """Largest |mean q or r error| (rad/s) over steady_window_s, at ticks where the reference has been constant for
+    steady_settle_s (0 when no tick is steady)."""
+    n = len(refs)
+    settle, win = round(s.steady_settle_s / dt_s), max(1, round(min(s.steady_window_s, s.steady_settle_s) / dt_s))
+    worst = 0.0
+    for ri, si in ((1, Q), (2, R)):
+        ref = refs[:, ri]
+        changed = np.flatnonzero(np.abs(np.diff(ref)) > 1e-12) + 1  # first tick of each new reference value
+        last_change = np.zeros(n, dtype=np.int64)
+        last_change[changed] = changed
+        last_change = np.maximum.accumulate(last_change)
+        k = np.arange(n)
+        steady = (k - last_change >= settle) & (k >= max(settle, win) - 1)
+        if not np.any(steady):
+            continue
+        c = np.concatenate([[0.0], np.cumsum(ref - states[:, si])])
+        mean = (c[k[steady] + 1] - c[k[steady] + 1 - win]) / win
+        worst = max(worst, float(np.max(np.abs(mean))))
+    return worst
+
+
+def verdict(
+    states: np.ndarray, metrics: dict[str, Any], s: Stability, refs: np.ndarray | None = None, dt_s: float = 0.01
+) -> dict[str, Any]:
+    """``s.*`` columns: finite, largest |theta| and |phi| (deg), the steady rate error (deg/s, with ``refs``),
+    stable, and the first reason if not."""
     finite = bool(np.all(np.isfinite(states)))
     theta = float(np.degrees(np.max(np.abs(states[:, THETA])))) if finite else math.inf
     phi = float(np.degrees(np.max(np.abs(states[:, PHI])))) if finite else math.inf
+    steady = math.degrees(steady_rate_error(refs, states, dt_s, s)) if finite and refs is not None else 0.0
+    steady = steady if finite else math.inf
     ch = metrics["channels"]
     checks = [
         (finite, "non-finite state"),
@@ -381,12 +416,14 @@ def verdict(states: np.ndarray, metrics: dict[str, Any], s: Stability) -> dict[s
         (ch["u"]["rmse"] < s.rmse_u_max_m_s, "rmse u bound"),
         (math.degrees(ch["q"]["rmse"]) < s.rmse_q_max_deg_s, "rmse q bound"),
         (math.degrees(ch["r"]["rmse"]) < s.rmse_r_max_deg_s, "rmse r bound"),
+        (steady < s.steady_rate_max_deg_s, "steady rate offset"),
     ]
     reason = next((why for ok, why in checks if not ok), "")
     return {
         "s.finite": finite,
         "s.max_abs_theta_deg": theta,
         "s.max_abs_phi_deg": phi,
+        "s.steady_rate_error_deg_s": steady,
         "s.stable": not reason,
         "s.reason": reason,
     }
@@ -412,7 +449,8 @@ def run_job(job: Job) -> dict[str, Any]:
         flat: dict[str, Any] = {}
         _flatten("m", metrics, flat)
         row.update(flat)
-        row.update(verdict(result.log.states, metrics, job.stability))
+        log = result.log
+        row.update(verdict(log.states, metrics, job.stability, log.refs, log.dt_s))
         row["error"] = ""
     except Exception as exc:  # one run failing must not stop the campaign
         row.update({"s.finite": False, "s.stable": False, "s.reason": "exception", "error": repr(exc)})

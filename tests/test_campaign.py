@@ -16,6 +16,7 @@ from sitl.campaign import (
     CampaignSpecError,
     PoolExecutor,
     SerialExecutor,
+    Stability,
     draw,
     finalize,
     is_timing,
@@ -25,6 +26,8 @@ from sitl.campaign import (
     parse_spec,
     perturbed_plant,
     run_campaign,
+    steady_rate_error,
+    verdict,
 )
 
 EXAMPLE = Path(__file__).resolve().parents[1] / "sitl" / "campaigns" / "mismatch20.toml"
@@ -183,3 +186,21 @@ def test_missing_field_and_bad_toml() -> None:
         parse_spec("name = ", "x.toml")
     spec = parse_spec('name = "a"\nruns = 1\nseed = 0\n', "x.toml")
     assert dataclasses.asdict(spec.perturb)["hydro"] == ()
+
+
+def test_stability_catches_a_steady_rate_offset_under_the_rmse_bounds() -> None:
+    """A run holding 1.5 deg/s of yaw-rate offset for 8 s is not stable, though its RMSE is within bounds."""
+    dt, n = 0.01, 3000
+    t = np.arange(n) * dt
+    refs = np.zeros((n, 3))
+    refs[:, 2] = np.where(t >= 10.0, np.radians(4.0), 0.0)
+    states = np.zeros((n, 12))
+    states[:, 5] = refs[:, 2] - np.where((t >= 12.0) & (t < 20.0), np.radians(1.5), 0.0)
+    states[:, 5] += np.where((t >= 10.0) & (t < 11.0), -np.radians(4.0), 0.0)  # a transient: never steady
+    metrics = {"channels": {c: {"rmse": 0.0} for c in "uqr"}}
+    s = Stability()
+    assert np.degrees(steady_rate_error(refs, states, dt, s)) == pytest.approx(1.5)
+    v = verdict(states, metrics, s, refs, dt)
+    assert not v["s.stable"] and v["s.reason"] == "steady rate offset"
+    states[:, 5] = refs[:, 2] + np.where((t >= 10.0) & (t < 11.0), -np.radians(4.0), 0.0)  # transient only
+    assert verdict(states, metrics, s, refs, dt)["s.stable"]
