@@ -14,7 +14,7 @@ import pytest
 
 from autopilot.control.base import Mode
 from autopilot.control.factory import Kind, build_controller, limits_of
-from autopilot.control.pid import Pid, PidSettings
+from autopilot.control.pid import Pid, PidGains, PidSettings
 from autopilot.model.vehicle import load_vehicle
 from sitl.metrics import compute_metrics
 from sitl.runner import run_in_process
@@ -68,9 +68,38 @@ def test_pid_respects_limits_and_winds_up_no_further() -> None:
     assert abs(tick2.u[1]) < abs(tick.u[1])
 
 
+def test_pid_fin_gains_scale_with_one_over_u_squared_without_a_bump() -> None:
+    """Fin gains go as (u0 / u)^2 (fin authority ~ u^2); a speed change moves no output by itself."""
+    lim = limits_of(VEH)
+    s = PidSettings(q=PidGains(kp=0.5, ki=0.0), r=PidGains(kp=0.5, ki=0.0), schedule_speed_m_s=1.5)
+    pid = Pid(s, lim)
+    x, ref = np.zeros(12), np.array([0.0, 0.01, -0.01])
+    out = {}
+    for u in (0.75, 1.5, 3.0):
+        pid.reset(np.zeros(3))
+        x[0] = ref[0] = u
+        out[u] = pid.step(x, ref).u
+    assert out[1.5][0] == pytest.approx(-0.5 * 0.01) and out[1.5][1] == pytest.approx(0.5 * 0.01)
+    assert out[3.0][:2] == pytest.approx(out[1.5][:2] / 4) and out[0.75][:2] == pytest.approx(out[1.5][:2] * 4)
+    assert pid.gain_scale(0.1) == pid.gain_scale(s.schedule_min_speed_m_s) == pytest.approx((1.5 / 0.5) ** 2)
+    # With an integral term built up at one speed, a new speed at zero error leaves the fins where they are.
+    pid = Pid(PidSettings(), lim)
+    pid.reset(np.zeros(3))
+    x[0] = 1.0
+    for _ in range(200):
+        pid.step(x, np.array([1.0, 0.01, 0.01]))
+    for _ in range(100):  # zero error: settle where the integral terms hold the fins (no rate limit active)
+        held = pid.step(x, np.array([1.0, 0.0, 0.0])).u
+    assert np.all(np.abs(held[:2]) > 1e-3)
+    x[0] = 2.0
+    np.testing.assert_allclose(pid.step(x, np.array([2.0, 0.0, 0.0])).u[:2], held[:2], atol=1e-6)
+
+
 def test_pid_settings_checked() -> None:
     with pytest.raises(ValueError, match="dt_s"):
         PidSettings(dt_s=0.0)
+    with pytest.raises(ValueError, match="schedule"):
+        PidSettings(schedule_min_speed_m_s=2.0)
     with pytest.raises(ValueError, match="q"):
         PidSettings(q=dataclasses.replace(PidSettings().q, kp=-1.0))
     with pytest.raises(ValueError, match="unknown MPC setting"):

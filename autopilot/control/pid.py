@@ -4,6 +4,10 @@
     stern   <- -PID(e_q),  e_q = q_ref - q   (+stern pitches the nose down, so the sign is inverted)
     rudder  <- -PID(e_r),  e_r = r_ref - r   (+rudder turns to port)
 
+Fin authority goes as u^2 (Z = Z_uuds u^2 delta_s, N = N_uudr u^2 delta_r), so the fin loops are gain-scheduled
+with the measured forward speed: their gains are the settings' at ``schedule_speed_m_s`` times
+(schedule_speed_m_s / u)^2, with u held at ``schedule_min_speed_m_s`` or more. The integral is kept as the
+integral TERM (the sum of ki(u) e dt, in output units), so a gain that moves with the speed moves no output.
 Derivative on the measurement through a first-order filter (no derivative kick on reference steps);
 anti-windup by conditional integration (the integrator freezes while the output is held by an absolute or
 rate limit in the direction the error pushes) and by keeping the integral term within the actuator range.
@@ -50,10 +54,16 @@ class PidSettings:
     """time constant of the derivative filter"""
     fins_enabled: bool = True
     """False: hold the fins neutral (the start-up speed loop)"""
+    schedule_speed_m_s: float = 1.5
+    """forward speed at which the fin gains q, r are the values above (m/s); elsewhere x (this / u)^2"""
+    schedule_min_speed_m_s: float = 0.5
+    """the fin gains stop growing below this forward speed (m/s): at most (schedule / min)^2 times the above"""
 
     def __post_init__(self) -> None:
         if self.dt_s <= 0:
             raise ValueError("dt_s must be > 0")
+        if not 0 < self.schedule_min_speed_m_s <= self.schedule_speed_m_s:
+            raise ValueError("need 0 < schedule_min_speed_m_s <= schedule_speed_m_s")
         if self.derivative_tau_s < 0:
             raise ValueError("derivative_tau_s must be >= 0")
         for name in ("u", "q", "r"):
@@ -72,9 +82,10 @@ class Pid:
         self._kp = np.array([g[i].kp for i in _LOOP_OF_INPUT])
         self._ki = np.array([g[i].ki for i in _LOOP_OF_INPUT])
         self._kd = np.array([g[i].kd for i in _LOOP_OF_INPUT])
-        self._integ = np.zeros(3)
-        # The integral term ki*I is kept within the actuator range (in each loop's own sign), so that a
-        # bumpless start with a large proportional term cannot leave the integrator far outside it.
+        self._fin = np.array([True, True, False])  # the loops whose gains follow (schedule_speed / u)^2
+        self._iterm = np.zeros(3)
+        # The integral term is kept within the actuator range (in each loop's own sign), so that a bumpless
+        # start with a large proportional term cannot leave the integrator far outside it.
         lo, hi = np.asarray(limits.u_min) * _SIGN, np.asarray(limits.u_max) * _SIGN
         self._i_lo, self._i_hi = np.minimum(lo, hi), np.maximum(lo, hi)
         self._dfilt = np.zeros(3)
@@ -86,32 +97,38 @@ class Pid:
         self._u_last = np.array(u_prev, dtype=float)
         self._fresh = True
 
+    def gain_scale(self, u_m_s: float) -> float:
+        """(schedule_speed / u)^2 with u held within [schedule_min_speed, inf): the fin loops' gain factor."""
+        s = self.settings
+        u = max(u_m_s, s.schedule_min_speed_m_s) if np.isfinite(u_m_s) else s.schedule_speed_m_s
+        return float((s.schedule_speed_m_s / u) ** 2)
+
     def step(self, x: Array, ref: Array) -> Tick:
         s = self.settings
         y = np.array([x[_MEAS[i]] for i in _LOOP_OF_INPUT])
         r = np.array([ref[i] for i in _LOOP_OF_INPUT])
         e = r - y
+        scale = np.where(self._fin, self.gain_scale(float(x[U])), 1.0)
+        kp, ki, kd = self._kp * scale, self._ki * scale, self._kd * scale
         if self._fresh:
-            # Bumpless: start the integrators where the last applied command already is.
+            # Bumpless: start the integral terms where the last applied command already is.
             self._y_last, self._dfilt = y.copy(), np.zeros(3)
-            with np.errstate(divide="ignore", invalid="ignore"):
-                self._integ = np.where(self._ki > 0, (self._u_last * _SIGN - self._kp * e) / self._ki, 0.0)
+            self._iterm = np.where(self._ki > 0, self._u_last * _SIGN - kp * e, 0.0)
             self._clamp_integral()
             self._fresh = False
         a = s.dt_s / (s.derivative_tau_s + s.dt_s)
         self._dfilt += a * ((y - self._y_last) / s.dt_s - self._dfilt)
         self._y_last = y
-        raw = _SIGN * (self._kp * e + self._ki * self._integ - self._kd * self._dfilt)
+        raw = _SIGN * (kp * e + self._iterm - kd * self._dfilt)
         if not s.fins_enabled:
             raw[0:2] = 0.0
         u = self.limits.clip(raw, self._u_last)
         # Conditional integration: integrate unless the limited output is pinned in the error's direction.
         pinned = (u != raw) & (np.sign(raw - u) == np.sign(_SIGN * e))
-        self._integ += np.where(pinned, 0.0, e * s.dt_s)
+        self._iterm += np.where(pinned, 0.0, ki * e * s.dt_s)
         self._clamp_integral()
         self._u_last = u
         return Tick(u=u, mode=self.mode)
 
     def _clamp_integral(self) -> None:
-        ki = np.where(self._ki > 0, self._ki, 1.0)
-        self._integ = np.where(self._ki > 0, np.clip(self._integ * ki, self._i_lo, self._i_hi) / ki, 0.0)
+        self._iterm = np.where(self._ki > 0, np.clip(self._iterm, self._i_lo, self._i_hi), 0.0)
