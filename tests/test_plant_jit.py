@@ -62,16 +62,17 @@ def test_rk4_equals_integrate_rk4(
 @given(_state(2.5, 1.0, 1.0), inputs, currents)
 def test_jacobian_matches_numpy_finite_difference(x: np.ndarray, U: np.ndarray, c: np.ndarray | None) -> None:
     x[THETA] = np.clip(x[THETA], -1.3, 1.3)
-    plant = PLANTS[-7.0]
+    plant = PLANTS[-7.0]  # the thesis' 7 N of reserve buoyancy
+    veh = plant.vehicle
     F, G = plant.jacobian(x, U, c)
     # Same step rule as the kernel (6e-6 (1 + |x_j|)): the x|x| drag terms make a plain h-independent
     # comparison differ by O(h) at exactly zero velocity.
     hx, hu = 6e-6 * (1.0 + np.abs(x)), 6e-6 * (1.0 + np.abs(U))
     F_ref = np.column_stack(
-        [(derivative(x + e, U, VEH, c) - derivative(x - e, U, VEH, c)) / (2 * e[j]) for j, e in enumerate(np.diag(hx))]
+        [(derivative(x + e, U, veh, c) - derivative(x - e, U, veh, c)) / (2 * e[j]) for j, e in enumerate(np.diag(hx))]
     )
     G_ref = np.column_stack(
-        [(derivative(x, U + e, VEH, c) - derivative(x, U - e, VEH, c)) / (2 * e[j]) for j, e in enumerate(np.diag(hu))]
+        [(derivative(x, U + e, veh, c) - derivative(x, U - e, veh, c)) / (2 * e[j]) for j, e in enumerate(np.diag(hu))]
     )
     assert _close(F, F_ref, 1e-7)
     assert _close(G, G_ref, 1e-7)
