@@ -95,7 +95,9 @@ def _figures(m: dict[str, Any]) -> tuple[float, float, float, float, int, int]:
     )
 
 
-def run_one(scenario: Scenario, kind: Kind, how: str, plant: str | None, out: Path, noise_scale: float) -> dict[str, Any]:
+def run_one(
+    scenario: Scenario, kind: Kind, how: str, plant: str | None, out: Path, noise_scale: float
+) -> dict[str, Any]:
     """One run's metrics.json (logs of process runs land in ``out``)."""
     if how == "in-process":
         from sitl.runner import run_in_process
@@ -184,9 +186,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument("--plant-file", metavar="FILE", help="simulated vehicle file (model mismatch; default: nominal)")
     p.add_argument("--scenarios", metavar="A,B", help="comma-separated scenarios (default: the evaluation set)")
-    p.add_argument(
-        "--only", choices=HOWS, default=None, help="one run kind only (default: in-process and processes)"
-    )
+    p.add_argument("--only", choices=HOWS, default=None, help="one run kind only (default: in-process and processes)")
     p.add_argument("--noise-scale", type=float, default=1.0, help="sensor noise multiplier of the process runs")
     p.add_argument("--out", metavar="DIR", type=Path, help="keep the process runs' files here (default: discarded)")
     p.add_argument("--json", action="store_true", help="print the rows as JSON instead of the table")
