@@ -17,6 +17,7 @@ again. Failsafes, each announced and cleared (announced) when the cause goes awa
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable
 from dataclasses import dataclass
 
@@ -38,6 +39,8 @@ from autopilot.manager.setpoints import (
     timed_rejection,
 )
 from autopilot.manager.status import Counters, Failsafes, Reporter
+from autopilot.model.actuators import trim_thrust_n
+from autopilot.model.state import U
 from autopilot.model.vehicle import Vehicle
 from messages import mav, wire
 from messages.mav import Message
@@ -253,8 +256,10 @@ class VehicleCore:
             self.report.say(mav.MAV_SEVERITY_WARNING, "arming refused: vehicle link or EKF not ready")
             return ArmOutcome(mav.MAV_RESULT_TEMPORARILY_REJECTED)
         self.armed = arm
-        if arm:
-            self.ctrl.reset(self.u_last)
+        if arm:  # the command in force: what was sent, at least the trim thrust of the estimated speed (as in-process)
+            u_est = float(self.ekf.x[U])
+            trim = trim_thrust_n(self.vehicle, u_est) if math.isfinite(u_est) else 0.0
+            self.ctrl.reset(np.array([*self.u_last[:2], max(float(self.u_last[2]), trim)]))
             self.last_setpoint_s = self.vehicle_time_s()
             self.report.say(mav.MAV_SEVERITY_INFO, "armed")
             self.report.say(mav.MAV_SEVERITY_INFO, f"controller {self.params.kind.value} engaged")
