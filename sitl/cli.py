@@ -208,6 +208,12 @@ def build_parser() -> argparse.ArgumentParser:
         description="See `sitl gcs --help`.",
     )
     sub.add_parser(
+        "evaluate",
+        help="LPV-MPC against PID over the evaluation set, in-process and through the processes, as one table",
+        add_help=False,
+        description="See `sitl evaluate --help`.",
+    )
+    sub.add_parser(
         "campaign",
         help="Monte Carlo robustness campaign: scenarios x perturbations x controllers, local pool or Ray",
         add_help=False,
@@ -228,6 +234,10 @@ def main(argv: Sequence[str] | None = None) -> int:
         from sitl.gcs import main_gcs
 
         return main_gcs(argv[1:])
+    if argv[:1] == ["evaluate"]:
+        from sitl.evaluate import main_evaluate
+
+        return main_evaluate(argv[1:])
     if argv[:1] == ["campaign"]:
         from sitl.campaign import main_campaign
 
