@@ -87,10 +87,10 @@ class Stability:
     """Largest yaw-rate RMSE (deg/s)."""
     steady_rate_max_deg_s: float = 1.0
     """Largest steady pitch- or yaw-rate error (deg/s): the error averaged over the last steady_window_s, at
-    every tick where the reference has held still for steady_settle_s (catches a run that holds a rate offset
+    every tick where the references have held still for steady_settle_s (catches a run that holds a rate offset
     while its RMSE stays under the bounds above)."""
     steady_settle_s: float = 4.0
-    """How long the reference must have been constant before a tick counts as steady (s)."""
+    """How long every reference (u, q, r) must have been constant before a tick counts as steady (s)."""
     steady_window_s: float = 1.0
     """Averaging window of the steady error (s), at most steady_settle_s."""
 
@@ -382,23 +382,22 @@ def _flatten(prefix: str, v: Any, out: dict[str, Any]) -> None:
 
 
 def steady_rate_error(refs: np.ndarray, states: np.ndarray, dt_s: float, s: Stability) -> float:
-    """Largest |mean q or r error| (rad/s) over steady_window_s, at ticks where the reference has been constant for
-    steady_settle_s (0 when no tick is steady)."""
+    """Largest |mean q or r error| (rad/s) over steady_window_s, at ticks where every reference (u, q, r) has
+    been constant for steady_settle_s (0 when no tick is steady)."""
     n = len(refs)
     settle, win = round(s.steady_settle_s / dt_s), max(1, round(min(s.steady_window_s, s.steady_settle_s) / dt_s))
+    changed = np.flatnonzero(np.any(np.abs(np.diff(refs, axis=0)) > 1e-12, axis=1)) + 1  # a reference moved
+    last_change = np.zeros(n, dtype=np.int64)
+    last_change[changed] = changed
+    last_change = np.maximum.accumulate(last_change)
+    k = np.arange(n)
+    steady = k[(k - last_change >= settle) & (k >= max(settle, win) - 1)]
+    if steady.size == 0:
+        return 0.0
     worst = 0.0
     for ri, si in ((1, Q), (2, R)):
-        ref = refs[:, ri]
-        changed = np.flatnonzero(np.abs(np.diff(ref)) > 1e-12) + 1  # first tick of each new reference value
-        last_change = np.zeros(n, dtype=np.int64)
-        last_change[changed] = changed
-        last_change = np.maximum.accumulate(last_change)
-        k = np.arange(n)
-        steady = (k - last_change >= settle) & (k >= max(settle, win) - 1)
-        if not np.any(steady):
-            continue
-        c = np.concatenate([[0.0], np.cumsum(ref - states[:, si])])
-        mean = (c[k[steady] + 1] - c[k[steady] + 1 - win]) / win
+        c = np.concatenate([[0.0], np.cumsum(refs[:, ri] - states[:, si])])
+        mean = (c[steady + 1] - c[steady + 1 - win]) / win
         worst = max(worst, float(np.max(np.abs(mean))))
     return worst
 

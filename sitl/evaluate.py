@@ -96,7 +96,13 @@ def _figures(m: dict[str, Any]) -> tuple[float, float, float, float, int, int]:
 
 
 def run_one(
-    scenario: Scenario, kind: Kind, how: str, plant: str | None, out: Path, noise_scale: float
+    scenario: Scenario,
+    kind: Kind,
+    how: str,
+    plant: str | None,
+    out: Path,
+    noise_scale: float,
+    busy_poll: bool = False,
 ) -> dict[str, Any]:
     """One run's metrics.json (logs of process runs land in ``out``)."""
     if how == "in-process":
@@ -107,7 +113,7 @@ def run_one(
         return compute_metrics(result.log, result.limits, kind.value, scenario.name)
     from sitl.procrun import run_processes
 
-    pr = run_processes(scenario, kind, out, noise_scale=noise_scale, plant_file=plant)
+    pr = run_processes(scenario, kind, out, noise_scale=noise_scale, busy_poll=busy_poll, plant_file=plant)
     return compute_metrics(pr.log, pr.limits, kind.value, scenario.name)
 
 
@@ -118,6 +124,7 @@ def evaluate(
     out: Path,
     noise_scale: float = 1.0,
     progress: bool = True,
+    busy_poll: bool = False,
 ) -> list[Row]:
     """The table: one row per (scenario, run kind), LPV-MPC against PID."""
     if plant is not None:
@@ -131,7 +138,7 @@ def evaluate(
                 if progress:
                     print(f"evaluate: {sc.name} {how} {kind.value} ...", file=sys.stderr, flush=True)
                 sub = out / sc.name / how / kind.value
-                figs.append(_figures(run_one(sc, kind, how, plant, sub, noise_scale)))
+                figs.append(_figures(run_one(sc, kind, how, plant, sub, noise_scale, busy_poll)))
             mpc, pid = figs
             rows.append(
                 Row(
@@ -189,6 +196,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--only", choices=HOWS, default=None, help="one run kind only (default: in-process and processes)")
     p.add_argument("--noise-scale", type=float, default=1.0, help="sensor noise multiplier of the process runs")
     p.add_argument("--out", metavar="DIR", type=Path, help="keep the process runs' files here (default: discarded)")
+    p.add_argument(
+        "--busy-poll",
+        action="store_true",
+        help="process runs busy-poll their link from a CPU each (faster on an idle machine; default: they sleep)",
+    )
     p.add_argument("--json", action="store_true", help="print the rows as JSON instead of the table")
     p.add_argument("--quiet", action="store_true", help="no per-run progress lines")
     return p
@@ -201,7 +213,7 @@ def main_evaluate(argv: Sequence[str] | None = None) -> int:
     try:
         with tempfile.TemporaryDirectory(prefix="sitl-evaluate-") as tmp:
             out = args.out if args.out is not None else Path(tmp)
-            rows = evaluate(scenarios, hows, args.plant_file, out, args.noise_scale, not args.quiet)
+            rows = evaluate(scenarios, hows, args.plant_file, out, args.noise_scale, not args.quiet, args.busy_poll)
     except (VehicleFileError, ScenarioError) as exc:
         print(f"sitl evaluate: error: {exc}", file=sys.stderr)
         return 2

@@ -62,13 +62,22 @@ class MpcController:
         )
 
 
+TUNED_MPC: dict[str, tuple[float, float, float]] = {
+    "Q": (0.1, 2.0, 0.2),
+    "S": (5.0, 10.0, 1.0),
+    "R": (0.1, 0.1, 0.1),
+}
+"""The product's LPV-MPC weights (diagonals), chosen by scripts/tune.py on the tuning scenarios (docs/tuning.md);
+the paper's Table 1 values are MpcSettings' own defaults and the scenario paper_table1."""
+
+
 def mpc_settings(vehicle: Vehicle, overrides: dict[str, Any] | None = None) -> MpcSettings:
-    """MpcSettings with the vehicle's limits and the paper's Table 1, then ``overrides`` (field: value).
+    """MpcSettings with the vehicle's limits and the tuned weights TUNED_MPC, then ``overrides`` (field: value).
 
     ``backend`` may be given as a string ("gi", "daqp", "osqp", "analytic"). Unknown keys raise ValueError.
     """
     lim = limits_of(vehicle)
-    kw: dict[str, Any] = {"u_min": lim.u_min, "u_max": lim.u_max}
+    kw: dict[str, Any] = {"u_min": lim.u_min, "u_max": lim.u_max, **TUNED_MPC}
     names = {f.name for f in dataclasses.fields(MpcSettings)}
     for key, value in (overrides or {}).items():
         if key not in names:
