@@ -11,8 +11,8 @@ integral TERM (the sum of ki(u) e dt, in output units), so a gain that moves wit
 Derivative on the measurement through a first-order filter (no derivative kick on reference steps);
 anti-windup by conditional integration (the integrator freezes while the output is held by an absolute or
 rate limit in the direction the error pushes) and by keeping the integral term within the actuator range.
-The default gains come from scripts/tune_pid.py, which minimises the MPC's own cost (eq. 21 weights) on the
-`tuning` scenario with sensor noise on the feedback, not on the paper scenario.
+The default gains come from scripts/tune.py, which chooses them and the MPC weights by one procedure (same
+objective, same budget, the tuning scenarios only, EKF-output-level noise on the feedback; docs/evaluation.md).
 """
 
 from __future__ import annotations
@@ -40,7 +40,7 @@ class PidGains:
 
 @dataclass(frozen=True)
 class PidSettings:
-    """Defaults: result of scripts/tune_pid.py (see its header for the method and the scenario)."""
+    """Defaults: result of scripts/tune.py (see its header and docs/evaluation.md for the method)."""
 
     u: PidGains = PidGains(kp=1.738, ki=42.12)
     """speed loop: thrust N per m/s of speed error"""
