@@ -13,15 +13,14 @@ from __future__ import annotations
 
 import time
 from collections.abc import Callable
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Literal
 
 import numpy as np
 
 from autopilot.control.base import Supervisor
-from autopilot.control.factory import MpcController, build_controller
-from autopilot.control.faults import INJECTED_DEADLINE_US, FailingSolver, SlowSolver
+from autopilot.control.factory import build_controller
 from autopilot.estimation.ekf import Sensor
 from autopilot.estimation.sensor_step import SensorStepAssembler
 from autopilot.gcs.protocol import GroundStation
@@ -38,6 +37,7 @@ from autopilot.watchdog import SystemdNotifier
 from messages import mav, wire
 from messages.mav import Message
 
+ControllerHook = Callable[[Supervisor], None]
 LINK_DOWN_WALL_S = 2.0
 """No sensor frame for this wall time on a link that cannot tell (UDP): the vehicle link is lost."""
 HELLO_PERIOD_S = 0.2
@@ -58,11 +58,9 @@ class AppConfig:
     """Real-time vehicle link (enables the wall-clock sensor-stale failsafe)."""
     telemetry_clock: Literal["wall", "vehicle"] = "wall"
     """Clock pacing the 10 Hz streams: wall (a GCS at human speed) or vehicle time (lockstep scripts)."""
-    inject_solver_failure_every: int = 0
-    """Debug: every Nth QP solve reports FAILED (0: never), to exercise the MPC fallback."""
-    inject_deadline_overrun_every: int = 0
-    """Debug: every Nth QP solve overruns the MPC deadline (0: never; sets a deadline of INJECTED_DEADLINE_US
-    if the settings have none), to exercise the overrun fallback (REMUS_MPC_STATUS DEADLINE_OVERRUN)."""
+    configure_controller: ControllerHook | None = None
+    """Debug hook called on every controller built (at start and after a controller parameter changed): the
+    fault-injection launcher of the tests (tests/support/solver_faults.py) wraps the MPC's QP solver with it."""
     log_path: Path | None = None
     """Run log CSV (RUN_LOG_COLUMNS), appended, flushed at least once per second of wall time."""
     link_warning: str | None = None
@@ -72,21 +70,12 @@ class AppConfig:
 
 
 def controller_builder(cfg: AppConfig) -> Callable[[ParamTable], Supervisor]:
-    """The controller the parameters select, with the debug fault injection of `cfg` around its QP solver."""
+    """The controller the parameters select, passed through the config's debug hook."""
 
     def build(params: ParamTable) -> Supervisor:
         ctrl = build_controller(params.kind, cfg.vehicle, params.controller_overrides())
-        every = cfg.inject_solver_failure_every
-        if every > 0 and isinstance(ctrl.main, MpcController):
-            ctrl.main.mpc.wrap_solver(lambda inner: FailingSolver(inner, every))
-        slow = cfg.inject_deadline_overrun_every
-        if slow > 0 and isinstance(ctrl.main, MpcController):
-            mpc = ctrl.main.mpc
-            if mpc.settings.deadline_us is None:
-                mpc.settings = replace(mpc.settings, deadline_us=INJECTED_DEADLINE_US)
-            assert mpc.settings.deadline_us is not None
-            budget = mpc.settings.deadline_us
-            mpc.wrap_solver(lambda inner: SlowSolver(inner, slow, budget))
+        if cfg.configure_controller is not None:
+            cfg.configure_controller(ctrl)
         return ctrl
 
     return build

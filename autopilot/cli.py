@@ -6,7 +6,7 @@ import argparse
 import sys
 
 from autopilot import cliargs
-from autopilot.app import AppConfig, Autopilot
+from autopilot.app import AppConfig, Autopilot, ControllerHook
 from autopilot.cliargs import InputError, OneLineParser
 from autopilot.control.factory import Kind
 from autopilot.links.signing import GCS_LINK_ID, SIGNING_ALLOW_UNSIGNED, SigningKeyError, load_signing_key
@@ -123,20 +123,6 @@ def build_parser() -> argparse.ArgumentParser:
         help="run log CSV (appended; see RUN_LOG_COLUMNS)",
     )
     p.add_argument(
-        "--inject-solver-failure-every",
-        type=non_negative_int,
-        default=0,
-        metavar="N",
-        help="debug: every Nth QP solve fails (exercises the MPC fallback; counted in REMUS_MPC_STATUS)",
-    )
-    p.add_argument(
-        "--inject-deadline-overrun-every",
-        type=non_negative_int,
-        default=0,
-        metavar="N",
-        help="debug: every Nth QP solve overruns the MPC deadline (2 ms unless set; status DEADLINE_OVERRUN)",
-    )
-    p.add_argument(
         "--debug-vehicle-listen",
         type=cliargs.zenoh_endpoint,
         action="append",
@@ -168,20 +154,21 @@ def _keys(args: argparse.Namespace) -> tuple[bytes | None, bytes | None]:
     return gcs, veh
 
 
-def main(argv: list[str] | None = None) -> int:
+def main(argv: list[str] | None = None, configure_controller: ControllerHook | None = None) -> int:
+    """The autopilot process; `configure_controller`: AppConfig's debug hook (tests inject solver faults)."""
     argv = sys.argv[1:] if argv is None else argv
     if argv[:1] == ["bench"]:
         from autopilot.bench import main_bench
 
         return main_bench(argv[1:])
     try:
-        return _main(argv)
+        return _main(argv, configure_controller)
     except (InputError, VehicleFileError, SigningKeyError, SpinCpuError) as exc:
         print(f"autopilot: error: {cliargs.one_line(exc)}", file=sys.stderr)
         return 2
 
 
-def _main(argv: list[str]) -> int:
+def _main(argv: list[str], configure_controller: ControllerHook | None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
     if args.spin_us and args.realtime:
@@ -197,8 +184,7 @@ def _main(argv: list[str]) -> int:
         sysid=args.sysid,
         realtime=args.realtime,
         telemetry_clock=args.telemetry_clock,
-        inject_solver_failure_every=args.inject_solver_failure_every,
-        inject_deadline_overrun_every=args.inject_deadline_overrun_every,
+        configure_controller=configure_controller,
         log_path=args.log,
         vehicle_spin_s=args.spin_us * 1e-6,
     )

@@ -77,7 +77,6 @@ AUTOPILOT_ARGS = [
     (["--sysid", "one"], "--sysid"),
     (["--ballast-n", "nan"], "--ballast-n"),
     (["--ballast-n", "1e300"], "--ballast-n"),
-    (["--inject-solver-failure-every", "-1"], "--inject-solver-failure-every"),
     (["--debug-vehicle-listen", "nowhere"], "--debug-vehicle-listen"),
     (["--controller", "nmpc"], "--controller"),
 ]

@@ -28,6 +28,9 @@ pytestmark = pytest.mark.processes
 
 Q_REF, R_REF = math.radians(2.0), math.radians(-3.0)
 
+FAULTS = "tests.support.solver_faults"
+"""The autopilot launcher with QP faults injected (test doubles stay out of the product)."""
+
 
 class Rig:
     """SITL + autopilot processes and a RawGcs on free loopback ports; `close()` stops everything."""
@@ -45,8 +48,9 @@ class Rig:
         cmd += ["--scenario", "paper", "--log", str(self.truth), *args]
         self._start(name, cmd)
 
-    def start_autopilot(self, *args: str) -> None:
-        cmd = [sys.executable, "-m", "autopilot.cli", "--mavlink", f"udp:{self.gcs_port}", "--ballast-n", "0"]
+    def start_autopilot(self, *args: str, module: str = "autopilot.cli") -> None:
+        """`module`: autopilot.cli, or tests.support.solver_faults (the autopilot with QP faults injected)."""
+        cmd = [sys.executable, "-m", module, "--mavlink", f"udp:{self.gcs_port}", "--ballast-n", "0"]
         cmd += ["--vehicle", f"udpout:127.0.0.1:{self.sitl_port}", "--log", str(self.ap_log), *args]
         self._start("autopilot", cmd)
 
@@ -166,7 +170,7 @@ def test_dvl_outage_keeps_control_and_the_ekf_converges_after(rig: Rig) -> None:
 
 def test_injected_qp_failures_are_counted_and_the_vehicle_stays_controlled(rig: Rig) -> None:
     rig.start_sitl("--wait-armed", "--duration", "8")
-    rig.start_autopilot("--telemetry-clock", "vehicle", "--inject-solver-failure-every", "4")
+    rig.start_autopilot("--telemetry-clock", "vehicle", "--solver-failure-every", "4", module=FAULTS)
     seen = _play_lockstep(rig, timeout_s=60.0)
     truth, log = _truth(rig.truth), read_run_log(rig.ap_log)
     mpc = log["mode"] == mav.REMUS_CONTROLLER_LPV_MPC
@@ -231,7 +235,7 @@ def test_a_stuck_rudder_is_detected_and_reported(rig: Rig) -> None:
 
 def test_injected_deadline_overruns_are_counted_and_the_vehicle_stays_controlled(rig: Rig) -> None:
     rig.start_sitl("--wait-armed", "--duration", "6")
-    rig.start_autopilot("--telemetry-clock", "vehicle", "--inject-deadline-overrun-every", "3")
+    rig.start_autopilot("--telemetry-clock", "vehicle", "--deadline-overrun-every", "3", module=FAULTS)
     seen = _play_lockstep(rig, timeout_s=60.0)
     truth, log = _truth(rig.truth), read_run_log(rig.ap_log)
     mpc = log["mode"] == mav.REMUS_CONTROLLER_LPV_MPC
