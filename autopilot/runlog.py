@@ -1,4 +1,5 @@
-"""The autopilot run log: one CSV row per fresh vehicle step, flushed at least once per second of wall time."""
+"""The autopilot run log: one CSV row per fresh vehicle step, flushed at least once per second of wall time; the
+streamed CSV writer it shares with the SITL's truth log; reading a run log back."""
 
 from __future__ import annotations
 
@@ -36,14 +37,15 @@ solve_us: the controller's solve time of the tick (us; 0 when it did not run).""
 FLUSH_S = 1.0
 
 
-class RunLogWriter:
-    """Appends one CSV row per fresh vehicle step (header only into an empty file); flushed when FLUSH_S of wall
-    time has passed, from the step or from `tick()` while waiting, so a kill -9 loses at most the last second."""
+class CsvLog:
+    """A CSV file streamed one row at a time (the header first, only into an empty file); flushed when FLUSH_S of
+    wall time has passed, from a row or from `tick()` while waiting, so a kill -9 loses at most the last second.
+    The one writer of the autopilot's run log and the SITL's truth log. `append`: keep what the file holds."""
 
-    def __init__(self, path: Path) -> None:
-        self._fh = path.open("a", encoding="ascii", newline="")
+    def __init__(self, path: Path, columns: tuple[str, ...], append: bool) -> None:
+        self._fh = path.open("a" if append else "w", encoding="ascii", newline="")
         if self._fh.tell() == 0:
-            self._fh.write(",".join(RUN_LOG_COLUMNS) + "\n")
+            self._fh.write(",".join(columns) + "\n")
         self._flushed = time.monotonic()
         self._dirty = False
 
@@ -60,6 +62,13 @@ class RunLogWriter:
 
     def close(self) -> None:
         self._fh.close()
+
+
+class RunLogWriter(CsvLog):
+    """The autopilot run log (RUN_LOG_COLUMNS), appended: a restarted autopilot continues the same file."""
+
+    def __init__(self, path: Path) -> None:
+        super().__init__(path, RUN_LOG_COLUMNS, append=True)
 
 
 def read_run_log(path: Path) -> dict[str, Array]:

@@ -1,5 +1,5 @@
-"""Wire encodings both ends of the vehicle link share (messages/README.md): pressure <-> depth, vehicle time <->
-lockstep step and boot milliseconds. Pure functions, no pymavlink."""
+"""Wire encodings both ends of a link share (messages/README.md): pressure <-> depth, vehicle time <-> lockstep
+step and boot milliseconds, the setpoint type masks the autopilot accepts. Pure functions, no pymavlink."""
 
 from __future__ import annotations
 
@@ -9,6 +9,10 @@ WATER_DENSITY_KG_M3 = 1025.0
 GRAVITY_M_S2 = 9.81
 STEP_USEC = 10_000
 """One lockstep step of vehicle time (µs): REMUS_ACTUATOR.step = time_usec // STEP_USEC."""
+
+SETPOINT_TYPE_MASKS = (0x80, 0x81, 0xC0, 0xC1)
+"""SET_ATTITUDE_TARGET type_masks the autopilot takes: attitude ignored (0x80); roll rate (0x01) and thrust
+(0x40) may be ignored too. Any other mask is rejected."""
 
 
 def depth_to_abs_pressure_hpa(depth_m: float) -> float:

@@ -24,12 +24,12 @@ from typing import Any
 import numpy as np
 
 from autopilot import cliargs
-from autopilot.gcs.protocol import ACCEPTED_MASKS
 from autopilot.links.signing import GCS_LINK_ID, SIGNING_ALLOW_UNSIGNED, SigningKeyError, load_signing_key
 from autopilot.manager.params import SPECS
 from autopilot.shutdown import exit_code
 from messages import mav
 from messages.mav import Message
+from messages.wire import SETPOINT_TYPE_MASKS
 from sitl.procrun import GCS_COMPID, GCS_SYSID, SETPOINT_PERIOD_S, TIMED_AHEAD_S, command, setpoint, timed_profile
 from sitl.scenario import Scenario, ScenarioError, load_scenario
 
@@ -173,7 +173,7 @@ class Fuzzer:
         if name == "PARAM_SET" and field == "param_type" and r.random() < 0.7:
             return mav.MAV_PARAM_TYPE_REAL32
         if name == "SET_ATTITUDE_TARGET" and field == "type_mask" and r.random() < 0.7:
-            return r.choice(ACCEPTED_MASKS)
+            return r.choice(SETPOINT_TYPE_MASKS)
         return self._scalar(ctype)
 
     def message(self) -> Message:

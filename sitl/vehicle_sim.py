@@ -31,7 +31,6 @@ import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import IO
 
 import numpy as np
 
@@ -39,9 +38,11 @@ from autopilot import cliargs
 from autopilot.control.base import Array
 from autopilot.links.signing import SigningKeyError, load_signing_key
 from autopilot.links.vehicle import VehicleLink, open_vehicle_link
+from autopilot.model.kinematics import euler_to_quaternion
 from autopilot.model.plant import Plant
 from autopilot.model.state import PHI, PSI, THETA, P, Q, R, U, W, X, Y, Z
 from autopilot.model.vehicle import Vehicle, VehicleFileError, load_vehicle
+from autopilot.runlog import CsvLog
 from autopilot.shutdown import StopSignals, exit_code
 from autopilot.spin import SPIN_IDLE_S, SpinCpuError, non_negative_int, spin_cpu_option
 from messages import mav
@@ -54,7 +55,6 @@ DT_USEC = 10_000
 RESEND_S = 0.5
 MAX_DURATION_S = 30 * 86_400.0
 """--duration's bound (the process streams its log: nothing grows with the duration but the file)."""
-FLUSH_S = 1.0
 SITL_COMPONENT = 25  # MAV_COMP_ID_USER1
 STATE_COLUMNS = ("u", "v", "w", "p", "q", "r", "phi", "theta", "psi", "x", "y", "z")
 CMD_COLUMNS = ("cmd_stern_rad", "cmd_rudder_rad", "cmd_thrust_n")
@@ -200,18 +200,6 @@ class FaultyLink:
         self.inner.close()
 
 
-def euler_to_quaternion(phi: float, theta: float, psi: float) -> list[float]:
-    """[w, x, y, z] of the ZYX Euler rotation NED -> body."""
-    cr, sr, cp, sp = math.cos(phi / 2), math.sin(phi / 2), math.cos(theta / 2), math.sin(theta / 2)
-    cy, sy = math.cos(psi / 2), math.sin(psi / 2)
-    return [
-        cr * cp * cy + sr * sp * sy,
-        sr * cp * cy - cr * sp * sy,
-        cr * sp * cy + sr * cp * sy,
-        cr * cp * sy - sr * sp * cy,
-    ]
-
-
 def step_frames(k: int, x: Array, s: SensorFrame) -> list[Message]:
     """Step k's frames in wire order: ATTITUDE, REMUS_DVL (DVL steps), HIL_SENSOR, HIL_STATE_QUATERNION (truth).
 
@@ -309,33 +297,27 @@ def truth_frame(t_usec: int, x: Array) -> Message:
 
 
 class TruthLog:
-    """CSV of the truth, streamed; flushed when FLUSH_S of wall time has passed (and on close)."""
+    """CSV of the truth, streamed (autopilot.runlog.CsvLog: flushed at least once per wall second, and on close)."""
 
     def __init__(self, path: Path | None) -> None:
-        self._fh: IO[str] | None = path.open("w") if path is not None else None
-        self._flushed = time.monotonic()
-        if self._fh is not None:
-            self._fh.write(",".join(LOG_COLUMNS) + "\n")
+        self._csv = CsvLog(path, LOG_COLUMNS, append=False) if path is not None else None
 
     def row(self, t_s: float, x: Array, cmd: Array, armed: bool, applied: Array) -> None:
-        if self._fh is None:
+        if self._csv is None:
             return
         vals = [f"{t_s:.4f}", *(f"{v:.9g}" for v in x), *(f"{v:.9g}" for v in cmd), str(int(armed))]
         vals += [f"{v:.9g}" for v in applied]
-        self._fh.write(",".join(vals) + "\n")
-        self.tick()
+        self._csv.row(vals)
 
     def tick(self) -> None:
-        """Flush if FLUSH_S of wall time has passed since the last flush (call it while waiting, too)."""
-        now = time.monotonic()
-        if self._fh is not None and now - self._flushed >= FLUSH_S:
-            self._fh.flush()
-            self._flushed = now
+        """Flush if a second of wall time has passed since the last flush (call it while waiting, too)."""
+        if self._csv is not None:
+            self._csv.tick()
 
     def close(self) -> None:
-        if self._fh is not None:
-            self._fh.close()
-            self._fh = None
+        if self._csv is not None:
+            self._csv.close()
+            self._csv = None
 
 
 _LogRow = tuple[float, Array, Array, bool, Array]

@@ -9,8 +9,9 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from autopilot.model.dynamics import J1, J2, GimbalLockError, derivative, mass_matrix, saturate
+from autopilot.model.dynamics import derivative, mass_matrix, saturate
 from autopilot.model.integrate import rk4_step
+from autopilot.model.kinematics import J1, J2, GimbalLockError
 from autopilot.model.state import NX, PHI, PSI, THETA, P, Q, R, U
 from autopilot.model.vehicle import load_vehicle
 

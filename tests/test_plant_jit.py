@@ -10,8 +10,9 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from hypothesis.extra.numpy import arrays
 
-from autopilot.model.dynamics import GimbalLockError, derivative
+from autopilot.model.dynamics import derivative
 from autopilot.model.integrate import rk4_step
+from autopilot.model.kinematics import GimbalLockError
 from autopilot.model.lpv import pack_params
 from autopilot.model.plant_jit import JitPlant, derivative_into
 from autopilot.model.state import NX, THETA

@@ -31,6 +31,7 @@ from numba import njit
 from numpy.typing import NDArray
 from scipy.stats import chi2
 
+from autopilot.model.kinematics import wrap_pi
 from autopilot.model.plant_jit import JitPlant, rk4_into, rk4_linearised_into
 from autopilot.model.state import NU_IN, NX, PHI, PSI, THETA, P, U, X, Y, Z
 from autopilot.model.vehicle import Vehicle
@@ -157,12 +158,6 @@ class UpdateStats:
     """Current run of consecutive gate rejections."""
     last_nis: float = math.nan
     """NIS of the last finite measurement, accepted or not (dimensionless)."""
-
-
-def wrap_pi(angle_rad: float) -> float:
-    """Angle wrapped to (-pi, pi]."""
-    a = math.remainder(angle_rad, 2.0 * math.pi)
-    return math.pi if a == -math.pi else a
 
 
 def _all_finite(a: Array) -> bool:

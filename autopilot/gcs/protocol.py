@@ -13,13 +13,11 @@ from autopilot.manager.core import StepAnswer, VehicleCore
 from autopilot.manager.params import ParamError
 from autopilot.manager.setpoints import TimedSetpoint, finite
 from autopilot.model.vehicle import Limits
-from messages import mav
+from messages import mav, wire
 from messages.mav import Message
 
 FORCE_MAGIC = 21196
 """MAV_CMD_COMPONENT_ARM_DISARM param2 that forces arming."""
-ACCEPTED_MASKS = (0x80, 0x81, 0xC0, 0xC1)
-"""SET_ATTITUDE_TARGET type_masks taken (attitude ignored; roll rate and thrust may be ignored)."""
 CONTROL_MESSAGES = frozenset({"COMMAND_LONG", "SET_ATTITUDE_TARGET", "REMUS_TIMED_SETPOINT", "PARAM_SET"})
 TELEMETRY_COMMANDS = frozenset(
     {mav.MAV_CMD_SET_MESSAGE_INTERVAL, mav.MAV_CMD_REQUEST_MESSAGE, mav.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES}
@@ -102,7 +100,7 @@ class GroundStation:
     # ---------------------------------------------------------------- setpoints
     def _on_setpoint(self, m: Message) -> None:
         q, r = float(m.body_pitch_rate), float(m.body_yaw_rate)
-        if int(m.type_mask) not in ACCEPTED_MASKS:
+        if int(m.type_mask) not in wire.SETPOINT_TYPE_MASKS:
             self.core.reject_setpoint(f"setpoint ignored: type_mask {int(m.type_mask):#x}")
         elif not finite(*m.q, m.body_roll_rate, q, r, m.thrust):
             self.core.reject_setpoint("setpoint rejected: non-finite field")

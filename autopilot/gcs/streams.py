@@ -9,11 +9,9 @@ import importlib.metadata
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 
-import numpy as np
-
 from autopilot.control.base import Mode, Status
 from autopilot.manager.core import VehicleCore
-from autopilot.model.dynamics import J1
+from autopilot.model.kinematics import J1, euler_to_quaternion
 from autopilot.model.state import PHI, PSI, THETA, P, R, U, W, Z
 from autopilot.model.vehicle import Limits
 from messages import mav, wire
@@ -136,19 +134,6 @@ def local_position_ned(ctx: StreamContext) -> Message:
         vy=float(v_ned[1]),
         vz=float(v_ned[2]),
     )
-
-
-def euler_to_quaternion(phi: float, theta: float, psi: float) -> list[float]:
-    """[w, x, y, z] of the ZYX Euler rotation body -> NED (unit norm)."""
-    half = 0.5 * np.array([phi, theta, psi])
-    cr, cp, cy = np.cos(half)
-    sr, sp, sy = np.sin(half)
-    return [
-        float(cr * cp * cy + sr * sp * sy),
-        float(sr * cp * cy - cr * sp * sy),
-        float(cr * sp * cy + sr * cp * sy),
-        float(cr * cp * sy - sr * sp * cy),
-    ]
 
 
 def odometry(ctx: StreamContext) -> Message:

@@ -19,17 +19,11 @@ from functools import lru_cache
 import numpy as np
 from numpy.typing import NDArray
 
+from autopilot.model.kinematics import J1, J2
 from autopilot.model.state import NX
 from autopilot.model.vehicle import Vehicle
 
 Array = NDArray[np.float64]
-
-# |cos(theta)| below this is treated as the Euler-angle singularity (theta = +-90 deg).
-_COS_THETA_MIN = 1e-6
-
-
-class GimbalLockError(ValueError):
-    """Pitch reached +-90 deg, where the ZYX Euler-rate transform J2 is singular."""
 
 
 @lru_cache(maxsize=32)
@@ -63,32 +57,6 @@ def mass_matrix(vehicle: Vehicle) -> Array:
 def mass_matrix_inv(vehicle: Vehicle) -> Array:
     """M^-1, cached per vehicle. Read-only."""
     return _mass_matrix_cached(vehicle)[1]
-
-
-def J1(phi: float, theta: float, psi: float) -> Array:
-    """Body-to-NED rotation R_zyx(phi, theta, psi) (Fossen eq. 2.18). Orthonormal, det +1."""
-    cf, sf = math.cos(phi), math.sin(phi)
-    ct, st = math.cos(theta), math.sin(theta)
-    cp, sp = math.cos(psi), math.sin(psi)
-    return np.array(
-        [
-            [cp * ct, -sp * cf + cp * st * sf, sp * sf + cp * cf * st],
-            [sp * ct, cp * cf + sf * st * sp, -cp * sf + st * sp * cf],
-            [-st, ct * sf, ct * cf],
-        ]
-    )
-
-
-def J2(phi: float, theta: float) -> Array:
-    """Euler-angle rate transform: [phi_dot, theta_dot, psi_dot] = J2 [p, q, r] (Fossen eq. 2.28).
-
-    Raises GimbalLockError at theta = +-90 deg, where it is singular.
-    """
-    ct = math.cos(theta)
-    if abs(ct) < _COS_THETA_MIN:
-        raise GimbalLockError(f"pitch theta = {math.degrees(theta):.4f} deg: Euler-rate transform J2 is singular")
-    cf, sf, tt = math.cos(phi), math.sin(phi), math.tan(theta)
-    return np.array([[1.0, sf * tt, cf * tt], [0.0, cf, -sf], [0.0, sf / ct, cf / ct]])
 
 
 def hydrostatics(phi: float, theta: float, vehicle: Vehicle) -> tuple[float, float, float, float, float, float]:

@@ -21,28 +21,18 @@ The kernels are numba-compiled: the MPC evaluates them N times per 10 ms tick.
 
 from __future__ import annotations
 
-import functools
 from collections.abc import Callable
-from typing import Any
+from typing import TYPE_CHECKING
 
 import numpy as np
 from numba import njit
 from numpy.typing import NDArray
 
-from autopilot.control.mpc import (
-    F_C0,
-    F_COST,
-    I_ACTIVE,
-    I_FLAG,
-    I_SOLVED,
-    TickBuffers,
-    condense_kernel,
-    finish_tick,
-    prepare_tick,
-)
-from autopilot.control.qp import gi_solve
 from autopilot.model.dynamics import mass_matrix_inv
 from autopilot.model.vehicle import Vehicle
+
+if TYPE_CHECKING:
+    from autopilot.control.mpc import TickBuffers
 
 Array = NDArray[np.float64]
 IntArray = NDArray[np.int64]
@@ -180,14 +170,14 @@ def _continuous(x: Array, k: Array, Minv: Array, A1: Array, B1: Array, A: Array,
     phi, theta = x[6], x[7]
     cf, sf, ct = np.cos(phi), np.sin(phi), np.cos(theta)
     tt = np.tan(theta)
-    # Euler-angle kinematics J2 (dynamics.J2) acting on [p q r].
+    # Euler-angle kinematics J2 (kinematics.J2) acting on [p q r].
     A[6, 3], A[6, 4], A[6, 5] = 1.0, sf * tt, cf * tt
     A[7, 4], A[7, 5] = cf, -sf
     A[8, 4], A[8, 5] = sf / ct, cf / ct
 
 
 @njit(cache=True)
-def _schedule(
+def schedule_kernel(
     x0: Array,
     u_prev: Array,
     du_plan: Array,
@@ -221,7 +211,7 @@ def _schedule(
                         Bd[i, a, b] += m * B1[c, b]
         phi, theta = x[6], x[7]
         cf, sf, ct, tt = np.cos(phi), np.sin(phi), np.cos(theta), np.tan(theta)
-        # Euler-angle kinematics J2 (dynamics.J2) acting on [p q r], times dt.
+        # Euler-angle kinematics J2 (kinematics.J2) acting on [p q r], times dt.
         Ad[i, 6, 3], Ad[i, 6, 4], Ad[i, 6, 5] = dt, sf * tt * dt, cf * tt * dt
         Ad[i, 7, 4], Ad[i, 7, 5] = cf * dt, -sf * dt
         Ad[i, 8, 4], Ad[i, 8, 5] = sf / ct * dt, cf / ct * dt
@@ -261,7 +251,7 @@ class RemusLpv:
 
     def schedule(self, x0: Array, u_prev: Array, du_plan: Array, dt: float, Ad: Array, Bd: Array) -> None:
         """Fill Ad (N,9,9), Bd (N,9,3) along the trajectory predicted with u_prev + cumsum(du_plan)."""
-        _schedule(
+        schedule_kernel(
             np.ascontiguousarray(x0[:9], dtype=np.float64),
             np.ascontiguousarray(u_prev, dtype=np.float64),
             np.ascontiguousarray(du_plan, dtype=np.float64),
@@ -274,80 +264,14 @@ class RemusLpv:
             Bd,
         )
 
+    def kernel_params(self) -> tuple[Array, Array, Array, Array]:
+        """The compiled kernels' model arguments (packed parameters, M^-1, A1 and B1 work arrays), shared."""
+        return self._k, self._Minv, self._A1, self._B1
+
     def bind_compiled_tick(self, b: TickBuffers) -> Callable[[float, int, int, bool], None]:
-        """One LPV-MPC tick in one compiled call on the buffers b (autopilot.control.mpc.CompiledLpvModel)."""
-        model: tuple[Any, ...] = (self._k, self._Minv, self._A1, self._B1)
-        tick: tuple[Any, ...] = (
-            b.x_aug,
-            b.r,
-            b.Ad,
-            b.Bd,
-            b.plans,
-            b.vec_nu,
-            b.vec_m,
-            b.gi_mats,
-            b.gi_active,
-            b.ints,
-            b.floats,
-        )
-        return functools.partial(_compiled_tick, *model, *tick, *b.qp.weights, *b.qp.buffers)
+        """One LPV-MPC tick in one compiled call on the buffers b (autopilot.control.mpc.CompiledLpvModel).
+        The fused tick is the controller's (autopilot.control.tick), imported here on first use only, so the
+        model (and the EKF that uses it) does not load the controller and its QP backends."""
+        from autopilot.control.tick import bind_remus_tick
 
-
-@njit(cache=True)
-def _compiled_tick(
-    k: Array,
-    Minv: Array,
-    A1: Array,
-    B1: Array,
-    x_aug: Array,
-    r: Array,
-    Ad: Array,
-    Bd: Array,
-    plans: Array,
-    vec_nu: Array,
-    vec_m: Array,
-    gi_mats: Array,
-    gi_active: IntArray,
-    ints: IntArray,
-    floats: Array,
-    tracked: IntArray,
-    Q_stage: Array,
-    Q_diag: bool,
-    R: Array,
-    Gamma: Array,
-    H: Array,
-    f: Array,
-    y_free: Array,
-    Z: Array,
-    QG: Array,
-    xf: Array,
-    dt: float,
-    iterations: int,
-    iter_limit: int,
-    finish: bool,
-) -> None:  # pragma: no cover - compiled
-    """LpvMpc's generic tick with the GI backend (prepare, schedule, condense, solve, finish), compiled as one
-    function: the same kernels in the same order, so the results are the generic path's to the last bit."""
-    nx, nu = Bd.shape[1], Bd.shape[2]
-    u_prev = x_aug[nx:]
-    lb_box, ub_box, lb_cum, ub_cum, x_qp = vec_m[0], vec_m[1], vec_m[2], vec_m[3], vec_m[4]
-    guess = plans[2]
-    prepare_tick(plans, u_prev, vec_nu, lb_cum, ub_cum)
-    solved = False
-    for _ in range(iterations):
-        _schedule(x_aug[:nx], u_prev, guess, dt, k, Minv, A1, B1, Ad, Bd)
-        floats[F_C0] = condense_kernel(Ad, Bd, tracked, Q_stage, Q_diag, R, x_aug, r, Gamma, H, f, y_free, Z, QG, xf)
-        flag = gi_solve(
-            H, f, lb_box, ub_box, lb_cum, ub_cum, nu, iter_limit, gi_mats[0], gi_mats[1], gi_mats[2], x_qp,
-            vec_m[5:], gi_active, ints[I_FLAG + 1 : I_ACTIVE + 1], floats[F_COST : F_COST + 1],
-        )  # fmt: skip
-        ints[I_FLAG] = flag
-        solved = flag == 0 and np.isfinite(np.sum(x_qp))
-        if not solved:
-            break
-        for i in range(guess.shape[0]):
-            for j in range(nu):
-                guess[i, j] = x_qp[i * nu + j]
-    ints[I_SOLVED] = solved
-    if finish:
-        finish_tick(not solved, plans, u_prev, vec_nu, ints)
+        return bind_remus_tick(self, b)

@@ -18,14 +18,15 @@ import numpy as np
 from numba import njit
 from numpy.typing import NDArray
 
-from autopilot.model.dynamics import GimbalLockError, mass_matrix_inv
+from autopilot.model.dynamics import mass_matrix_inv
+from autopilot.model.kinematics import GimbalLockError
 from autopilot.model.lpv import pack_params
 from autopilot.model.state import NU_IN, NX, THETA
 from autopilot.model.vehicle import Vehicle
 
 Array = NDArray[np.float64]
 
-_COS_THETA_MIN = 1e-6  # same singularity threshold as dynamics.J2
+_COS_THETA_MIN = 1e-6  # same singularity threshold as kinematics.J2
 _FD_STEP = 6e-6  # central-difference step relative to 1 + |x_j|: ~cbrt(machine eps), balances truncation/rounding
 _N_DYN = 9  # f does not depend on the position x, y, z: those Jacobian columns are zero
 
