@@ -165,11 +165,14 @@ _OSQP_STATUS = {
 
 
 class DaqpSolver:
-    """DAQP (dense dual active-set) on a persistent workspace: simple bounds on ΔU plus the rows T ΔU.
+    """DAQP (dense dual active-set): simple bounds on ΔU plus the rows T ΔU, one ``daqp.solve`` call per solve,
+    hot-started from the previous solve's multipliers (``dual_start``: DAQP's initial active set is the rows
+    with nonzero λ), so ``warm`` is not used. After a failure the next solve starts cold.
 
-    Set up on the first solve; later solves only update H, f and the bounds, and hot-start from the previous
-    active set (DAQP keeps it across updates), so ``warm`` is not used. After a failure the workspace is
-    set up afresh.
+    Not a persistent ``daqp.Model`` refreshed with ``update(H=…)``: measured side by side on the bench's
+    replayed QPs (scripts/daqp_calls.py), the update re-derives the problem at a cost of ~300 µs at N = 30
+    whatever the active set, against ~90 µs for a whole cold solve of an unconstrained tick, while the
+    multipliers hot-start the constrained ticks as well as the persistent model did.
     """
 
     def __init__(self, nu: int, horizon: int, *, primal_tol: float = 1e-6, iter_limit: int = 1000) -> None:
@@ -177,8 +180,9 @@ class DaqpSolver:
         self._T = cumulative_matrix(nu, horizon)
         self._bu = np.zeros(2 * n)  # DAQP convention: the first n entries are simple bounds on x
         self._bl = np.zeros(2 * n)
-        self._settings = {"primal_tol": primal_tol, "iter_limit": iter_limit}
-        self._model: daqp.Model | None = None
+        self._sense = np.zeros(2 * n, dtype=np.int32)
+        self._primal_tol, self._iter_limit = primal_tol, iter_limit
+        self._lam: Array | None = None
 
     def solve(
         self,
@@ -193,21 +197,18 @@ class DaqpSolver:
         n = f.size
         self._bl[:n], self._bl[n:] = lb_box, lb_cum
         self._bu[:n], self._bu[n:] = ub_box, ub_cum
-        if self._model is None:
-            self._model = daqp.Model()
-            self._model.settings = self._settings
-            flag, _ = self._model.setup(H, f, self._T, self._bu, self._bl, np.zeros(2 * n, dtype=np.int32))
-        else:
-            flag = self._model.update(H=H, f=f, bupper=self._bu, blower=self._bl)
-        if flag < 0:
-            self._model = None
-            return QpResult(np.full(n, np.nan), SolveStatus.FAILED, 0, math.nan, 0)
-        x, fval, exitflag, info = self._model.solve()
+        self._sense[:] = 0
+        x, fval, exitflag, info = daqp.solve(
+            H, f, self._T, self._bu, self._bl, self._sense,
+            primal_tol=self._primal_tol, iter_limit=self._iter_limit, dual_start=self._lam,
+        )  # fmt: skip
         # exitflag 1: optimal; 2: optimal with soft constraints relaxed (none are soft here); < 0: failure.
         status = SolveStatus.OK if exitflag == 1 else SolveStatus.INACCURATE if exitflag == 2 else SolveStatus.FAILED
         if status is not SolveStatus.OK:
-            self._model = None
-        active = int(np.count_nonzero(info["lam"])) if status is SolveStatus.OK else 0
+            self._lam = None
+            return QpResult(np.full(n, np.nan), status, int(info["iterations"]), math.nan, 0)
+        self._lam = np.array(info["lam"], dtype=np.float64)
+        active = int(np.count_nonzero(self._lam))
         return QpResult(np.asarray(x, dtype=np.float64), status, int(info["iterations"]), float(fval), active)
 
 
