@@ -83,9 +83,10 @@ def bench_one(
     """Replay ``window`` ``repeats`` times through one fresh controller (reset to the logged command, the lead
     ticks untimed each time), collector off during the timed ticks. ``ticks``: time only the first so many.
 
-    The replays solve the same problems (the controller is deterministic), so a tick's time is the least of
-    its ``repeats`` timings: the one least disturbed by other jobs on the machine; the percentiles are over
-    the window's ticks. Failures count the timed ticks of every replay.
+    The replays solve the same problems (to rounding: DAQP and GI hot-start from the active set the previous
+    replay ended with), so a tick's time is the least of its ``repeats`` timings, the one least disturbed by
+    other jobs on the machine, and its active flag is the first replay's; the percentiles are over the
+    window's ticks. Failures count the timed ticks of every replay.
     """
     s = mpc_settings(vehicle, settings)
     mpc = LpvMpc(RemusLpv(vehicle), s, TRACKED)
@@ -115,8 +116,6 @@ def bench_one(
     finally:
         if gc_was:
             gc.enable()
-    if not np.all(active == active[0]):
-        raise RuntimeError("the replays of one window differ: the controller is not deterministic")
     solve_min = solve.min(axis=0)
     return {
         "window": window.name,

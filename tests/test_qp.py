@@ -10,12 +10,14 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from autopilot.bench import bench_settings
 from autopilot.control.factory import mpc_settings
 from autopilot.control.mpc import Backend, LpvMpc
-from autopilot.control.qp import DaqpSolver, GiSolver, SolveStatus, cumulative_matrix
+from autopilot.control.qp import DaqpSolver, GiSolver, SolveStatus, _shift_active_set, cumulative_matrix
 from autopilot.model.lpv import RemusLpv
 from autopilot.model.state import TRACKED
 from autopilot.model.vehicle import load_vehicle
+from autopilot.replay import load_scenario, replay_windows
 
 Array = np.ndarray[Any, np.dtype[np.float64]]
 
@@ -158,3 +160,103 @@ def test_gi_never_reports_a_badly_scaled_answer_as_optimal(f_scale: float) -> No
     H, f, *bounds = random_problem(11, 3, 10)
     res = GiSolver(3, 10).solve(H, f / np.max(np.abs(f)) * f_scale, *bounds, None)
     assert res.status is SolveStatus.INACCURATE and np.all(np.isnan(res.x))
+
+
+# -- the warm start from the last active set ------------------------------------------------------------------
+
+
+def test_shift_active_set_moves_rows_one_stage_and_holds_the_last() -> None:
+    nu, n = 2, 6  # three stages: simple bounds 0..5, cumulative rows 6..11 (6, 7 merged into 0, 1)
+    active = np.zeros((2, n), dtype=np.int64)
+    rows = [(3, 1), (9, 1), (10, -1), (4, 1), (0, -1)]
+    for j, (r, side) in enumerate(rows):
+        active[:, j] = r, side
+    q = _shift_active_set(active, len(rows), n, nu)
+    # 3 → 1; cumulative 9 (stage 1) → merged first-stage row 1, already there; 10 → 8; 4 → 2; 0 leaves;
+    # the last stage's 10 and 4 are also held where they were.
+    assert [tuple(active[:, j]) for j in range(q)] == [(1, 1), (8, -1), (2, 1), (10, -1), (4, 1)]
+    one = np.array([[1, 0], [1, -1]], dtype=np.int64)
+    assert _shift_active_set(one, 1, 2, 2) == 1 and one[0, 0] == 1  # one stage: nothing moves
+
+
+def _pinned_problem(seed: int, nu: int, horizon: int) -> tuple[Array, ...]:
+    """random_problem with input 0 at its lower absolute limit and pushed against it at every stage (the thrust
+    at 0 N in the bench's constrained window), the other inputs free: the active set repeats, shifted, from
+    one tick to the next."""
+    H, f, lb_box, ub_box, lb_cum, ub_cum = random_problem(seed, nu, horizon)
+    H = np.diag(np.diag(H)) + 0.01 * H  # weakly coupled stages, as the MPC's increments are
+    f *= 1e-3 / np.max(np.abs(f))
+    f[0::nu] = 0.1 * (horizon - np.arange(horizon))  # decreasing: every stage's row carries a multiplier
+    lb_cum[0::nu] = 0.0
+    return H, f, lb_box, ub_box, lb_cum, ub_cum
+
+
+def test_gi_warm_start_takes_the_shifted_active_set_and_finds_the_same_optimum() -> None:
+    warm_hits = 0
+    for seed in range(30):
+        nu, horizon = 3, 8
+        solver = GiSolver(nu, horizon)
+        first = solver.solve(*_pinned_problem(seed, nu, horizon), None)
+        assert first.status is SolveStatus.OK and first.iterations > 0
+        problem = _pinned_problem(seed, nu, horizon)
+        again = solver.solve(*problem, None)
+        cold = GiSolver(nu, horizon).solve(*problem, None)
+        ref = DaqpSolver(nu, horizon).solve(*problem, None)
+        assert again.status is SolveStatus.OK and again.active_constraints > 0
+        np.testing.assert_allclose(again.x, cold.x, rtol=1e-9, atol=1e-9 * (1.0 + np.max(np.abs(cold.x))))
+        np.testing.assert_allclose(again.x, ref.x, atol=1e-6 * (1.0 + np.max(np.abs(ref.x))))
+        H, f = problem[0], problem[1]
+        assert again.cost == pytest.approx(0.5 * again.x @ H @ again.x + f @ again.x, rel=1e-9, abs=1e-12)
+        warm_hits += again.iterations == 0
+    assert warm_hits >= 20  # a verified guess: no add/drop step at all
+
+
+@settings(max_examples=100, deadline=None)
+@given(
+    seed=st.integers(0, 2**32 - 1),
+    nu=st.integers(1, 4),
+    horizon=st.integers(1, 12),
+    pinned=st.lists(st.booleans(), min_size=2, max_size=6),
+)
+def test_gi_after_any_previous_solve_equals_a_fresh_solve(seed: int, nu: int, horizon: int, pinned: list[bool]) -> None:
+    """Whatever the last solve left as the guess, the answer is the cold method's (the guess is verified)."""
+    solver = GiSolver(nu, horizon)
+    for k, pin in enumerate(pinned):
+        problem = (_pinned_problem if pin else random_problem)(seed + k // 2, nu, horizon)
+        res = solver.solve(*problem, None)
+        cold = GiSolver(nu, horizon).solve(*problem, None)
+        assert res.status is cold.status is SolveStatus.OK
+        np.testing.assert_allclose(res.x, cold.x, rtol=1e-8, atol=1e-8 * (1.0 + np.max(np.abs(cold.x))))
+        T = cumulative_matrix(nu, horizon)
+        lb_box, ub_box, lb_cum, ub_cum = problem[2:]
+        assert np.all(res.x >= lb_box - 1e-9) and np.all(res.x <= ub_box + 1e-9)
+        assert np.all(T @ res.x >= lb_cum - 1e-9) and np.all(T @ res.x <= ub_cum + 1e-9)
+
+
+def test_compiled_tick_on_the_constrained_window_warm_starts_and_matches_cold_solves() -> None:
+    """The bench's constrained window: GI's warm start is taken on (nearly) every tick and changes the plan
+    only by rounding against a GI that solves every tick from scratch."""
+
+    class Cold:
+        def __init__(self, nu: int, horizon: int) -> None:
+            self.nu, self.horizon = nu, horizon
+
+        def solve(self, *args: Any) -> Any:
+            return GiSolver(self.nu, self.horizon).solve(*args)
+
+    data = load_scenario()
+    window = next(w for w in replay_windows(data) if w.name == "constrained")
+    s = mpc_settings(data.vehicle, bench_settings(data, Backend.GI, 10))
+    compiled = LpvMpc(RemusLpv(data.vehicle), s, TRACKED)
+    cold = LpvMpc(RemusLpv(data.vehicle), s, TRACKED, solver=Cold(3, 10))  # type: ignore[arg-type]
+    assert compiled._compiled is not None
+    hits = 0
+    for mpc in (compiled, cold):
+        mpc.reset(window.u_prev)
+    for k in range(window.states.shape[0]):
+        a = compiled.step(window.states[k], window.refs[k], with_plan=True)
+        b = cold.step(window.states[k], window.refs[k], with_plan=True)
+        assert a.plan is not None and b.plan is not None and not a.fallback and not b.fallback
+        np.testing.assert_allclose(a.plan, b.plan, rtol=0.0, atol=1e-9)
+        hits += a.active_constraints > 0 and a.iterations == 0
+    assert hits >= 0.9 * window.ticks

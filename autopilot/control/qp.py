@@ -207,8 +207,9 @@ class DaqpSolver:
         if status is not SolveStatus.OK:
             self._lam = None
             return QpResult(np.full(n, np.nan), status, int(info["iterations"]), math.nan, 0)
-        self._lam = np.array(info["lam"], dtype=np.float64)
-        active = int(np.count_nonzero(self._lam))
+        lam = np.array(info["lam"], dtype=np.float64)
+        active = int(np.count_nonzero(lam))
+        self._lam = lam if active else None  # an all-zero dual_start costs ~5 µs at N = 10 and starts nothing
         return QpResult(np.asarray(x, dtype=np.float64), status, int(info["iterations"]), float(fval), active)
 
 
@@ -441,6 +442,155 @@ def _drop(l: int, q: int, J: Array, R: Array, lam: Array, active: IntArray) -> N
 
 
 @njit(cache=True)
+def _shift_active_set(active: IntArray, q: int, n: int, nu: int) -> int:
+    """Rewrite active[:, :q], the last solve's active rows, in place into a guess for the next tick's: every
+    row one stage earlier (the first stage's rows leave; a cumulative row reaching the first stage becomes its
+    merged simple bound), and the last stage's rows also kept where they are (the shifted plan holds its last
+    stage too); duplicates dropped. Returns the guess's size (≤ n)."""
+    if n == nu:  # one stage: it is also the last, nothing moves
+        return q
+    w = 0
+    for j in range(q):
+        r, side = active[0, j], active[1, j]
+        if r < nu:
+            continue  # the first stage's simple bound (merged with its cumulative row) leaves
+        new = r - nu if r < n or r - n - nu >= nu else r - n - nu
+        if not _in_set(active, w, new):
+            active[0, w], active[1, w] = new, side
+            w += 1
+    shifted = w
+    for j in range(shifted):  # the rows now on the next-to-last stage came from the last one: hold them too
+        r = active[0, j]
+        if (r if r < n else r - n) // nu != n // nu - 2:
+            continue
+        # A merged first-stage row (two stages) came from a simple bound or a cumulative row: take the latter.
+        held = r + nu if r >= nu else n + r + nu
+        if w < n and not _in_set(active, w, held):
+            active[0, w], active[1, w] = held, active[1, j]
+            w += 1
+    return w
+
+
+@njit(cache=True)
+def _kkt_cost(
+    f: Array,
+    x: Array,
+    lam: Array,
+    active: IntArray,
+    q: int,
+    nu: int,
+    lb_box: Array,
+    ub_box: Array,
+    lb_cum: Array,
+    ub_cum: Array,
+) -> float:
+    """½xᵀHx + fᵀx at a KKT point: Hx + f = Nλ and N_jᵀx = b_j on the active rows give ½(fᵀx + Σ λ_j b_j)."""
+    n = f.size
+    c = 0.0
+    for i in range(n):
+        c += f[i] * x[i]
+    for j in range(q):
+        lo, hi = _row_bounds(active[0, j], n, nu, lb_box, ub_box, lb_cum, ub_cum)
+        c += lam[j] * (lo if active[1, j] > 0 else -hi)
+    return 0.5 * c
+
+
+@njit(cache=True)
+def _in_set(active: IntArray, q: int, r: int) -> bool:
+    """Row r among active[0, :q]."""
+    for j in range(q):  # noqa: SIM110 - a plain loop compiles; any(generator) does not
+        if active[0, j] == r:
+            return True
+    return False
+
+
+@njit(cache=True)
+def _solve_on_active_set(
+    f: Array,
+    lb_box: Array,
+    ub_box: Array,
+    lb_cum: Array,
+    ub_cum: Array,
+    nu: int,
+    L: Array,
+    W: Array,
+    S: Array,
+    x0: Array,
+    xw: Array,
+    v: Array,
+    lam: Array,
+    active: IntArray,
+    q: int,
+) -> bool:
+    """Try active[:, :q] as the optimal active set: the equality-constrained optimum on those rows,
+    xw = x0 + H⁻¹Nλ with (NᵀH⁻¹N) λ = b − Nᵀx0 (x0 = −H⁻¹f, H = LLᵀ), accepted only if it is the QP's optimum:
+    λ ≥ 0 and every row within its bounds (the KKT conditions of the strictly convex QP), and the rows
+    independent. W (q rows of L⁻¹n_j), S (q×q) and v are scratch; lam[:q] holds λ on success."""
+    n = f.size
+    if q > n:
+        return False
+    for j in range(q):  # W_j = L⁻¹ n_j by forward substitution from n_j's first nonzero
+        r, sign = active[0, j], float(active[1, j])
+        w = W[j]
+        w[:] = 0.0
+        start = r if r < n else (r - n) % nu
+        if r < n:
+            w[r] = sign
+        else:
+            for i in range(start, r - n + 1, nu):
+                w[i] = sign
+        for i in range(start, n):
+            t = w[i]
+            for k in range(start, i):
+                t -= L[i, k] * w[k]
+            w[i] = t / L[i, i]
+    for j in range(q):  # S = WWᵀ = NᵀH⁻¹N, Cholesky in place (lower), with GI's dependence test
+        for k in range(j + 1):
+            t = 0.0
+            for i in range(n):
+                t += W[j, i] * W[k, i]
+            S[j, k] = t
+        diag = S[j, j]
+        for k in range(j):
+            t = S[j, k]
+            for i in range(k):
+                t -= S[j, i] * S[k, i]
+            S[j, k] = t / S[k, k]
+        for k in range(j):
+            diag -= S[j, k] * S[j, k]
+        if not diag > _GI_DEPENDENT_RTOL * S[j, j] or not S[j, j] > 0.0:
+            return False
+        S[j, j] = math.sqrt(diag)
+    for j in range(q):  # λ = S⁻¹ (b − Nᵀx0)
+        lo, hi = _row_bounds(active[0, j], n, nu, lb_box, ub_box, lb_cum, ub_cum)
+        sign = float(active[1, j])
+        t = (lo if sign > 0 else -hi) - sign * _row_value(active[0, j], n, nu, x0)
+        for k in range(j):
+            t -= S[j, k] * lam[k]
+        lam[j] = t / S[j, j]
+    for j in range(q - 1, -1, -1):
+        t = lam[j]
+        for k in range(j + 1, q):
+            t -= S[k, j] * lam[k]
+        lam[j] = t / S[j, j]
+        if not lam[j] >= 0.0:  # also NaN
+            return False
+    v[:] = 0.0  # xw = x0 + L⁻ᵀ (Wᵀλ)
+    for j in range(q):
+        for i in range(n):
+            v[i] += W[j, i] * lam[j]
+    for i in range(n - 1, -1, -1):
+        v[i] /= L[i, i]
+        vi = v[i]
+        for k in range(i):
+            v[k] -= L[i, k] * vi
+    for i in range(n):
+        xw[i] = x0[i] + v[i]
+    p, _ = _most_violated(xw, nu, lb_box, ub_box, lb_cum, ub_cum, active, q)
+    return p < 0 and _within_bounds(xw, nu, lb_box, ub_box, lb_cum, ub_cum)
+
+
+@njit(cache=True)
 def gi_solve(
     H: Array,
     f: Array,
@@ -467,6 +617,7 @@ def gi_solve(
     """
     n = f.size
     d, z, rv, lam = work[0], work[1], work[2], work[3]
+    guess = _shift_active_set(active, counts[1], n, nu)  # the last solve's active set, one stage on
     counts[0] = counts[1] = 0
     if not _bounds_ok(n, nu, lb_box, ub_box, lb_cum, ub_cum):
         return _GI_BAD_BOUNDS
@@ -507,6 +658,15 @@ def gi_solve(
     for i in range(n):
         if abs(x[i]) > limit:
             return GI_INACCURATE
+    # Warm start: the last tick's active set shifted often is this tick's (a limit held over the horizon);
+    # verified by the KKT conditions, else the method starts from the unconstrained optimum as always.
+    if guess > 0 and _solve_on_active_set(
+        f, lb_box, ub_box, lb_cum, ub_cum, nu, L, J, R, x, z, d, lam, active, guess
+    ):  # fmt: skip
+        x[:] = z
+        counts[1] = guess
+        cost[0] = _kkt_cost(f, x, lam, active, guess, nu, lb_box, ub_box, lb_cum, ub_cum)
+        return _GI_OK
     q = 0
     have_J = False
     while True:
@@ -515,24 +675,17 @@ def gi_solve(
             counts[1] = q
             if not _within_bounds(x, nu, lb_box, ub_box, lb_cum, ub_cum):
                 return GI_INACCURATE
-            # KKT: Hx + f = N λ and N_jᵀx = b_j on the active rows, so ½xᵀHx + fᵀx = ½(fᵀx + Σ λ_j b_j).
-            c = 0.0
-            for i in range(n):
-                c += f[i] * x[i]
-            for j in range(q):
-                lo, hi = _row_bounds(active[0, j], n, nu, lb_box, ub_box, lb_cum, ub_cum)
-                c += lam[j] * (lo if active[1, j] > 0 else -hi)
-            cost[0] = 0.5 * c
+            cost[0] = _kkt_cost(f, x, lam, active, q, nu, lb_box, ub_box, lb_cum, ub_cum)
             return _GI_OK
         if not have_J:  # J = L⁻ᵀ, only once some row is violated
             J[:, :] = 0.0
-            for c in range(n):  # row c of L⁻ᵀ = column c of L⁻¹: L w = e_c by forward substitution
-                J[c, c] = 1.0 / L[c, c]
-                for i in range(c + 1, n):
+            for col in range(n):  # row col of L⁻ᵀ = column col of L⁻¹: L w = e_col by forward substitution
+                J[col, col] = 1.0 / L[col, col]
+                for i in range(col + 1, n):
                     t = 0.0
-                    for k in range(c, i):
-                        t -= L[i, k] * J[c, k]
-                    J[c, i] = t / L[i, i]
+                    for k in range(col, i):
+                        t -= L[i, k] * J[col, k]
+                    J[col, i] = t / L[i, i]
             have_J = True
         lo, hi = _row_bounds(p, n, nu, lb_box, ub_box, lb_cum, ub_cum)
         sign = float(side)
