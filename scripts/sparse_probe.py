@@ -17,13 +17,15 @@ import numpy as np
 import osqp
 import scipy.sparse as sp
 
-from autopilot.bench import _trajectory
-from autopilot.control.factory import mpc_settings
+from autopilot.control.factory import Kind, mpc_settings
 from autopilot.control.mpc import Backend, LpvMpc
 from autopilot.model.lpv import RemusLpv
 from autopilot.model.state import TRACKED
+from autopilot.replay import closed_loop, load_scenario, scenario_controller
 
-veh, S, Rf = _trajectory(400)
+_data = load_scenario()  # the paper scenario's closed loop (autopilot bench's), 400 ticks from 10 s on
+_run = closed_loop(_data, scenario_controller(_data, Kind.LPV_MPC), ticks=1400)
+veh, S, Rf = _data.vehicle, _run.states[1000:], _run.refs[1000:]
 for N in (10, 50, 100):
     s = mpc_settings(veh, {"horizon": N, "backend": Backend.GI})
     mpc = LpvMpc(RemusLpv(veh), s, TRACKED)
