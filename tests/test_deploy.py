@@ -196,7 +196,7 @@ def test_readme_covers_operations() -> None:
 def test_signing_key_is_wired_end_to_end(tmp_path: Path) -> None:
     """The env file names the key file, the unit loads /etc/remus/signing.key as a credential and passes it,
     and install.sh's key step creates a mode-600 passphrase file the autopilot accepts (and keeps an existing one)."""
-    from autopilot.app import load_signing_key
+    from autopilot.links.signing import load_signing_key
 
     d = _directives("remus-autopilot.service")
     assert d["LoadCredential"] == ["signing.key:/etc/remus/signing.key"]

@@ -1,1 +1,2 @@
-"""The ground-station side of the autopilot: the MAVLink protocol handlers and the telemetry streams."""
+"""The ground-station protocol: routing by target and owner, COMMAND_LONG, the parameter protocol, telemetry
+streams (one small builder per stream), status text and rejection reporting, the FTP NAK."""
