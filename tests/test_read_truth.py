@@ -6,10 +6,10 @@ from pathlib import Path
 
 import numpy as np
 
-from autopilot.app import RUN_LOG_COLUMNS, RunLogWriter
 from autopilot.control.base import Limits, Mode, Status
 from autopilot.control.factory import limits_of
 from autopilot.model.actuators import trim_position
+from autopilot.runlog import RUN_LOG_COLUMNS, RunLogWriter
 from sitl.metrics import compute_metrics
 from sitl.procrun import read_truth
 from sitl.runner import scenario_vehicle
