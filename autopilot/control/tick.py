@@ -29,6 +29,10 @@ from autopilot.model.lpv import RemusLpv, schedule_kernel
 Array = NDArray[np.float64]
 IntArray = NDArray[np.int64]
 
+# numba's on-disk cache of _compiled_tick keeps the kernels it was compiled with (gi_solve, condense_kernel, ...)
+# and is invalidated only when this file changes: bump this after changing one of them in another file.
+_KERNELS_REVISION = 2  # 2: gi_solve warm-starts from the last active set
+
 
 def bind_remus_tick(model: RemusLpv, b: TickBuffers) -> Callable[[float, int, int, bool], None]:
     """tick(dt, iterations, iter_limit, finish) on the buffers b for `model` (CompiledLpvModel's contract)."""

@@ -37,10 +37,6 @@ if TYPE_CHECKING:
 Array = NDArray[np.float64]
 IntArray = NDArray[np.int64]
 
-# numba's on-disk cache of _compiled_tick keeps the kernels it was compiled with (gi_solve, condense_kernel, ...)
-# and is invalidated only when this file changes: bump this after changing one of them in another file.
-_KERNELS_REVISION = 2  # 2: gi_solve warm-starts from the last active set
-
 U_SCHED_MIN = 0.2  # m/s: the factorisation is exact for |u| >= this
 
 # Layout of the packed parameter vector used by the kernels.

@@ -38,7 +38,7 @@ class FailingSolver:
 
 
 INJECTED_DEADLINE_US = 2000.0
-"""The MPC solve budget (µs) set by --inject-deadline-overrun-every when the settings have none."""
+"""The MPC solve budget (µs) set by --deadline-overrun-every when the settings have none."""
 
 
 class SlowSolver:
