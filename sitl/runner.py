@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import sys
 import time
 from dataclasses import dataclass
 
@@ -14,6 +13,7 @@ from autopilot.model.dynamics import derivative, saturate
 from autopilot.model.integrate import rk4_step
 from autopilot.model.vehicle import Vehicle, load_vehicle
 from sitl.log import RunLog
+from sitl.progress import ProgressBar
 from sitl.scenario import Scenario
 
 DT_S = 0.01
@@ -31,29 +31,6 @@ class RunResult:
 def scenario_vehicle(scenario: Scenario, vehicle: Vehicle | None = None) -> Vehicle:
     v = vehicle if vehicle is not None else load_vehicle(scenario.vehicle_file)
     return v.with_ballast(scenario.ballast_n) if scenario.ballast_n is not None else v
-
-
-class Progress:
-    """A one-line progress bar on stderr (only on a terminal, only for runs longer than a few seconds)."""
-
-    def __init__(self, label: str, total: int, enabled: bool) -> None:
-        self.label, self.total = label, total
-        self.enabled = enabled and sys.stderr.isatty()
-        self._last = -1
-
-    def update(self, k: int) -> None:
-        if not self.enabled:
-            return
-        pct = (100 * k) // self.total
-        if pct != self._last:
-            self._last = pct
-            bar = "#" * (pct // 4)
-            sys.stderr.write(f"\r{self.label:<10} [{bar:<25}] {pct:3d}%")
-            sys.stderr.flush()
-
-    def close(self) -> None:
-        if self.enabled:
-            sys.stderr.write("\n")
 
 
 def run_in_process(
@@ -87,7 +64,7 @@ def run_in_process(
     u_prev = np.array([0.0, 0.0, _trim_thrust(plant_vehicle, float(x[0]))])
     ctrl.reset(u_prev)
     log = RunLog(n, DT_S, u_initial=u_prev.copy())
-    bar = Progress(kind.value, n, progress and scenario.duration_s > 5.0)
+    bar = ProgressBar(kind.value, n, progress and scenario.duration_s > 5.0)
     rng = np.random.default_rng(scenario.seed)
     noise = np.zeros((n, 12))
     if feedback_noise is not None:
