@@ -1,8 +1,9 @@
-"""Byte-level vehicle-link transports: one small interface, a loopback pair for tests, a Zenoh peer link.
+"""Byte-level vehicle-link transports: one small interface and a Zenoh peer link.
 
 A transport moves opaque frames (MAVLink 2 bytes; the codec lives elsewhere) on short named channels between
 the autopilot and the vehicle (SITL). It knows nothing about message contents. httpx's transport + MockTransport
-is the model: layers above take a `Transport` and tests hand them a `LoopbackTransport`.
+is the model: layers above take a `Transport`, and tests hand them the loopback pair of
+tests/support/loopback.py.
 """
 
 from __future__ import annotations
@@ -12,7 +13,6 @@ import dataclasses
 import json
 import os
 import queue
-import random
 import re
 import threading
 import time
@@ -78,12 +78,12 @@ class Transport(Protocol):
         """Release the link; idempotent."""
 
 
-def _check_channel(channel: str) -> None:
+def check_channel(channel: str) -> None:
     if channel not in CHANNELS:
         raise ValueError(f"unknown channel {channel!r}; expected one of {CHANNELS}")
 
 
-def _drain(
+def drain(
     inbox: queue.SimpleQueue[tuple[Channel, bytes]], timeout_s: float, spin_s: float = 0.0
 ) -> list[tuple[Channel, bytes]]:
     """Everything in `inbox`; waits up to `timeout_s` for the first frame, the first `spin_s` of it busy."""
@@ -104,85 +104,6 @@ def _drain(
         while True:
             frames.append(inbox.get_nowait())
     return frames
-
-
-# ---------------------------------------------------------------------------------------------------- loopback
-
-
-@dataclass(frozen=True)
-class LinkFaults:
-    """Seeded fault injection for one direction of a `LoopbackTransport` pair."""
-
-    drop_p: float = 0.0
-    """Probability a frame is silently lost."""
-    duplicate_p: float = 0.0
-    """Probability a frame is delivered twice."""
-    reorder_p: float = 0.0
-    """Probability a frame is held back and delivered right after the next one."""
-    seed: int = 0
-    """Seed of the `random.Random` that decides; same seed and traffic give the same faults."""
-
-    def __post_init__(self) -> None:
-        for name in ("drop_p", "duplicate_p", "reorder_p"):
-            if not 0.0 <= getattr(self, name) <= 1.0:
-                raise ValueError(f"{name} must be in [0, 1], got {getattr(self, name)}")
-
-
-class LoopbackTransport:
-    """One end of an in-process link built by `LoopbackTransport.pair()`; thread-safe."""
-
-    def __init__(self, faults: LinkFaults | None = None) -> None:
-        self._inbox: queue.SimpleQueue[tuple[Channel, bytes]] = queue.SimpleQueue()
-        self._peer: LoopbackTransport | None = None
-        self._faults = faults or LinkFaults()
-        self._rng = random.Random(self._faults.seed)
-        self._held: tuple[Channel, bytes] | None = None  # frame being reordered
-        self._lock = threading.Lock()
-        self._stats = TransportStats()
-        self._closed = False
-
-    @classmethod
-    def pair(cls, faults: LinkFaults | None = None) -> tuple[LoopbackTransport, LoopbackTransport]:
-        """Two connected ends; `faults` applies to both directions (the second uses seed + 1)."""
-        a = cls(faults)
-        b = cls(dataclasses.replace(faults, seed=faults.seed + 1) if faults else None)
-        a._peer, b._peer = b, a
-        return a, b
-
-    @property
-    def stats(self) -> TransportStats:
-        return dataclasses.replace(self._stats)
-
-    def send(self, channel: Channel, frame: bytes) -> None:
-        _check_channel(channel)
-        with self._lock:
-            if not self.peer_alive() or self._peer is None:
-                self._stats.send_errors += 1
-                return
-            self._stats.frames_sent += 1
-            f, rng, item = self._faults, self._rng, (channel, bytes(frame))
-            if rng.random() < f.drop_p:
-                return
-            out = [item, item] if rng.random() < f.duplicate_p else [item]
-            if self._held is None and rng.random() < f.reorder_p:
-                self._held = item
-                return
-            if self._held is not None:
-                out.append(self._held)
-                self._held = None
-            for it in out:
-                self._peer._inbox.put(it)
-
-    def recv(self, timeout_s: float, spin_s: float = 0.0) -> list[tuple[Channel, bytes]]:
-        frames = [] if self._closed else _drain(self._inbox, timeout_s, spin_s)
-        self._stats.frames_received += len(frames)
-        return frames
-
-    def peer_alive(self) -> bool:
-        return not self._closed and self._peer is not None and not self._peer._closed
-
-    def close(self) -> None:
-        self._closed = True
 
 
 # ---------------------------------------------------------------------------------------------------- zenoh
@@ -324,7 +245,7 @@ class ZenohTransport:
     def send(self, channel: Channel, frame: bytes) -> None:
         publisher = self._publishers.get(channel)
         if publisher is None:
-            _check_channel(channel)
+            check_channel(channel)
             raise ValueError(f"role {self.role!r} does not publish {channel!r}")
         try:
             if self._closed or not _matching(publisher):
@@ -339,7 +260,7 @@ class ZenohTransport:
     def recv(self, timeout_s: float, spin_s: float = 0.0) -> list[tuple[Channel, bytes]]:
         if self._closed:
             return []
-        frames = self._poll_fifo(timeout_s, spin_s) if self.polled else _drain(self._inbox, timeout_s, spin_s)
+        frames = self._poll_fifo(timeout_s, spin_s) if self.polled else drain(self._inbox, timeout_s, spin_s)
         self._stats.frames_received += len(frames)
         return frames
 

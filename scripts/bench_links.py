@@ -29,16 +29,10 @@ from autopilot.control.factory import Kind
 from autopilot.model.plant_jit import JitPlant
 from autopilot.model.vehicle import load_vehicle
 from messages import mav
-from sitl.procrun import command, run_processes, setpoint, stop_process
+from sitl.procrun import command, free_port, run_processes, setpoint, stop_process
 from sitl.scenario import load_scenario
 from sitl.sensors import SensorSuite
 from sitl.vehicle_sim import step_frames
-
-
-def free_port(kind: int = socket.SOCK_DGRAM) -> int:
-    with socket.socket(socket.AF_INET, kind) as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
 
 
 def lockstep_speed(link: str, seconds: float, busy_poll: bool | None = None) -> dict[str, float]:

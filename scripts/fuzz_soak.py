@@ -18,21 +18,14 @@ import time
 from pathlib import Path
 
 from messages import mav
-from sitl.gcs import GCS_FOCUS, VEHICLE_FOCUS, Fuzzer, RawGcs, UdpRelay
 from sitl.procrun import command, free_port, setpoint, stop_process
 
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # the checkout: test doubles live in tests.support
+from tests.support.fuzz import GCS_FOCUS, VEHICLE_FOCUS, Fuzzer
+from tests.support.gcs import RawGcs, try_arm
+from tests.support.relay import UdpRelay
+
 SITL_COUNTS = re.compile(r"(\d+) steps.* (\d+) non-finite commands, (\d+) out-of-limit commands")
-
-
-def _arm(gcs: RawGcs, timeout_s: float = 30.0) -> bool:
-    deadline = time.monotonic() + timeout_s
-    while time.monotonic() < deadline:
-        gcs.send(command(mav.MAV_CMD_COMPONENT_ARM_DISARM, 1.0))
-        ack = gcs.wait(lambda m: mav.msg_type(m) == "COMMAND_ACK" and m.command == 400, 1.0)
-        if ack is not None and ack.result == mav.MAV_RESULT_ACCEPTED:
-            return True
-        time.sleep(0.2)
-    return False
 
 
 def run(frames: int, rate_hz: float, seed: int, out: Path) -> int:
@@ -48,7 +41,7 @@ def run(frames: int, rate_hz: float, seed: int, out: Path) -> int:
         for name, cmd in (("sitl", sitl), ("autopilot", ap)):
             with (out / f"{name}.err").open("wb") as err:
                 procs[name] = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=err)
-        if gcs.wait(lambda m: mav.msg_type(m) == "HEARTBEAT", 30.0) is None or not _arm(gcs):
+        if gcs.wait(lambda m: mav.msg_type(m) == "HEARTBEAT", 30.0) is None or not try_arm(gcs):
             print("autopilot did not come up / arm", file=sys.stderr)
             return 1
         gcs_fuzz, veh_fuzz = Fuzzer(seed, GCS_FOCUS), Fuzzer(seed + 1, VEHICLE_FOCUS)

@@ -28,8 +28,11 @@ import numpy as np
 
 from autopilot.app import read_run_log
 from messages import mav
-from sitl.gcs import GCS_FOCUS, Fuzzer, RawGcs
 from sitl.procrun import command, free_port, setpoint, stop_process
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # the checkout: test doubles live in tests.support
+from tests.support.fuzz import GCS_FOCUS, Fuzzer
+from tests.support.gcs import RawGcs, try_arm
 
 SITL_COUNTS = re.compile(r"(\d+) steps.* (\d+) non-finite commands, (\d+) out-of-limit commands")
 CHANGE_EVERY_S = 20.0
@@ -57,12 +60,6 @@ def rss_mb(pid: int) -> float:
 
 def _armed(m: object) -> bool:
     return bool(getattr(m, "base_mode", 0) & mav.MAV_MODE_FLAG_SAFETY_ARMED)
-
-
-def _arm(gcs: RawGcs) -> bool:
-    gcs.send(command(mav.MAV_CMD_COMPONENT_ARM_DISARM, 1.0))
-    ack = gcs.wait(lambda m: mav.msg_type(m) == "COMMAND_ACK" and m.command == 400, 1.0)
-    return ack is not None and ack.result == mav.MAV_RESULT_ACCEPTED
 
 
 def tracking(truth_csv: Path, ap_log: Path) -> dict[str, float]:
@@ -115,7 +112,7 @@ def run(args: argparse.Namespace, out: Path) -> int:
             return 1
         q = r = 0.0
         gcs.send(setpoint(q, r))
-        while not _arm(gcs):
+        while not try_arm(gcs, 1.0):
             if procs["sitl"].poll() is not None or procs["autopilot"].poll() is not None:
                 return 1
         start = time.monotonic()
@@ -136,7 +133,7 @@ def run(args: argparse.Namespace, out: Path) -> int:
                     t_vehicle = int(m.time_boot_ms) / 1000.0
                     pitch = float(m.pitch)
                 elif kind == "HEARTBEAT" and mav.source(m) == (1, 1) and not _armed(m):
-                    rearms += int(_arm(gcs))
+                    rearms += int(try_arm(gcs, 1.0))
             if t_vehicle >= next_change:
                 next_change += CHANGE_EVERY_S
                 r = math.radians(rng.uniform(-RATE_MAX_DEG_S, RATE_MAX_DEG_S))

@@ -25,10 +25,9 @@ from __future__ import annotations
 import argparse
 import json
 import math
-import random
 import sys
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import IO
@@ -45,6 +44,7 @@ from autopilot.shutdown import StopSignals, exit_code
 from autopilot.spin import SpinCpuError, spin_cpu_option
 from messages import mav
 from messages.mav import Message
+from sitl.faults import FaultyLink, StuckFin, parse_link_faults, parse_stuck_fin
 from sitl.scenario import load_scenario
 from sitl.sensors import SensorFrame, SensorSettings, SensorSuite
 
@@ -117,7 +117,6 @@ class Actuators:
         return self.position.copy()
 
 
-_FINS = {"stern": 0, "rudder": 1}
 _LIMIT_TOL = 1e-6  # float32 rounding of a command clipped exactly to the limit
 
 
@@ -130,90 +129,6 @@ def command_within_limits(vehicle: Vehicle, cmd: Array) -> bool:
         and abs(cmd[1]) <= fin
         and lim.thrust_min_n - _LIMIT_TOL <= cmd[2] <= lim.thrust_max_n + _LIMIT_TOL
     )
-
-
-@dataclass(frozen=True)
-class StuckFin:
-    """A fin jammed at `angle_rad` from vehicle time `t0_s` on."""
-
-    index: int
-    """0 stern plane, 1 rudder (the input order)."""
-    angle_rad: float
-    t0_s: float
-
-
-def parse_stuck_fin(text: str) -> StuckFin:
-    """`rudder:DEG:T0` or `stern:DEG:T0`."""
-    try:
-        fin, deg, t0 = text.split(":")
-        return StuckFin(_FINS[fin], math.radians(float(deg)), float(t0))
-    except (ValueError, KeyError) as exc:
-        raise argparse.ArgumentTypeError(f"--stuck-fin wants FIN:DEG:T0 with FIN stern|rudder, got {text!r}") from exc
-
-
-@dataclass(frozen=True)
-class LinkFaultSpec:
-    drop_p: float
-    dup_p: float
-    reorder_p: float
-    seed: int
-
-
-def parse_link_faults(text: str) -> LinkFaultSpec:
-    """`DROP,DUP,REORDER,SEED`, e.g. `0.2,0.1,0.1,7`."""
-    try:
-        d, u, r, seed = text.split(",")
-        spec = LinkFaultSpec(float(d), float(u), float(r), int(seed))
-    except ValueError as exc:
-        raise argparse.ArgumentTypeError(f"--link-faults wants DROP,DUP,REORDER,SEED, got {text!r}") from exc
-    if not all(0.0 <= p <= 1.0 for p in (spec.drop_p, spec.dup_p, spec.reorder_p)):
-        raise argparse.ArgumentTypeError("--link-faults probabilities must be in [0, 1]")
-    return spec
-
-
-class FaultyLink:
-    """A vehicle link losing, duplicating and reordering the messages it receives (seeded)."""
-
-    def __init__(self, inner: VehicleLink, spec: LinkFaultSpec) -> None:
-        self.inner, self.spec = inner, spec
-        self._rng = random.Random(spec.seed)
-        self._held: list[Message] = []
-        self.dropped = self.duplicated = self.reordered = 0
-
-    def _mangle(self, msgs: list[Message], held: list[Message]) -> list[Message]:
-        out: list[Message] = []
-        for m in msgs:
-            x = self._rng.random()
-            if x < self.spec.drop_p:
-                self.dropped += 1
-                continue
-            if x < self.spec.drop_p + self.spec.reorder_p and not held:
-                self.reordered += 1
-                held.append(m)  # delivered right after the next one
-                continue
-            out.append(m)
-            if held:
-                out.extend(held)
-                held.clear()
-            if self._rng.random() < self.spec.dup_p:
-                self.duplicated += 1
-                out.append(m)
-        return out
-
-    def send(self, msg: Message) -> None:
-        self.inner.send(msg)
-
-    def send_many(self, msgs: Sequence[Message]) -> None:
-        self.inner.send_many(msgs)
-
-    def poll(self, timeout_s: float, spin_s: float = 0.0) -> list[Message]:
-        return self._mangle(self.inner.poll(timeout_s, spin_s), self._held)
-
-    def peer_alive(self) -> bool | None:
-        return self.inner.peer_alive()
-
-    def close(self) -> None:
-        self.inner.close()
 
 
 def euler_to_quaternion(phi: float, theta: float, psi: float) -> list[float]:

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import dataclasses
-import importlib.util
 import json
 from pathlib import Path
 
@@ -14,11 +13,9 @@ from sitl.campaign import (
     RESULTS_JSONL,
     CampaignSpec,
     CampaignSpecError,
-    PoolExecutor,
     SerialExecutor,
     draw,
     finalize,
-    is_timing,
     load_spec,
     load_table,
     main_campaign,
@@ -26,36 +23,7 @@ from sitl.campaign import (
     perturbed_plant,
     run_campaign,
 )
-
-EXAMPLE = Path(__file__).resolve().parents[1] / "sitl" / "campaigns" / "mismatch20.toml"
-
-
-def small_spec(tmp: Path) -> Path:
-    """The example spec cut to 4 draws of a 5 s scenario (x 2 controllers = 8 runs)."""
-    text = EXAMPLE.read_text().replace("runs = 40 ", "runs = 4 ").replace("# duration_s = 30.0", "duration_s = 5.0")
-    path = tmp / "small.toml"
-    path.write_text(text)
-    return path
-
-
-@pytest.fixture(scope="module")
-def spec_and_reference(tmp_path_factory: pytest.TempPathFactory) -> tuple[CampaignSpec, dict[str, np.ndarray]]:
-    """An uninterrupted campaign run serially in this process: the reference table."""
-    tmp = tmp_path_factory.mktemp("campaign")
-    spec = load_spec(small_spec(tmp))
-    assert spec.runs == 4 and spec.scenarios[0].duration_s == 5.0
-    outcome = run_campaign(spec, tmp / "serial", SerialExecutor())
-    assert outcome.complete and outcome.ran_now == 8
-    finalize(spec, tmp / "serial", figures=False)
-    return spec, load_table(tmp / "serial" / "results.npz")
-
-
-def assert_same_results(a: dict[str, np.ndarray], b: dict[str, np.ndarray]) -> None:
-    """Bitwise-identical columns, timing columns aside."""
-    assert [k for k in a if not is_timing(k)] == [k for k in b if not is_timing(k)]
-    for k in a:
-        if not is_timing(k):
-            assert a[k].dtype == b[k].dtype and a[k].tobytes() == b[k].tobytes(), k
+from tests.support.campaigns import EXAMPLE, assert_same_results, small_spec
 
 
 def test_example_spec_parses() -> None:
@@ -80,37 +48,6 @@ def test_draw_is_a_pure_function_of_seed_and_index() -> None:
     p = perturbed_plant(v, d)
     assert p.hydro.X_uu == v.hydro.X_uu * dict(d.hydro)["X_uu"]
     assert p.mass.weight_n - p.mass.buoyancy_n == pytest.approx(v.mass.weight_n - v.mass.buoyancy_n)
-
-
-def test_local_pool_gives_identical_results(
-    spec_and_reference: tuple[CampaignSpec, dict[str, np.ndarray]], tmp_path: Path
-) -> None:
-    spec, reference = spec_and_reference
-    pool = PoolExecutor(2)
-    try:
-        assert run_campaign(spec, tmp_path, pool).complete
-    finally:
-        pool.close()
-    finalize(spec, tmp_path, figures=False)
-    assert_same_results(reference, load_table(tmp_path / "results.npz"))
-    assert list(reference["run_index"]) == [0, 0, 1, 1, 2, 2, 3, 3]
-    assert list(reference["controller"]) == ["lpv-mpc", "pid"] * 4
-
-
-@pytest.mark.skipif(importlib.util.find_spec("ray") is None, reason="optional extra `campaign` (ray) not installed")
-def test_ray_gives_identical_results(
-    spec_and_reference: tuple[CampaignSpec, dict[str, np.ndarray]], tmp_path: Path
-) -> None:
-    from sitl.campaign import RayExecutor
-
-    spec, reference = spec_and_reference
-    ray_exec = RayExecutor("local", 2)
-    try:
-        assert run_campaign(spec, tmp_path, ray_exec).complete
-    finally:
-        ray_exec.close()
-    finalize(spec, tmp_path, figures=False)
-    assert_same_results(reference, load_table(tmp_path / "results.npz"))
 
 
 def test_resume_redoes_nothing_and_loses_nothing(

@@ -3,11 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
-import json
 import math
-import subprocess
-import sys
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -19,19 +15,9 @@ from autopilot.model.vehicle import load_vehicle
 from sitl.metrics import compute_metrics
 from sitl.runner import run_in_process
 from sitl.scenario import ScenarioError, load_scenario, parse_scenario
+from tests.support.scenarios import FROM_REST
 
 VEH = load_vehicle().with_ballast(0.0)
-
-FROM_REST = """
-name = "rest"
-duration_s = 25.0
-[vehicle]
-ballast_n = 0.0
-[reference.u_m_s]
-offset = 1.2
-[reference.r_deg_s]
-steps = [{ t_s = 15.0, amplitude = 3.0 }]
-"""
 
 
 @pytest.mark.parametrize("kind", [Kind.LPV_MPC, Kind.PID])
@@ -106,28 +92,6 @@ def test_builtin_paper_scenario_spans_the_speed_range() -> None:
     assert np.abs(refs[:, 1]).max() > 0 and np.abs(refs[:, 2]).max() > 0
     with pytest.raises(ScenarioError, match="no such file"):
         load_scenario("no-such-scenario")
-
-
-def test_metrics_schema_and_cli_outputs(tmp_path: Path) -> None:
-    scen = tmp_path / "short.toml"
-    scen.write_text(FROM_REST.replace("duration_s = 25.0", "duration_s = 8.0"))
-    out = tmp_path / "run"
-    cmd = [sys.executable, "-m", "sitl.cli", "run", "--in-process", "--scenario", str(scen), "--out", str(out)]
-    done = subprocess.run(cmd, capture_output=True, text=True, timeout=300)
-    assert done.returncode == 0, done.stderr
-    for sub in ("lpv-mpc", "pid"):
-        m = json.loads((out / sub / "metrics.json").read_text())
-        assert set(m) == {"controller", "scenario", "duration_s", "channels", "effort", "constraints", "solver"}
-        assert set(m["channels"]) == {"u", "q", "r"}
-        assert set(m["channels"]["q"]) == {"rmse", "iae", "max_abs"}
-        assert len(m["effort"]["sum_abs_du"]) == 3
-        assert set(m["solver"]) == {"p50_us", "p99_us", "max_us", "failures", "fallbacks"}
-        assert (out / sub / "log.csv").stat().st_size > 0
-        assert (out / sub / "fig6_controls.png").exists()
-    assert (out / "fig3_q.png").exists()
-    # Never overwrite without --force.
-    again = subprocess.run(cmd, capture_output=True, text=True, timeout=300)
-    assert again.returncode == 2 and "--force" in again.stderr
 
 
 def test_compute_metrics_counts_violations() -> None:

@@ -4,27 +4,21 @@ that they fall back to the parameter protocol without waiting). The autopilot co
 from __future__ import annotations
 
 import pytest
-from test_fuzz import _FakeGcs, _FakeLink
-from test_timed_setpoints import from_gcs
 
-from autopilot.app import VERSION, AppConfig, Autopilot
-from autopilot.control.factory import Kind
-from autopilot.model.vehicle import load_vehicle
-from autopilot.params import ParamTable
+from autopilot.app import VERSION, Autopilot
 from messages import mav
 from messages.mav import Message
 from sitl.procrun import command
+from tests.support.fakes import FakeGcs, from_gcs, make_core
 
 
 @pytest.fixture
-def core() -> tuple[Autopilot, _FakeGcs]:
-    vehicle = load_vehicle(None)
-    gcs = _FakeGcs()
-    app = Autopilot(AppConfig(vehicle=vehicle, params=ParamTable(vehicle, Kind.LPV_MPC)), gcs, _FakeLink())  # type: ignore[arg-type]
+def core() -> tuple[Autopilot, FakeGcs]:
+    app, gcs, _link = make_core()
     return app, gcs
 
 
-def sent(gcs: _FakeGcs, kind: str) -> list[Message]:
+def sent(gcs: FakeGcs, kind: str) -> list[Message]:
     return [m for m in gcs.sent if mav.msg_type(m) == kind]
 
 
@@ -35,7 +29,7 @@ def sent(gcs: _FakeGcs, kind: str) -> list[Message]:
         command(mav.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES, 1.0),
     ],
 )
-def test_autopilot_version_on_request(core: tuple[Autopilot, _FakeGcs], request_msg: Message) -> None:
+def test_autopilot_version_on_request(core: tuple[Autopilot, FakeGcs], request_msg: Message) -> None:
     app, gcs = core
     app.on_gcs(from_gcs(request_msg))
     (ack,) = sent(gcs, "COMMAND_ACK")
@@ -52,7 +46,7 @@ def ftp(seq: int, session: int, opcode: int) -> Message:
 
 
 @pytest.mark.parametrize(("opcode", "error"), [(4, 10), (3, 10), (5, 7), (1, 7)])  # OpenFileRO, ListDir, Read, ...
-def test_ftp_requests_get_an_immediate_nak(core: tuple[Autopilot, _FakeGcs], opcode: int, error: int) -> None:
+def test_ftp_requests_get_an_immediate_nak(core: tuple[Autopilot, FakeGcs], opcode: int, error: int) -> None:
     app, gcs = core
     app.on_gcs(from_gcs(ftp(0xFFFF, 3, opcode)))
     (reply,) = sent(gcs, "FILE_TRANSFER_PROTOCOL")
@@ -62,7 +56,7 @@ def test_ftp_requests_get_an_immediate_nak(core: tuple[Autopilot, _FakeGcs], opc
     assert (p[2], p[3], p[4], p[5], p[12]) == (3, 129, 1, opcode, error)  # session, NAK, size, req_opcode, error
 
 
-def test_ftp_replies_are_not_answered(core: tuple[Autopilot, _FakeGcs]) -> None:
+def test_ftp_replies_are_not_answered(core: tuple[Autopilot, FakeGcs]) -> None:
     app, gcs = core
     for opcode in (128, 129):
         app.on_gcs(from_gcs(ftp(1, 0, opcode)))

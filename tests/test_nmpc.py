@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import importlib.util
-import subprocess
 import sys
 from typing import Any
 
@@ -107,12 +106,3 @@ def test_missing_casadi_is_a_clear_error(vehicle: Vehicle, monkeypatch: pytest.M
     monkeypatch.delitem(sys.modules, "autopilot.control.nmpc", raising=False)
     with pytest.raises(RuntimeError, match=r"pip install '\.\[bench\]'"):
         build_controller(Kind.NMPC, vehicle)
-
-
-def test_nothing_else_imports_casadi() -> None:
-    code = (
-        "import sys\n"
-        "import autopilot.bench, autopilot.control.factory, autopilot.cli, sitl.cli, sitl.runner\n"
-        "assert 'casadi' not in sys.modules, 'casadi imported'\n"
-    )
-    subprocess.run([sys.executable, "-c", code], check=True)

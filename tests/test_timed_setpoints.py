@@ -1,31 +1,21 @@
-"""REMUS_TIMED_SETPOINT: setpoints that take effect at a vehicle time (the autopilot core in-process), and the
-repeatable lockstep run they make possible (real processes, the paper scenario's time-varying profile)."""
+"""REMUS_TIMED_SETPOINT: setpoints that take effect at a vehicle time (the autopilot core in-process); the
+repeatable lockstep run they make possible is in tests/processes/."""
 
 from __future__ import annotations
 
 import math
-from pathlib import Path
 
 import numpy as np
 import pytest
-from test_fuzz import _FakeGcs, _FakeLink, _sensor_step
 
-from autopilot.app import MAX_TIMED_SETPOINTS, AppConfig, Autopilot
-from autopilot.control.factory import Kind
-from autopilot.model.vehicle import load_vehicle
-from autopilot.params import ParamTable
+from autopilot.app import MAX_TIMED_SETPOINTS, Autopilot
 from messages import mav
 from messages.mav import Message
-from sitl.procrun import command, run_processes, setpoint, timed_profile, timed_setpoint
+from sitl.procrun import command, setpoint, timed_profile, timed_setpoint
 from sitl.scenario import load_scenario
+from tests.support.fakes import from_gcs, make_core, sensor_step
 
 STEP_US = 10_000
-
-
-def from_gcs(m: Message) -> Message:
-    """m as the autopilot receives it from the GCS 255/190 (encoded and decoded: source ids set)."""
-    (out,) = mav.Codec(1, 1).decode(mav.Codec(255, 190).encode(m))
-    return out
 
 
 def timed(t_usec: int, u: float = 1.2, q: float = 0.0, r: float = 0.0) -> Message:
@@ -35,8 +25,7 @@ def timed(t_usec: int, u: float = 1.2, q: float = 0.0, r: float = 0.0) -> Messag
 @pytest.fixture
 def app() -> Autopilot:
     """A fresh autopilot core on fake links, its clock at step 0, armed by GCS 255/190."""
-    vehicle = load_vehicle(None)
-    core = Autopilot(AppConfig(vehicle=vehicle, params=ParamTable(vehicle, Kind.LPV_MPC)), _FakeGcs(), _FakeLink())  # type: ignore[arg-type]
+    core, _gcs, _link = make_core()
     step(core, 0)
     core.on_gcs(from_gcs(command(mav.MAV_CMD_COMPONENT_ARM_DISARM, 1.0, 21196.0)))
     assert core.armed
@@ -44,7 +33,7 @@ def app() -> Autopilot:
 
 
 def step(core: Autopilot, k: int) -> None:
-    for m in _sensor_step(k):
+    for m in sensor_step(k):
         core.on_vehicle(m)
 
 
@@ -118,8 +107,7 @@ def test_a_stale_duplicate_does_not_bring_an_old_reference_back(app: Autopilot) 
 
 
 def test_arming_drops_timed_setpoints_queued_by_another_gcs() -> None:
-    vehicle = load_vehicle(None)
-    core = Autopilot(AppConfig(vehicle=vehicle, params=ParamTable(vehicle, Kind.LPV_MPC)), _FakeGcs(), _FakeLink())  # type: ignore[arg-type]
+    core, _gcs, _link = make_core()
     step(core, 0)
     other = mav.message(
         "REMUS_TIMED_SETPOINT",
@@ -152,22 +140,6 @@ def test_live_setpoints_and_disarming_cancel_the_schedule(app: Autopilot, how: s
     for k in range(1, 60):
         step(app, k)
     assert float(app.ref[2]) != 0.25
-
-
-def test_lockstep_runs_of_a_time_varying_profile_are_byte_identical(tmp_path: Path) -> None:
-    """The paper scenario's references change from 2.5 s (q) and 5.5 s (r) on; the player sends them as timed
-    setpoints ahead of the vehicle clock, so two runs give the same truth log byte for byte."""
-    sc = load_scenario("paper")
-    refs = sc.references(np.arange(0.0, 8.0, 0.01))
-    assert np.ptp(refs[:, 1]) > 0.05 and np.ptp(refs[:, 2]) > 0.05
-    a = run_processes(sc, Kind.LPV_MPC, tmp_path / "a", duration_s=8.0)
-    b = run_processes(sc, Kind.LPV_MPC, tmp_path / "b", duration_s=8.0)
-    assert a.returncodes == b.returncodes == {"sitl": 0, "autopilot": 0}
-    assert not any("late" in t for t in a.statustexts + b.statustexts)
-    assert a.truth_csv is not None and b.truth_csv is not None
-    data = a.truth_csv.read_bytes()
-    assert len(data.splitlines()) == 801
-    assert data == b.truth_csv.read_bytes()
 
 
 def test_timed_profile_walks_the_grid_once_with_the_half_period_lead() -> None:

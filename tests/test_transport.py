@@ -1,52 +1,18 @@
-"""Vehicle-link transports: loopback pair, and real zenoh peers on 127.0.0.1 (in-process and child process)."""
+"""Vehicle-link transports: the tests' loopback pair, and real zenoh peers on 127.0.0.1 in-process."""
 
 import signal
-import socket
-import subprocess
-import sys
 import threading
 import time
-from collections.abc import Callable, Iterator
-from pathlib import Path
+from collections.abc import Iterator
 
 import pytest
 
 from autopilot import transport
-from autopilot.transport import (
-    Channel,
-    LinkFaults,
-    LoopbackTransport,
-    Role,
-    Transport,
-    ZenohTransport,
-)
-
-CHILD = Path(__file__).with_name("zenoh_peer_child.py")
-
-
-def free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
-
-
-def collect(t: Transport, n: int, timeout_s: float = 5.0) -> list[tuple[Channel, bytes]]:
-    """Receive until `n` frames arrived or `timeout_s` passed."""
-    frames: list[tuple[Channel, bytes]] = []
-    deadline = time.monotonic() + timeout_s
-    while len(frames) < n and time.monotonic() < deadline:
-        frames += t.recv(0.05)
-    return frames
-
-
-def wait_until(cond: Callable[[], bool], timeout_s: float) -> bool:
-    deadline = time.monotonic() + timeout_s
-    while not cond():
-        if time.monotonic() > deadline:
-            return False
-        time.sleep(0.01)
-    return True
-
+from autopilot.transport import Channel, Role, ZenohTransport
+from sitl.faults import LinkFaults
+from tests.support import free_port
+from tests.support.loopback import LoopbackTransport
+from tests.support.wait import collect, wait_until
 
 # ---------------------------------------------------------------------------------------------------- loopback
 
@@ -219,44 +185,6 @@ def test_zenoh_peer_alive_follows_the_other_session(
     autopilot.send("actuator", b"lost")
     assert autopilot.stats.send_errors == 1
     assert not autopilot.wait_for_peer(0.05)
-
-
-def test_zenoh_peer_in_child_process_exchanges_frames_and_exits_on_sigterm() -> None:
-    endpoint = f"tcp/127.0.0.1:{free_port()}"
-    with ZenohTransport("remus2", "autopilot", [endpoint], []) as autopilot:
-        child = subprocess.Popen(
-            [sys.executable, str(CHILD), "remus2", "sitl", "", endpoint],
-            stdout=subprocess.PIPE,
-            stderr=subprocess.PIPE,
-        )
-        try:
-            assert autopilot.wait_for_peer(10.0)
-            for i in range(100):
-                autopilot.send("actuator", bytes([i]))
-            assert collect(autopilot, 100) == [("sensor", bytes([i])) for i in range(100)]
-            child.send_signal(signal.SIGTERM)
-            assert wait_until(lambda: not autopilot.peer_alive(), 5.0)
-            _, err = child.communicate(timeout=10.0)
-            assert child.returncode == 0, err.decode()
-        finally:
-            if child.poll() is None:
-                child.kill()
-                child.communicate()
-
-
-def test_process_that_forgets_close_still_exits() -> None:
-    code = (
-        "from autopilot.transport import ZenohTransport\n"
-        f"t = ZenohTransport('remus3', 'sitl', ['tcp/127.0.0.1:{free_port()}'], [])\n"
-    )
-    proc = subprocess.Popen([sys.executable, "-c", code], stderr=subprocess.PIPE)
-    try:
-        _, err = proc.communicate(timeout=10.0)
-        assert proc.returncode == 0, err.decode()
-    finally:
-        if proc.poll() is None:
-            proc.kill()
-            proc.communicate()
 
 
 @pytest.mark.parametrize("vehicle_id", ["", "a/b", "remus*", "r 1", "**"])

@@ -2,11 +2,6 @@
 
 from __future__ import annotations
 
-import json
-import subprocess
-import sys
-from pathlib import Path
-
 import pytest
 
 from autopilot.model.vehicle import load_vehicle
@@ -41,24 +36,3 @@ def test_case_passes(results: dict[str, CaseResult], name: str) -> None:
 
 def test_turn_sign_follows_convention(results: dict[str, CaseResult]) -> None:
     assert results["rudder_turn_yaw_rate"].measured < 0.0  # +rudder turns to port
-
-
-def test_cli_json() -> None:
-    out = subprocess.run(
-        [sys.executable, "-m", "sitl.cli", "validate", "--json"], capture_output=True, text=True, timeout=120
-    )
-    assert out.returncode == 0, out.stderr
-    rows = json.loads(out.stdout)
-    assert {r["name"] for r in rows} == EXPECTED
-    for r in rows:
-        assert set(r) == {"name", "expected", "measured", "tolerance", "unit", "passed"}
-
-
-def test_cli_bad_vehicle_file(tmp_path: Path) -> None:
-    bad = tmp_path / "v.toml"
-    bad.write_text("[mass]\n")
-    out = subprocess.run(
-        [sys.executable, "-m", "sitl.cli", "validate", "--vehicle", str(bad)], capture_output=True, text=True
-    )
-    assert out.returncode == 2
-    assert "mass.weight_n" in out.stderr

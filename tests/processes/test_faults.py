@@ -21,10 +21,8 @@ import pytest
 from autopilot.app import read_run_log
 from messages import mav
 from messages.mav import Message
-from sitl.gcs import RawGcs
-from sitl.procrun import command, free_port, setpoint, stop_process
-
-pytestmark = pytest.mark.processes
+from sitl.procrun import free_port, setpoint, stop_process
+from tests.support.gcs import RawGcs, arm
 
 Q_REF, R_REF = math.radians(2.0), math.radians(-3.0)
 
@@ -58,14 +56,7 @@ class Rig:
         return (self.tmp / f"{name}.err").read_text()
 
     def arm(self, timeout_s: float = 30.0) -> None:
-        deadline = time.monotonic() + timeout_s
-        while time.monotonic() < deadline:
-            self.gcs.send(command(mav.MAV_CMD_COMPONENT_ARM_DISARM, 1.0))
-            ack = self.gcs.wait(lambda m: mav.msg_type(m) == "COMMAND_ACK" and m.command == 400, 1.0)
-            if ack is not None and ack.result == mav.MAV_RESULT_ACCEPTED:
-                return
-            time.sleep(0.2)
-        raise TimeoutError("could not arm")
+        arm(self.gcs, timeout_s)
 
     def stream(self, seconds: float, q: float = Q_REF, r: float = R_REF, until: str | None = None) -> list[Message]:
         """Send rate setpoints at 10 Hz (wall) for `seconds` (or until a STATUSTEXT containing `until`)."""
@@ -373,16 +364,3 @@ def test_logs_are_flushed_within_a_second_even_while_waiting_and_survive_kill_9(
 
 
 # ------------------------------------------------------------------------------------------------ the document
-def test_reliability_table_names_existing_tests() -> None:
-    root = Path(__file__).resolve().parents[1]
-    doc = (root / "docs" / "reliability.md").read_text()
-    named = re.findall(r"`(tests/[\w/]+\.py)::(\w+)`", doc)
-    assert len(named) >= 20
-    for path, name in named:
-        source = (root / path).read_text()
-        assert re.search(rf"^def {name}\(", source, re.MULTILINE), f"{path}::{name} named in docs/reliability.md"
-    # And every fault/fuzz/signing test is in the table.
-    for path in ("tests/test_faults.py", "tests/test_fuzz.py", "tests/test_signing.py"):
-        for name in re.findall(r"^def (test_\w+)\(", (root / path).read_text(), re.MULTILINE):
-            if name != "test_reliability_table_names_existing_tests":
-                assert (path, name) in named, f"{path}::{name} missing from docs/reliability.md"

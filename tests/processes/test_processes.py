@@ -13,7 +13,6 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from proc_pair import realtime_pair as start_realtime_pair
 
 from autopilot.control.factory import Kind
 from autopilot.params import SPECS
@@ -21,8 +20,7 @@ from messages import mav
 from messages.mav import Message
 from sitl.procrun import command, free_port, run_processes, setpoint
 from sitl.scenario import load_scenario
-
-pytestmark = pytest.mark.processes
+from tests.support.procs import realtime_pair as start_realtime_pair
 
 Q_REF, R_REF = math.radians(2.0), math.radians(-3.0)
 

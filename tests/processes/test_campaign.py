@@ -1,0 +1,50 @@
+"""Robustness campaigns on worker processes: a local process pool and a local Ray instance give results
+identical to the serial run's."""
+
+from __future__ import annotations
+
+import importlib.util
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from sitl.campaign import (
+    CampaignSpec,
+    PoolExecutor,
+    finalize,
+    load_table,
+    run_campaign,
+)
+from tests.support.campaigns import assert_same_results
+
+
+def test_local_pool_gives_identical_results(
+    spec_and_reference: tuple[CampaignSpec, dict[str, np.ndarray]], tmp_path: Path
+) -> None:
+    spec, reference = spec_and_reference
+    pool = PoolExecutor(2)
+    try:
+        assert run_campaign(spec, tmp_path, pool).complete
+    finally:
+        pool.close()
+    finalize(spec, tmp_path, figures=False)
+    assert_same_results(reference, load_table(tmp_path / "results.npz"))
+    assert list(reference["run_index"]) == [0, 0, 1, 1, 2, 2, 3, 3]
+    assert list(reference["controller"]) == ["lpv-mpc", "pid"] * 4
+
+
+@pytest.mark.skipif(importlib.util.find_spec("ray") is None, reason="optional extra `campaign` (ray) not installed")
+def test_ray_gives_identical_results(
+    spec_and_reference: tuple[CampaignSpec, dict[str, np.ndarray]], tmp_path: Path
+) -> None:
+    from sitl.campaign import RayExecutor
+
+    spec, reference = spec_and_reference
+    ray_exec = RayExecutor("local", 2)
+    try:
+        assert run_campaign(spec, tmp_path, ray_exec).complete
+    finally:
+        ray_exec.close()
+    finalize(spec, tmp_path, figures=False)
+    assert_same_results(reference, load_table(tmp_path / "results.npz"))
