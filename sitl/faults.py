@@ -122,6 +122,9 @@ def parse_stuck_fin(text: str) -> StuckFin:
     """`rudder:DEG:T0` or `stern:DEG:T0` (the `--stuck-fin` argument)."""
     try:
         fin, deg, t0 = text.split(":")
-        return StuckFin(_FINS[fin], math.radians(float(deg)), float(t0))
+        jam = StuckFin(_FINS[fin], math.radians(float(deg)), float(t0))
+        if not (math.isfinite(jam.angle_rad) and math.isfinite(jam.t0_s)):
+            raise ValueError(text)
+        return jam
     except (ValueError, KeyError) as exc:
         raise argparse.ArgumentTypeError(f"--stuck-fin wants FIN:DEG:T0 with FIN stern|rudder, got {text!r}") from exc

@@ -9,24 +9,14 @@ from pathlib import Path
 
 import pytest
 
-ROOT = Path(__file__).resolve().parents[1]
-DEPLOY = ROOT / "deploy"
-UNITS = ("remus-autopilot.service", "remus-sitl.service")
+from tests.support.deploy import DEPLOY, UNITS, directives
+
 VENV_BIN = Path(sys.executable).parent
-
-
-def _directives(name: str) -> dict[str, list[str]]:
-    d: dict[str, list[str]] = {}
-    for line in (DEPLOY / "systemd" / name).read_text().splitlines():
-        if line and not line.startswith(("#", "[")):
-            key, _, value = line.partition("=")
-            d.setdefault(key, []).append(value)
-    return d
 
 
 @pytest.mark.parametrize("name", UNITS)
 def test_unit_directives(name: str) -> None:
-    d = _directives(name)
+    d = directives(name)
     expected = {
         "Restart": ["on-failure"],
         "DynamicUser": ["yes"],
@@ -49,7 +39,7 @@ def test_unit_directives(name: str) -> None:
 
 
 def test_autopilot_unit_uses_watchdog_and_env_file() -> None:
-    d = _directives("remus-autopilot.service")
+    d = directives("remus-autopilot.service")
     assert d["Type"] == ["notify"] and d["WatchdogSec"] and d["NotifyAccess"] == ["main"]
     assert d["EnvironmentFile"] == ["/etc/remus/autopilot.env"]
     assert "AF_NETLINK" not in d["RestrictAddressFamilies"][0]
@@ -127,3 +117,11 @@ def test_readme_covers_operations() -> None:
     text = (DEPLOY / "README.md").read_text().lower()
     for topic in ("install", "journalctl", "logrotate", "update", "roll back", "watchdog"):
         assert topic in text, topic
+
+
+def test_compose_waits_for_a_healthy_sitl() -> None:
+    yaml = pytest.importorskip("yaml")
+    services = yaml.safe_load((DEPLOY / "compose.yaml").read_text())["services"]
+    assert services["sitl"]["healthcheck"]["test"][0] == "CMD"
+    for name in ("autopilot", "zenoh-router"):
+        assert services[name]["depends_on"] == {"sitl": {"condition": "service_healthy"}}

@@ -87,3 +87,20 @@ def test_vanished_socket_does_not_raise(tmp_path: Path) -> None:
     n = SystemdNotifier(env={"NOTIFY_SOCKET": str(tmp_path / "gone.sock"), "WATCHDOG_USEC": "1000"})
     assert not n.ready() and not n.ping()
     n.close()
+
+
+def test_health_file_is_touched_by_ping_at_most_once_a_second(tmp_path: Path) -> None:
+    health = tmp_path / "alive"
+    now = [100.0]
+    n = SystemdNotifier(env={"REMUS_HEALTH_FILE": str(health)}, clock=lambda: now[0])
+    assert not n.enabled
+    n.ping()
+    assert health.exists()
+    health.unlink()
+    now[0] += 0.5
+    n.ping()
+    assert not health.exists()  # rate-limited
+    now[0] += 0.6
+    n.ping()
+    assert health.exists()
+    SystemdNotifier(env={"REMUS_HEALTH_FILE": str(tmp_path / "no" / "dir")}).ping()  # never raises
