@@ -29,9 +29,10 @@ from autopilot.control.factory import Kind
 from autopilot.model.plant_jit import JitPlant
 from autopilot.model.vehicle import load_vehicle
 from messages import mav
-from sitl.procrun import command, free_port, run_processes, setpoint, stop_process
+from sitl.procrun import free_port, run_processes, stop_process
 from sitl.scenario import load_scenario
 from sitl.sensors import SensorSuite
+from sitl.setpoints import command, setpoint
 from sitl.vehicle_sim import step_frames
 
 

@@ -18,7 +18,8 @@ import time
 from pathlib import Path
 
 from messages import mav
-from sitl.procrun import command, free_port, setpoint, stop_process
+from sitl.procrun import free_port, stop_process
+from sitl.setpoints import command, setpoint
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # the checkout: test doubles live in tests.support
 from tests.support.fuzz import GCS_FOCUS, VEHICLE_FOCUS, Fuzzer

@@ -15,15 +15,13 @@ import time
 from collections.abc import Sequence
 from types import FrameType
 
-import numpy as np
-
 from autopilot import cliargs
 from autopilot.app import GCS_LINK_ID, SIGNING_ALLOW_UNSIGNED, SigningKeyError, load_signing_key
 from autopilot.shutdown import exit_code
 from messages import mav
 from messages.mav import Message
-from sitl.procrun import GCS_COMPID, GCS_SYSID, SETPOINT_PERIOD_S, TIMED_AHEAD_S, command, setpoint, timed_profile
 from sitl.scenario import Scenario, ScenarioError, load_scenario
+from sitl.setpoints import GCS_COMPID, GCS_SYSID, References, SetpointPlayer, command, scenario_references
 
 TELEMETRY_PERIOD_S = 1.0
 
@@ -73,6 +71,8 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 class Station:
+    """`sitl gcs`'s state: what the vehicle reported (armed, parameters, vehicle time) and the setpoints to send."""
+
     def __init__(self, conn: mav.Connection, args: argparse.Namespace) -> None:
         self.conn, self.args = conn, args
         self.scenario: Scenario | None = load_scenario(args.scenario) if args.scenario else None
@@ -80,11 +80,17 @@ class Station:
         self.params: dict[str, float] = {}
         self.param_count = -1
         self.vehicle_t_s = 0.0
-        self._speed_sent = math.nan
-        self._next_sp = 0.0
-        self._next_timed = 0  # next REMUS_TIMED_SETPOINT on the SETPOINT_PERIOD_S grid (--timed)
+        self.player = SetpointPlayer(self._references(), self.scenario if args.timed else None)
         self._next_line = 0.0
         self._attitude: Message | None = None
+
+    def _references(self) -> References | None:
+        if self.scenario is not None:
+            return scenario_references(self.scenario)
+        if self.args.rates is not None:
+            fixed = (self.args.speed, math.radians(self.args.rates[0]), math.radians(self.args.rates[1]))
+            return lambda _t_s: fixed
+        return None
 
     def handle(self, m: Message) -> None:
         kind = mav.msg_type(m)
@@ -105,29 +111,10 @@ class Station:
             self._attitude = m
             self.vehicle_t_s = int(m.time_boot_ms) / 1000.0
 
-    def references(self, t_s: float) -> tuple[float | None, float, float] | None:
-        if self.scenario is not None:
-            r = self.scenario.references(np.array([t_s]))[0]
-            return float(r[0]), float(r[1]), float(r[2])
-        if self.args.rates is not None:
-            return self.args.speed, math.radians(self.args.rates[0]), math.radians(self.args.rates[1])
-        return None
-
     def tick(self, now_s: float) -> None:
-        """Setpoints and telemetry lines due at `now_s` (wall or vehicle time)."""
-        if self.args.timed and self.scenario is not None:
-            msgs, self._next_timed = timed_profile(self.scenario, self._next_timed, self.vehicle_t_s + TIMED_AHEAD_S)
-            for m in msgs:
-                self.conn.send(m)
-        elif now_s >= self._next_sp:
-            self._next_sp = now_s + SETPOINT_PERIOD_S
-            refs = self.references(now_s)
-            if refs is not None:
-                u, q, r = refs
-                if u is not None and (math.isnan(self._speed_sent) or abs(u - self._speed_sent) > 1e-4):
-                    self.conn.send(command(mav.MAV_CMD_DO_CHANGE_SPEED, 1.0, u, -1.0))
-                    self._speed_sent = u
-                self.conn.send(setpoint(q, r))
+        """Setpoints and telemetry lines due at `now_s` (wall or vehicle time; timed setpoints: vehicle time)."""
+        for m in self.player.due(self.vehicle_t_s if self.player.timed else now_s):
+            self.conn.send(m)
         a = self._attitude
         if now_s >= self._next_line and a is not None:
             self._next_line = now_s + TELEMETRY_PERIOD_S

@@ -28,21 +28,20 @@ import numpy as np
 
 from autopilot.control.factory import Kind, limits_of
 from messages import mav
-from messages.mav import Message
 from sitl.log import RunLog
 from sitl.runner import RunResult, scenario_vehicle
 from sitl.scenario import Scenario
+from sitl.setpoints import (
+    GCS_COMPID,
+    GCS_SYSID,
+    SETPOINT_PERIOD_S,
+    SetpointPlayer,
+    command,
+    scenario_references,
+)
 from sitl.vehicle_sim import APPLIED_COLUMNS, CMD_COLUMNS, DT_S, STATE_COLUMNS
 
-SETPOINT_PERIOD_S = 0.02  # 50 Hz rate setpoints (ATTITUDE requested at 50 Hz to pace them)
-SETPOINT_LEAD_S = 0.01  # half a period: centres the autopilot's zero-order hold on the profile
-"""Setpoints carry the reference half a period ahead, which centres the zero-order hold on the profile."""
-TIMED_AHEAD_S = 2.0
-"""In lockstep the profile goes out as REMUS_TIMED_SETPOINTs this far ahead of the vehicle clock (100 setpoints
-held by the autopilot), so each one is there before its time whatever the speed-up: the run is repeatable."""
-GCS_SYSID, GCS_COMPID = 255, 190
 STOP_GRACE_S = 5.0
-_RATE_MASK = 0x81 | 0x40  # BODY_ROLL_RATE_IGNORE | ATTITUDE_IGNORE | THROTTLE_IGNORE
 
 
 def child_env() -> dict[str, str]:
@@ -74,66 +73,6 @@ class ProcRunResult(RunResult):
     statustexts: list[str] = field(default_factory=list)
     returncodes: dict[str, int | None] = field(default_factory=dict)
     truth_csv: Path | None = None
-
-
-def setpoint(q_rad_s: float, r_rad_s: float, time_boot_ms: int = 0) -> Message:
-    """SET_ATTITUDE_TARGET with body pitch/yaw rates only (type_mask 0xC1), to system 1 component 1."""
-    return mav.message(
-        "SET_ATTITUDE_TARGET",
-        time_boot_ms=time_boot_ms,
-        target_system=1,
-        target_component=1,
-        type_mask=_RATE_MASK,
-        q=[1.0, 0.0, 0.0, 0.0],
-        body_roll_rate=0.0,
-        body_pitch_rate=q_rad_s,
-        body_yaw_rate=r_rad_s,
-        thrust=0.0,
-    )
-
-
-def timed_setpoint(time_usec: int, speed_m_s: float, q_rad_s: float, r_rad_s: float) -> Message:
-    """REMUS_TIMED_SETPOINT: u, q, r in force from vehicle time time_usec, to system 1 component 1."""
-    return mav.message(
-        "REMUS_TIMED_SETPOINT",
-        time_usec=time_usec,
-        target_system=1,
-        target_component=1,
-        speed_m_s=speed_m_s,
-        pitch_rate_rad_s=q_rad_s,
-        yaw_rate_rad_s=r_rad_s,
-    )
-
-
-def timed_profile(scenario: Scenario, first: int, until_s: float) -> tuple[list[Message], int]:
-    """The scenario's references as REMUS_TIMED_SETPOINTs on the SETPOINT_PERIOD_S grid, from grid index `first`
-    up to vehicle time until_s (and the scenario's end); each carries the reference SETPOINT_LEAD_S later (the
-    hold is centred on the profile). Returns the messages and the next grid index."""
-    period_us = round(SETPOINT_PERIOD_S * 1e6)
-    last_us = min(until_s, scenario.duration_s) * 1e6
-    stop = max(first, math.floor(last_us / period_us) + 1)
-    times = np.arange(first, stop, dtype=np.int64) * period_us
-    refs = scenario.references(times.astype(np.float64) * 1e-6 + SETPOINT_LEAD_S)
-    msgs = [timed_setpoint(int(t), float(r[0]), float(r[1]), float(r[2])) for t, r in zip(times, refs, strict=True)]
-    return msgs, stop
-
-
-def command(cmd: int, *params: float, target_component: int = 1) -> Message:
-    p = [*params, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0][:7]
-    return mav.message(
-        "COMMAND_LONG",
-        target_system=1,
-        target_component=target_component,
-        command=cmd,
-        confirmation=0,
-        param1=p[0],
-        param2=p[1],
-        param3=p[2],
-        param4=p[3],
-        param5=p[4],
-        param6=p[5],
-        param7=p[6],
-    )
 
 
 def stop_process(proc: subprocess.Popen[bytes], grace_s: float = STOP_GRACE_S) -> int | None:
@@ -313,34 +252,16 @@ class _Player:
 
     def __init__(self, gcs: mav.Connection, scenario: Scenario, *, timed: bool = False) -> None:
         self.gcs, self.scenario, self.timed = gcs, scenario, timed
-        self._next_timed = 0  # index of the next timed setpoint on the SETPOINT_PERIOD_S grid
+        self.player = SetpointPlayer(scenario_references(scenario), scenario if timed else None)
         self.params = scenario_params(scenario)
         self._confirmed: set[str] = set()
         self.statustexts: list[str] = []
         self.mpc_status: list[tuple[int, int, int, int]] = []  # (time_usec, solve_us, status, controller)
         self.armed = False
-        self._speed_sent = math.nan
-        self._next_sp_s = 0.0
-
-    def _ref(self, t_s: float) -> tuple[float, float, float]:
-        r = self.scenario.references(np.array([t_s]))[0]
-        return float(r[0]), float(r[1]), float(r[2])
-
-    def _send_timed(self, until_s: float) -> None:
-        """REMUS_TIMED_SETPOINTs for the grid times up to until_s (and the scenario's end) not yet sent."""
-        msgs, self._next_timed = timed_profile(self.scenario, self._next_timed, until_s)
-        for m in msgs:
-            self.gcs.send(m)
 
     def _send_refs(self, t_s: float) -> None:
-        if self.timed:
-            self._send_timed(t_s + TIMED_AHEAD_S)
-            return
-        u, q, r = self._ref(t_s + SETPOINT_LEAD_S)
-        if abs(u - self._speed_sent) > 1e-4 or math.isnan(self._speed_sent):
-            self.gcs.send(command(mav.MAV_CMD_DO_CHANGE_SPEED, 1.0, u, -1.0))
-            self._speed_sent = u
-        self.gcs.send(setpoint(q, r, int(t_s * 1000)))
+        for m in self.player.due(t_s):
+            self.gcs.send(m)
 
     def play(self, sitl: subprocess.Popen[bytes], autopilot: subprocess.Popen[bytes], limit_s: float) -> float:
         start = time.monotonic()
@@ -389,10 +310,7 @@ class _Player:
                         self.armed = True
                         armed_at = armed_at or time.monotonic()
                 elif kind == "ATTITUDE" and self.armed:
-                    t_s = int(m.time_boot_ms) / 1000.0
-                    if t_s + 1e-9 >= self._next_sp_s:
-                        self._send_refs(t_s)
-                        self._next_sp_s = t_s + SETPOINT_PERIOD_S
+                    self._send_refs(int(m.time_boot_ms) / 1000.0)
                 elif kind == "PARAM_VALUE":
                     name = str(m.param_id)
                     if name in self.params and abs(float(m.param_value) - self.params[name]) <= 1e-6 * max(

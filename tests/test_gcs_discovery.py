@@ -8,7 +8,7 @@ import pytest
 from autopilot.app import VERSION, Autopilot
 from messages import mav
 from messages.mav import Message
-from sitl.procrun import command
+from sitl.setpoints import command
 from tests.support.fakes import FakeGcs, from_gcs, make_core
 
 

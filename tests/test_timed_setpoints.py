@@ -11,8 +11,8 @@ import pytest
 from autopilot.app import MAX_TIMED_SETPOINTS, Autopilot
 from messages import mav
 from messages.mav import Message
-from sitl.procrun import command, setpoint, timed_profile, timed_setpoint
 from sitl.scenario import load_scenario
+from sitl.setpoints import command, setpoint, timed_profile, timed_setpoint
 from tests.support.fakes import from_gcs, make_core, sensor_step
 
 STEP_US = 10_000

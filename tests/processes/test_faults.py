@@ -21,7 +21,8 @@ import pytest
 from autopilot.app import read_run_log
 from messages import mav
 from messages.mav import Message
-from sitl.procrun import free_port, setpoint, stop_process
+from sitl.procrun import free_port, stop_process
+from sitl.setpoints import setpoint
 from tests.support.gcs import RawGcs, arm
 
 Q_REF, R_REF = math.radians(2.0), math.radians(-3.0)

@@ -17,7 +17,8 @@ import pytest
 import zenoh
 
 from messages import mav
-from sitl.procrun import command, free_port, setpoint, stop_process
+from sitl.procrun import free_port, stop_process
+from sitl.setpoints import command, setpoint
 from tests.support.fuzz import GCS_FOCUS, VEHICLE_FOCUS, Fuzzer
 from tests.support.gcs import RawGcs, arm
 from tests.support.procs import realtime_pair as start_realtime_pair

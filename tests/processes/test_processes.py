@@ -18,8 +18,9 @@ from autopilot.control.factory import Kind
 from autopilot.params import SPECS
 from messages import mav
 from messages.mav import Message
-from sitl.procrun import command, free_port, run_processes, setpoint
+from sitl.procrun import free_port, run_processes
 from sitl.scenario import load_scenario
+from sitl.setpoints import command, setpoint
 from tests.support.procs import realtime_pair as start_realtime_pair
 
 Q_REF, R_REF = math.radians(2.0), math.radians(-3.0)

@@ -17,7 +17,8 @@ import pytest
 from autopilot.params import SPECS
 from messages import mav
 from messages.mav import Message
-from sitl.procrun import command, free_port
+from sitl.procrun import free_port
+from sitl.setpoints import command
 from tests.support.procs import realtime_pair
 
 

@@ -13,7 +13,8 @@ from pathlib import Path
 
 from messages import mav
 from messages.mav import Message
-from sitl.procrun import command, free_port, setpoint, stop_process
+from sitl.procrun import free_port, stop_process
+from sitl.setpoints import command, setpoint
 from tests.support.gcs import RawGcs
 from tests.support.keys import PASSPHRASE, PASSPHRASE_KEY, key_file
 

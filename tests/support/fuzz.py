@@ -12,7 +12,7 @@ from autopilot.app import ACCEPTED_MASKS
 from autopilot.params import SPECS
 from messages import mav
 from messages.mav import Message
-from sitl.procrun import GCS_COMPID, GCS_SYSID
+from sitl.setpoints import GCS_COMPID, GCS_SYSID
 
 _INT_RANGES = {
     "int8_t": (-(2**7), 2**7 - 1),

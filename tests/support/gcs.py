@@ -9,7 +9,7 @@ from collections.abc import Callable
 from autopilot.app import SIGNING_ALLOW_UNSIGNED
 from messages import mav
 from messages.mav import Message
-from sitl.procrun import GCS_COMPID, GCS_SYSID, command
+from sitl.setpoints import GCS_COMPID, GCS_SYSID, command
 
 
 class RawGcs:
