@@ -1,0 +1,130 @@
+"""One job (scenario, draw, controller): simulate it in-process, judge its stability, flatten it into a row."""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from autopilot.control.factory import Kind
+from autopilot.model.state import PHI, THETA
+from autopilot.model.vehicle import load_vehicle
+from sitl.campaign.draws import Draw, draw, perturbed_plant, perturbed_scenario
+from sitl.campaign.spec import CampaignSpec, Stability
+from sitl.scenario import Scenario
+
+
+@dataclass(frozen=True)
+class Job:
+    """Everything one run needs (picklable; sent to a worker)."""
+
+    scenario_index: int
+    scenario: Scenario
+    controller: str
+    draw: Draw
+    noise_sigma: tuple[float, float, float]
+    stability: Stability
+
+    @property
+    def key(self) -> str:
+        return run_key(self.scenario_index, self.draw.index, self.controller)
+
+
+def run_key(scenario_index: int, run_index: int, controller: str) -> str:
+    return f"{scenario_index}/{run_index}/{controller}"
+
+
+def jobs_of(spec: CampaignSpec) -> list[Job]:
+    """All runs in table order: scenario, run index, controller."""
+    draws = [draw(spec.perturb, spec.seed, i) for i in range(spec.runs)]
+    return [
+        Job(j, sc, c, d, spec.perturb.noise_sigma, spec.stability)
+        for j, sc in enumerate(spec.scenarios)
+        for d in draws
+        for c in spec.controllers
+    ]
+
+
+def simulate(job: Job) -> Any:
+    """Re-simulate a job and return its ``RunResult`` (for the figures, or to reproduce a failure)."""
+    from sitl.runner import run_in_process
+
+    nominal = load_vehicle(job.scenario.vehicle_file)
+    sigma = tuple(s * job.draw.noise_level for s in job.noise_sigma)
+    noise = (sigma[0], sigma[1], sigma[2]) if any(sigma) else None
+    return run_in_process(
+        perturbed_scenario(job.scenario, job.draw),
+        Kind(job.controller),
+        vehicle=nominal,
+        progress=False,
+        feedback_noise=noise,
+        plant_vehicle=perturbed_plant(nominal, job.draw),
+    )
+
+
+def _flatten(prefix: str, v: Any, out: dict[str, Any]) -> None:
+    if isinstance(v, dict):
+        for k, x in v.items():
+            _flatten(f"{prefix}.{k}", x, out)
+    elif isinstance(v, list):
+        for i, x in enumerate(v):
+            _flatten(f"{prefix}.{i}", x, out)
+    elif isinstance(v, str):
+        return  # controller and scenario names are columns of their own
+    else:
+        out[prefix] = v
+
+
+def verdict(states: np.ndarray, metrics: dict[str, Any], s: Stability) -> dict[str, Any]:
+    """``s.*`` columns: finite, largest |theta| and |phi| (deg), stable, and the first reason if not."""
+    finite = bool(np.all(np.isfinite(states)))
+    theta = float(np.degrees(np.max(np.abs(states[:, THETA])))) if finite else math.inf
+    phi = float(np.degrees(np.max(np.abs(states[:, PHI])))) if finite else math.inf
+    ch = metrics["channels"]
+    checks = [
+        (finite, "non-finite state"),
+        (theta < s.max_abs_theta_deg, "|theta| bound"),
+        (phi < s.max_abs_phi_deg, "|phi| bound"),
+        (ch["u"]["rmse"] < s.rmse_u_max_m_s, "rmse u bound"),
+        (math.degrees(ch["q"]["rmse"]) < s.rmse_q_max_deg_s, "rmse q bound"),
+        (math.degrees(ch["r"]["rmse"]) < s.rmse_r_max_deg_s, "rmse r bound"),
+    ]
+    reason = next((why for ok, why in checks if not ok), "")
+    return {
+        "s.finite": finite,
+        "s.max_abs_theta_deg": theta,
+        "s.max_abs_phi_deg": phi,
+        "s.stable": not reason,
+        "s.reason": reason,
+    }
+
+
+def run_job(job: Job) -> dict[str, Any]:
+    """Run one job and return its row (never raises: an exception is a failed run with its message)."""
+    from sitl.metrics import compute_metrics
+
+    t0 = time.perf_counter()
+    row: dict[str, Any] = {
+        "key": job.key,
+        "scenario": job.scenario.name,
+        "scenario_index": job.scenario_index,
+        "run_index": job.draw.index,
+        "controller": job.controller,
+        **job.draw.params(),
+    }
+    try:
+        with np.errstate(all="ignore"):  # a diverging plant overflows; the verdict reports it
+            result = simulate(job)
+            metrics = compute_metrics(result.log, result.limits, job.controller, job.scenario.name)
+        flat: dict[str, Any] = {}
+        _flatten("m", metrics, flat)
+        row.update(flat)
+        row.update(verdict(result.log.states, metrics, job.stability))
+        row["error"] = ""
+    except Exception as exc:  # one run failing must not stop the campaign
+        row.update({"s.finite": False, "s.stable": False, "s.reason": "exception", "error": repr(exc)})
+    row["wall_s"] = time.perf_counter() - t0
+    return row
