@@ -1,5 +1,6 @@
-"""The dialect's generated code is reproducible, a tlog is readable by pymavlink's mavutil, and importing
-mavutil through messages.mav leaves the environment alone (each in a child process)."""
+"""The dialect's generated code is reproducible, tlogs (wall or vehicle time) are readable by pymavlink's mavutil and
+its tools with the dialect, and importing mavutil through messages.mav leaves the environment alone (each in a
+child process)."""
 
 from __future__ import annotations
 
@@ -9,7 +10,10 @@ import sys
 import time
 from pathlib import Path
 
+import pytest
+
 from messages import mav
+from tests.support import free_port
 from tests.support.messages import heartbeat, mpc_status, poll_until
 
 REPO = Path(__file__).resolve().parents[2]
@@ -61,3 +65,42 @@ def test_importing_mavutil_leaves_environment_alone() -> None:
     env = {k: v for k, v in os.environ.items() if "MAVLINK" not in k}
     out = subprocess.run([sys.executable, "-c", code], check=True, capture_output=True, text=True, env=env)
     assert out.stdout.strip() == "[]"
+
+
+def test_tlog_in_vehicle_time(tmp_path: Path) -> None:
+    """tlog_clock="vehicle": received frames are stamped at the log's opening time plus the vehicle time they
+    carry, so 4 s of vehicle time are 4 s in the log however fast they were sent."""
+    port = free_port()
+    with (
+        mav.Connection(f"udpin:127.0.0.1:{port}", 255, 190, tlog_path=tmp_path / "g.tlog", tlog_clock="vehicle") as g,
+        mav.Connection(f"udpout:127.0.0.1:{port}", 1, 1) as ap,
+    ):
+        for t_ms in (1000, 5000):
+            ap.send(
+                mav.message(
+                    "ATTITUDE", time_boot_ms=t_ms, roll=0, pitch=0, yaw=0, rollspeed=0, pitchspeed=0, yawspeed=0
+                )
+            )
+        ap.send(heartbeat())  # no time field: stamped with the latest vehicle time
+        got: list[mav.Message] = []
+        while len(got) < 3:
+            got += poll_until(g, "HEARTBEAT")
+    out = subprocess.run(
+        [sys.executable, "-c", _READ_TLOG, str(tmp_path / "g.tlog")], check=True, capture_output=True, text=True
+    ).stdout.split("\n")
+    stamps = [float(line.split()[1]) for line in out if line]
+    assert len(stamps) == 3
+    assert stamps[1] - stamps[0] == pytest.approx(4.0, abs=1e-6) and stamps[2] == stamps[1]
+
+
+def test_pymavlink_tools_read_remus_messages_with_the_dialect(
+    tmp_path: Path, udp_pair: tuple[mav.Connection, mav.Connection]
+) -> None:
+    """The documented way to read REMUS_* with pymavlink's tools: python -m messages.with_dialect mavlogdump.py."""
+    gcs, autopilot = udp_pair
+    autopilot.send(mpc_status())
+    poll_until(gcs, "REMUS_MPC_STATUS")
+    autopilot.close()
+    cmd = [sys.executable, "-m", "messages.with_dialect", "mavlogdump.py", "--types", "REMUS_MPC_STATUS"]
+    out = subprocess.run([*cmd, str(tmp_path / "ap.tlog")], check=True, capture_output=True, text=True, timeout=60)
+    assert "REMUS_MPC_STATUS {" in out.stdout and "solve_time_us" in out.stdout

@@ -11,13 +11,9 @@ import time
 from collections.abc import Callable
 from pathlib import Path
 
-import pytest
-from proc_pair import realtime_pair
-
 from autopilot.params import SPECS
 from sitl.procrun import free_port, stop_process
-
-pytestmark = pytest.mark.processes
+from tests.support.procs import realtime_pair
 
 
 class Console:
