@@ -46,7 +46,7 @@ from sitl.campaign.results import (
     write_table,
 )
 from sitl.campaign.run import CampaignOutcome, finalize, run_campaign
-from sitl.campaign.runs import Job, jobs_of, run_job, run_key, simulate, verdict
+from sitl.campaign.runs import Job, jobs_of, run_job, run_key, simulate, steady_rate_error, verdict
 from sitl.campaign.spec import (
     HYDRO_NAMES,
     CampaignSpec,
@@ -92,6 +92,7 @@ __all__ = [
     "run_job",
     "run_key",
     "simulate",
+    "steady_rate_error",
     "summarize",
     "verdict",
     "write_figures",

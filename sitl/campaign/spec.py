@@ -50,6 +50,14 @@ class Stability:
     """Largest pitch-rate RMSE (deg/s)."""
     rmse_r_max_deg_s: float = 3.0
     """Largest yaw-rate RMSE (deg/s)."""
+    steady_rate_max_deg_s: float = 1.0
+    """Largest steady pitch- or yaw-rate error (deg/s): the error averaged over the last steady_window_s, at
+    every tick where the reference has held still for steady_settle_s (catches a run that holds a rate offset
+    while its RMSE stays under the bounds above)."""
+    steady_settle_s: float = 4.0
+    """How long the reference must have been constant before a tick counts as steady (s)."""
+    steady_window_s: float = 1.0
+    """Averaging window of the steady error (s), at most steady_settle_s."""
 
 
 @dataclass(frozen=True)

@@ -20,10 +20,11 @@ def test_metrics_schema_and_cli_outputs(tmp_path: Path) -> None:
     assert done.returncode == 0, done.stderr
     for sub in ("lpv-mpc", "pid"):
         m = json.loads((out / sub / "metrics.json").read_text())
-        assert set(m) == {"controller", "scenario", "duration_s", "channels", "effort", "constraints", "solver"}
+        keys = {"controller", "scenario", "duration_s", "channels", "effort", "effort_commanded", "constraints"}
+        assert set(m) == keys | {"solver"}
         assert set(m["channels"]) == {"u", "q", "r"}
         assert set(m["channels"]["q"]) == {"rmse", "iae", "max_abs"}
-        assert len(m["effort"]["sum_abs_du"]) == 3
+        assert len(m["effort"]["sum_abs_du"]) == 3 and set(m["effort_commanded"]) == set(m["effort"])
         assert set(m["solver"]) == {"p50_us", "p99_us", "max_us", "failures", "fallbacks"}
         assert (out / sub / "log.csv").stat().st_size > 0
         assert (out / sub / "fig6_controls.png").exists()
