@@ -29,11 +29,11 @@ from autopilot.control.factory import Kind
 from autopilot.model.plant_jit import JitPlant
 from autopilot.model.vehicle import load_vehicle
 from messages import mav
+from sitl.frames import step_frames
 from sitl.procrun import free_port, run_processes, stop_process
 from sitl.scenario import load_scenario
 from sitl.sensors import SensorSuite
 from sitl.setpoints import command, setpoint
-from sitl.vehicle_sim import step_frames
 
 
 def lockstep_speed(link: str, seconds: float, busy_poll: bool | None = None) -> dict[str, float]:

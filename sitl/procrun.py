@@ -33,6 +33,7 @@ from autopilot.model.actuators import trim_position
 from autopilot.model.state import U
 from autopilot.model.vehicle import Vehicle, load_vehicle
 from messages import mav
+from sitl.lockstep import DT_S
 from sitl.log import RunLog
 from sitl.runner import RunResult, scenario_vehicle
 from sitl.scenario import Scenario
@@ -44,7 +45,7 @@ from sitl.setpoints import (
     command,
     scenario_references,
 )
-from sitl.vehicle_sim import APPLIED_COLUMNS, CMD_COLUMNS, DT_S, STATE_COLUMNS
+from sitl.truth_log import APPLIED_COLUMNS, CMD_COLUMNS, STATE_COLUMNS
 
 STOP_GRACE_S = 5.0
 

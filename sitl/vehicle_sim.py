@@ -1,275 +1,45 @@
-"""The SITL vehicle process: plant (JitPlant RK4, ocean current), actuator model, sensors and the vehicle link.
+"""The SITL vehicle process: the lockstep state machine (sitl/lockstep.py) on a vehicle link, its truth log and
+its command line.
 
-Lockstep (default, messages/README.md "Lockstep contract"): nothing of step 0 is sent before a HELLO; step k's
-frames (ATTITUDE, REMUS_DVL on DVL steps, HIL_SENSOR, then HIL_STATE_QUATERNION) carry time_usec = k * 10 000;
-the plant advances to k + 1 only when a REMUS_ACTUATOR with step k's time_usec arrives (duplicates, late and
-future commands are ignored and counted); step k's frames are re-sent unchanged every 0.5 s of wall time until it
-does. With --wait-armed the vehicle also holds at step 0 until that answer is armed, so a scripted run starts at a
-deterministic vehicle time. Real time (--realtime): paced by the wall clock, the newest command held.
+Lockstep (default, messages/README.md "Lockstep contract"): the current step's frames are re-sent unchanged every
+0.5 s of wall time until a REMUS_ACTUATOR answers them. With --wait-armed the vehicle holds at step 0 until that
+answer is armed, so a scripted run starts at a deterministic vehicle time. Real time (--realtime): paced by the
+wall clock, the newest command held. The truth log (--log): sitl/truth_log.py.
 
-The truth log (--log) is a CSV streamed and flushed at least once per wall second (also while waiting for the
-autopilot, so kill -9 loses at most the last second): one row per step with the true state at t, the command
-received for the step and the inputs the actuator model applied over [t, t + dt]. It holds only vehicle-time
-quantities, so two lockstep runs with the same seed and commands are byte-identical.
-
-Fault injection for tests: --dvl-outage T0 T1 (DVL invalid over [T0, T1) s), --stuck-fin FIN:DEG:T0 (the fin
-jams at DEG from T0 s whatever is commanded), --link-faults DROP,DUP,REORDER,SEED (probabilities on the SITL's
-receive path of the vehicle link), --resend-s (lockstep resend period, default 0.5 s), --debug-events (print each
-HELLO received and, at exit, the HELLO count and real-time steps without a fresh command). Every REMUS_ACTUATOR
-received is checked against the vehicle's limits: the counts of non-finite and out-of-limit commands are
-printed at exit.
+Fault injection for tests (sitl/faults.py): --dvl-outage T0 T1 (DVL invalid over [T0, T1) s), --stuck-fin
+FIN:DEG:T0 (the fin jams at DEG from T0 s whatever is commanded), --link-faults DROP,DUP,REORDER,SEED
+(probabilities on the SITL's receive path of the vehicle link), --resend-s (lockstep resend period, default
+0.5 s), --debug-events (print each HELLO received and, at exit, the HELLO count and real-time steps without a
+fresh command). The counts of non-finite and out-of-limit commands received are printed at exit.
 """
 
 from __future__ import annotations
 
 import argparse
 import json
-import math
 import sys
 import time
 from collections.abc import Callable
-from dataclasses import dataclass
-from pathlib import Path
-from typing import IO
 
 import numpy as np
 
 from autopilot import cliargs
 from autopilot.app import SPIN_IDLE_S, SigningKeyError, VehicleLink, load_signing_key, open_vehicle_link
 from autopilot.cli import non_negative_int
-from autopilot.control.base import Array
-from autopilot.model.plant import Plant
-from autopilot.model.state import PHI, PSI, THETA, P, Q, R, U, W, X, Y, Z
-from autopilot.model.vehicle import Vehicle, VehicleFileError, load_vehicle
+from autopilot.model.vehicle import VehicleFileError, load_vehicle
 from autopilot.shutdown import StopSignals, exit_code
 from autopilot.spin import SpinCpuError, spin_cpu_option
 from messages import mav
 from messages.mav import Message
-from sitl.faults import FaultyLink, StuckFin, parse_link_faults, parse_stuck_fin
+from sitl.faults import FaultyLink, parse_link_faults, parse_stuck_fin
+from sitl.lockstep import DT_S, RESEND_S, Lockstep, SimConfig
 from sitl.scenario import ScenarioError, load_scenario
-from sitl.sensors import SensorFrame, SensorSettings, SensorSuite
+from sitl.sensors import SensorSettings
+from sitl.truth_log import TruthLog
 
-DT_S = 0.01
-DT_USEC = 10_000
-RESEND_S = 0.5
 MAX_DURATION_S = 30 * 86_400.0
 """--duration's bound (the process streams its log: nothing grows with the duration but the file)."""
-FLUSH_S = 1.0
 SITL_COMPONENT = 25  # MAV_COMP_ID_USER1
-STATE_COLUMNS = ("u", "v", "w", "p", "q", "r", "phi", "theta", "psi", "x", "y", "z")
-CMD_COLUMNS = ("cmd_stern_rad", "cmd_rudder_rad", "cmd_thrust_n")
-APPLIED_COLUMNS = ("stern_rad", "rudder_rad", "thrust_n")
-LOG_COLUMNS = ("t_s", *STATE_COLUMNS, *CMD_COLUMNS, "armed", *APPLIED_COLUMNS)
-_M_PER_DEG = 111_320.0
-
-
-@dataclass
-class SimStats:
-    steps: int = 0
-    resends: int = 0
-    duplicates: int = 0
-    late: int = 0
-    invalid: int = 0
-    hellos: int = 0
-    nonfinite_cmds: int = 0
-    """REMUS_ACTUATOR received with a non-finite field (the autopilot must never send one)."""
-    out_of_limit_cmds: int = 0
-    """REMUS_ACTUATOR received outside the fin / thrust limits (the autopilot must never send one)."""
-    missed: int = 0
-    """Real time: steps integrated without a command answering them (lost or late); printed with --debug-events."""
-    first_step_wall: float | None = None
-    last_step_wall: float | None = None
-    """Monotonic wall times (s) of the first and the last step taken."""
-
-    def stepping_s(self) -> float:
-        """Wall time from the first step to the last (s): what the closed loop took, without start-up and exit."""
-        if self.first_step_wall is None or self.last_step_wall is None:
-            return 0.0
-        return self.last_step_wall - self.first_step_wall
-
-    def speedup(self) -> float:
-        """Simulated time over wall time between the first step and the last (0 when fewer than two steps)."""
-        wall = self.stepping_s()
-        return (self.steps - 1) * DT_S / wall if self.steps > 1 and wall > 0 else 0.0
-
-    def as_dict(self) -> dict[str, float | int]:
-        """The counters and the stepping figures, for --stats-json."""
-        out: dict[str, float | int] = {k: v for k, v in vars(self).items() if isinstance(v, int)}
-        return {**out, "stepping_wall_s": self.stepping_s(), "speedup": self.speedup()}
-
-
-_LIMIT_TOL = 1e-6  # float32 rounding of a command clipped exactly to the limit
-
-
-def command_within_limits(vehicle: Vehicle, cmd: Array) -> bool:
-    """True when [stern rad, rudder rad, thrust N] is inside the vehicle's limits (finite values assumed)."""
-    lim = vehicle.limits
-    fin = lim.fin_max_rad * (1 + _LIMIT_TOL) + _LIMIT_TOL
-    return bool(
-        abs(cmd[0]) <= fin
-        and abs(cmd[1]) <= fin
-        and lim.thrust_min_n - _LIMIT_TOL <= cmd[2] <= lim.thrust_max_n + _LIMIT_TOL
-    )
-
-
-def euler_to_quaternion(phi: float, theta: float, psi: float) -> list[float]:
-    """[w, x, y, z] of the ZYX Euler rotation NED -> body."""
-    cr, sr, cp, sp = math.cos(phi / 2), math.sin(phi / 2), math.cos(theta / 2), math.sin(theta / 2)
-    cy, sy = math.cos(psi / 2), math.sin(psi / 2)
-    return [
-        cr * cp * cy + sr * sp * sy,
-        sr * cp * cy - cr * sp * sy,
-        cr * sp * cy + sr * cp * sy,
-        cr * cp * sy - sr * sp * cy,
-    ]
-
-
-def step_frames(k: int, x: Array, s: SensorFrame) -> list[Message]:
-    """Step k's frames in wire order: ATTITUDE, REMUS_DVL (DVL steps), HIL_SENSOR, HIL_STATE_QUATERNION (truth).
-
-    Packed at once (`mav.packed_message`: one struct.pack each, byte-identical frames), since they are built
-    on the lockstep's critical path every step."""
-    t_usec = k * DT_USEC
-    out: list[Message] = []
-    gyro = s.gyro_rad_s.tolist() if s.gyro_rad_s is not None else [math.nan] * 3
-    if s.attitude_rad is not None:
-        a = s.attitude_rad.tolist()
-        out.append(
-            mav.packed_message(
-                "ATTITUDE",
-                time_boot_ms=(t_usec // 1000) & 0xFFFFFFFF,
-                roll=float(a[0]),
-                pitch=float(a[1]),
-                yaw=float(a[2]),
-                rollspeed=float(gyro[0]),
-                pitchspeed=float(gyro[1]),
-                yawspeed=float(gyro[2]),
-            )
-        )
-    if s.dvl_m_s is not None:
-        v = s.dvl_m_s.tolist() if s.dvl_valid else [0.0] * 3
-        out.append(
-            mav.packed_message(
-                "REMUS_DVL",
-                time_usec=t_usec,
-                vx=float(v[0]),
-                vy=float(v[1]),
-                vz=float(v[2]),
-                fom=0.01,
-                valid=int(s.dvl_valid),
-            )
-        )
-    pressure = s.abs_pressure_hpa
-    out.append(
-        mav.packed_message(
-            "HIL_SENSOR",
-            time_usec=t_usec,
-            xacc=0.0,
-            yacc=0.0,
-            zacc=0.0,
-            xgyro=float(gyro[0]),
-            ygyro=float(gyro[1]),
-            zgyro=float(gyro[2]),
-            xmag=0.0,
-            ymag=0.0,
-            zmag=0.0,
-            abs_pressure=float(pressure) if pressure is not None else float("nan"),
-            diff_pressure=0.0,
-            pressure_alt=0.0,
-            temperature=0.0,
-            fields_updated=0x238,
-            id=0,
-        )
-    )
-    out.append(truth_frame(t_usec, x))
-    return out
-
-
-def truth_frame(t_usec: int, x: Array) -> Message:
-    def cm_s(v: float) -> int:
-        return int(max(-32768, min(32767, round(v * 100))))
-
-    xs: list[float] = x.tolist()
-    phi, theta, psi = xs[PHI], xs[THETA], xs[PSI]
-    c, s = math.cos, math.sin
-    # Body -> NED velocity (Fossen J1).
-    u, v, w = xs[U], xs[U + 1], xs[W]
-    vn = c(psi) * c(theta) * u + (-s(psi) * c(phi) + c(psi) * s(theta) * s(phi)) * v
-    vn += (s(psi) * s(phi) + c(psi) * c(phi) * s(theta)) * w
-    ve = s(psi) * c(theta) * u + (c(psi) * c(phi) + s(phi) * s(theta) * s(psi)) * v
-    ve += (-c(psi) * s(phi) + s(theta) * s(psi) * c(phi)) * w
-    vd = -s(theta) * u + c(theta) * s(phi) * v + c(theta) * c(phi) * w
-    return mav.packed_message(
-        "HIL_STATE_QUATERNION",
-        time_usec=t_usec,
-        attitude_quaternion=euler_to_quaternion(phi, theta, psi),
-        rollspeed=xs[P],
-        pitchspeed=xs[Q],
-        yawspeed=xs[R],
-        lat=round(xs[X] / _M_PER_DEG * 1e7),
-        lon=round(xs[Y] / _M_PER_DEG * 1e7),
-        alt=round(-xs[Z] * 1000),
-        vx=cm_s(vn),
-        vy=cm_s(ve),
-        vz=cm_s(vd),
-        ind_airspeed=0,
-        true_airspeed=0,
-        xacc=0,
-        yacc=0,
-        zacc=0,
-    )
-
-
-class TruthLog:
-    """CSV of the truth, streamed; flushed when FLUSH_S of wall time has passed (and on close)."""
-
-    def __init__(self, path: Path | None) -> None:
-        self._fh: IO[str] | None = path.open("w") if path is not None else None
-        self._flushed = time.monotonic()
-        if self._fh is not None:
-            self._fh.write(",".join(LOG_COLUMNS) + "\n")
-
-    def row(self, t_s: float, x: Array, cmd: Array, armed: bool, applied: Array) -> None:
-        if self._fh is None:
-            return
-        vals = [f"{t_s:.4f}", *(f"{v:.9g}" for v in x), *(f"{v:.9g}" for v in cmd), str(int(armed))]
-        vals += [f"{v:.9g}" for v in applied]
-        self._fh.write(",".join(vals) + "\n")
-        self.tick()
-
-    def tick(self) -> None:
-        """Flush if FLUSH_S of wall time has passed since the last flush (call it while waiting, too)."""
-        now = time.monotonic()
-        if self._fh is not None and now - self._flushed >= FLUSH_S:
-            self._fh.flush()
-            self._flushed = now
-
-    def close(self) -> None:
-        if self._fh is not None:
-            self._fh.close()
-            self._fh = None
-
-
-_LogRow = tuple[float, Array, Array, bool, Array]
-"""TruthLog.row's arguments: t (s), true state, command received, armed, inputs applied."""
-
-
-@dataclass
-class SimConfig:
-    vehicle: Vehicle
-    x0: Array
-    current_ned: Array | None
-    n_steps: int
-    sensors: SensorSettings
-    seed: int
-    realtime: bool = False
-    wait_armed: bool = False
-    stuck_fin: StuckFin | None = None
-    resend_s: float = RESEND_S
-    debug_events: bool = False
-    """Print each HELLO received (an autopilot start or restart) and, at exit, the HELLO and missed counts."""
-    spin_s: float = 0.0
-    """Lockstep only: busy-poll the link up to this long (s) before sleeping (0: never; costs a core)."""
 
 
 class VehicleSim:
@@ -277,67 +47,23 @@ class VehicleSim:
 
     def __init__(self, cfg: SimConfig, link: VehicleLink, log: TruthLog) -> None:
         self.cfg, self.link, self.log = cfg, link, log
-        self.plant = Plant(cfg.vehicle, cfg.current_ned)
-        self.sensors = SensorSuite(cfg.sensors, cfg.seed)
-        self.stats = SimStats()
-        self.k = 0
-        self.state = self.plant.initial(cfg.x0)  # fins centred, thrust at trim: as the in-process runner starts
-        self.x = self.state.x
-        self._frames: list[Message] = []
-        self._seq = 0
-        self._started = False
+        self.sim = Lockstep(cfg)
+        self.stats = self.sim.stats
         self._sent_wall = 0.0
         self._stepped_wall = 0.0  # wall time of the last step taken (busy polling only while they come)
-        self._cmd = np.zeros(3)  # real time: the command in force (zero-order hold)
-        self._cmd_usec = -1
-        self.plant.body.rk4_step(self.x, np.zeros(3), DT_S, cfg.current_ned)  # compile before the link carries traffic
-
-    def _control(self, command: int) -> None:
-        t = self.k * DT_USEC
-        self.link.send(mav.message("REMUS_SIM_CONTROL", time_usec=t, step=self.k, command=command, seq=self._seq))
-        self._seq += 1
-
-    def _prepare(self) -> None:
-        frame = self.sensors.sample(self.k * DT_S, self.x)
-        self._frames = step_frames(self.k, self.x, frame)
 
     def _publish(self) -> None:
-        self.link.send_many(self._frames)  # one datagram (or one payload per channel) per step
+        self.link.send_many(self.sim.frames)  # one datagram (or one payload per channel) per step
         self._sent_wall = time.monotonic()
-
-    def _advance(self, command: Array, armed: bool) -> _LogRow:
-        """Integrate step k with `command` and move to k + 1; returns step k's truth-log row, for the caller to
-        write once the next step's frames are out (off the lockstep's critical path)."""
-        cmd = command if armed and np.all(np.isfinite(command)) else np.zeros(3)
-        jam = self.cfg.stuck_fin
-        stuck = (jam.index, jam.angle_rad) if jam is not None and self.k * DT_S >= jam.t0_s else None
-        x = self.x
-        self.state = self.plant.step(self.state, cmd, DT_S, stuck)
-        self.x = self.state.x
-        row = (self.k * DT_S, x, command if np.all(np.isfinite(command)) else cmd, armed, self.state.actuators)
-        self.k += 1
-        st = self.stats
-        st.steps += 1
-        st.last_step_wall = time.monotonic()
-        if st.first_step_wall is None:
-            st.first_step_wall = st.last_step_wall
-        return row
 
     def _hello_event(self, m: Message) -> None:
         if self.cfg.debug_events:
-            print(f"sitl: HELLO seq {int(m.seq)} at step {self.k}", file=sys.stderr, flush=True)
-
-    def _on_hello(self) -> None:
-        self.stats.hellos += 1
-        self._control(mav.REMUS_SIM_COMMAND_HELLO_ACK)
-        if not self._started:
-            self._started = True
-            self._prepare()
-        self._publish()
+            print(f"sitl: HELLO seq {int(m.seq)} at step {self.sim.k}", file=sys.stderr, flush=True)
 
     def run(self, stop: Callable[[], bool]) -> None:
-        while not stop() and self.k < self.cfg.n_steps:
-            if self.cfg.realtime and self._started:
+        sim = self.sim
+        while not stop() and not sim.done:
+            if self.cfg.realtime and sim.started:
                 self._realtime_step(stop)
                 continue
             # Busy-poll only while the autopilot answers (a step within SPIN_IDLE_S): not while it is gone.
@@ -346,52 +72,33 @@ class VehicleSim:
                 kind = mav.msg_type(m)
                 if kind == "REMUS_SIM_CONTROL" and m.command == mav.REMUS_SIM_COMMAND_HELLO:
                     self._hello_event(m)
-                    self._on_hello()
-                elif kind == "REMUS_ACTUATOR" and self._started:
+                    self.link.send(sim.on_hello())
+                    self._publish()
+                elif kind == "REMUS_ACTUATOR" and sim.started:
                     self._on_actuator(m)
-                if self.k >= self.cfg.n_steps:
+                if sim.done:
                     break
             self.log.tick()
-            if self._started and self.k < self.cfg.n_steps and time.monotonic() - self._sent_wall >= self.cfg.resend_s:
+            if sim.started and not sim.done and time.monotonic() - self._sent_wall >= self.cfg.resend_s:
                 self.stats.resends += 1
                 self._publish()
-        if self.k >= self.cfg.n_steps:
-            self._control(mav.REMUS_SIM_COMMAND_STOP)
-
-    def _check_command(self, m: Message) -> None:
-        cmd = np.array([m.stern_rad, m.rudder_rad, m.thrust_n], dtype=float)
-        if not np.all(np.isfinite(cmd)):
-            self.stats.nonfinite_cmds += 1
-        elif not command_within_limits(self.cfg.vehicle, cmd):
-            self.stats.out_of_limit_cmds += 1
+        if sim.done:
+            self.link.send(sim.control(mav.REMUS_SIM_COMMAND_STOP))
 
     def _on_actuator(self, m: Message) -> None:
-        self._check_command(m)
-        t = int(m.time_usec)
-        want = self.k * DT_USEC
-        if t < want:
-            self.stats.duplicates += 1
+        now = time.monotonic()
+        row = self.sim.on_actuator(m, now)
+        if row is None:
             return
-        if t > want:
-            self.stats.invalid += 1
-            return
-        cmd = np.array([m.stern_rad, m.rudder_rad, m.thrust_n], dtype=float)
-        armed = int(m.armed) == 1
-        if not np.all(np.isfinite(cmd)):
-            self.stats.invalid += 1
-            armed = False
-        if self.cfg.wait_armed and self.k == 0 and not armed:
-            return  # hold at step 0 until the autopilot is armed
-        self._stepped_wall = time.monotonic()
-        row = self._advance(cmd, armed)
-        if self.k < self.cfg.n_steps:
-            self._prepare()
+        self._stepped_wall = now
+        if not self.sim.done:
             self._publish()
         self.log.row(*row)
 
     def _realtime_step(self, stop: Callable[[], bool]) -> None:
+        sim = self.sim
         deadline = time.monotonic() + DT_S
-        self._prepare()
+        sim.prepare()
         self._publish()
         answered = False
         while not stop():
@@ -400,22 +107,13 @@ class VehicleSim:
                 if kind == "REMUS_SIM_CONTROL" and m.command == mav.REMUS_SIM_COMMAND_HELLO:
                     self._hello_event(m)
                     self.stats.hellos += 1
-                    self._control(mav.REMUS_SIM_COMMAND_HELLO_ACK)
+                    self.link.send(sim.control(mav.REMUS_SIM_COMMAND_HELLO_ACK))
                 elif kind == "REMUS_ACTUATOR":
-                    self._check_command(m)
-                    t = int(m.time_usec)
-                    if t < self.k * DT_USEC:
-                        self.stats.late += 1
-                    answered = answered or t == self.k * DT_USEC
-                    if t > self._cmd_usec:
-                        ok = int(m.armed) == 1
-                        cmd = np.array([m.stern_rad, m.rudder_rad, m.thrust_n], dtype=float)
-                        self._cmd = cmd if ok and np.all(np.isfinite(cmd)) else np.zeros(3)
-                        self._cmd_usec = t
+                    answered = sim.hold(m) or answered
             if time.monotonic() >= deadline:
                 break
         self.stats.missed += not answered
-        self.log.row(*self._advance(self._cmd, True))
+        self.log.row(*sim.advance(sim.held_command, True, time.monotonic()))
         self.log.tick()
 
 

@@ -15,8 +15,8 @@ from autopilot.app import Autopilot
 from autopilot.model.vehicle import load_vehicle
 from messages import mav
 from messages.mav import Message
+from sitl.lockstep import command_within_limits
 from sitl.setpoints import command, setpoint
-from sitl.vehicle_sim import command_within_limits
 from tests.support.fakes import FakeGcs, FakeLink, make_core, sensor_step
 from tests.support.fuzz import GCS_FOCUS, VEHICLE_FOCUS, Fuzzer
 

@@ -19,8 +19,8 @@ from hypothesis import strategies as st
 from autopilot.spin import SpinCpu, SpinCpuError
 from messages import mav
 from sitl import procrun
+from sitl.frames import step_frames
 from sitl.sensors import SensorSuite
-from sitl.vehicle_sim import step_frames
 from tests.support.keys import KEY
 from tests.support.loopback import LoopbackTransport
 
