@@ -26,7 +26,7 @@ from pathlib import Path
 
 import numpy as np
 
-from autopilot.app import read_run_log
+from autopilot.runlog import read_run_log
 from messages import mav
 from sitl.procrun import free_port, stop_process
 from sitl.setpoints import command, setpoint

@@ -16,7 +16,7 @@ from dataclasses import dataclass
 from typing import TYPE_CHECKING, Generic, TypeVar
 
 if TYPE_CHECKING:
-    from autopilot.app import VehicleLink
+    from autopilot.links.vehicle import VehicleLink
     from messages.mav import Message
 
 T = TypeVar("T")

@@ -16,7 +16,7 @@ from collections.abc import Sequence
 from types import FrameType
 
 from autopilot import cliargs
-from autopilot.app import GCS_LINK_ID, SIGNING_ALLOW_UNSIGNED, SigningKeyError, load_signing_key
+from autopilot.links.signing import GCS_LINK_ID, SIGNING_ALLOW_UNSIGNED, SigningKeyError, load_signing_key
 from autopilot.shutdown import exit_code
 from messages import mav
 from messages.mav import Message

@@ -24,11 +24,11 @@ from collections.abc import Callable
 import numpy as np
 
 from autopilot import cliargs
-from autopilot.app import SPIN_IDLE_S, SigningKeyError, VehicleLink, load_signing_key, open_vehicle_link
-from autopilot.cli import non_negative_int
+from autopilot.links.signing import SigningKeyError, load_signing_key
+from autopilot.links.vehicle import VehicleLink, open_vehicle_link
 from autopilot.model.vehicle import VehicleFileError, load_vehicle
 from autopilot.shutdown import StopSignals, exit_code
-from autopilot.spin import SpinCpuError, spin_cpu_option
+from autopilot.spin import SPIN_IDLE_S, SpinCpuError, non_negative_int, spin_cpu_option
 from messages import mav
 from messages.mav import Message
 from sitl.faults import FaultyLink, parse_link_faults, parse_stuck_fin

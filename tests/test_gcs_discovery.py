@@ -5,7 +5,8 @@ from __future__ import annotations
 
 import pytest
 
-from autopilot.app import VERSION, Autopilot
+from autopilot.app import Autopilot
+from autopilot.gcs.streams import VERSION
 from messages import mav
 from messages.mav import Message
 from sitl.setpoints import command

@@ -7,9 +7,10 @@ from pathlib import Path
 
 import pytest
 
-from autopilot.app import SigningKeyError, exposed_host, load_signing_key
 from autopilot.cli import exposure_warning
 from autopilot.cli import main as autopilot_main
+from autopilot.links.signing import SigningKeyError, load_signing_key
+from autopilot.links.vehicle import exposed_host
 from tests.support.keys import PASSPHRASE, PASSPHRASE_KEY, key_file
 
 # ------------------------------------------------------------------------------------------------ key files

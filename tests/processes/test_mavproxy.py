@@ -11,7 +11,7 @@ import time
 from collections.abc import Callable
 from pathlib import Path
 
-from autopilot.params import SPECS
+from autopilot.manager.params import SPECS
 from sitl.procrun import free_port, stop_process
 from tests.support.procs import realtime_pair
 

@@ -24,7 +24,7 @@ from mavsdk.plugins.manual_control.manual_control import ManualControl
 from mavsdk.plugins.param.param import Param, ParamError
 from mavsdk.plugins.telemetry.telemetry import Telemetry
 
-from autopilot.params import SPECS
+from autopilot.manager.params import SPECS
 from messages import mav
 from sitl.procrun import free_port
 from tests.support.procs import realtime_pair

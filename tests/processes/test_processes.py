@@ -15,7 +15,7 @@ import numpy as np
 import pytest
 
 from autopilot.control.factory import Kind
-from autopilot.params import SPECS
+from autopilot.manager.params import SPECS
 from messages import mav
 from messages.mav import Message
 from sitl.procrun import free_port, run_processes

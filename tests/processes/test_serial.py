@@ -14,7 +14,7 @@ from pathlib import Path
 
 import pytest
 
-from autopilot.params import SPECS
+from autopilot.manager.params import SPECS
 from messages import mav
 from messages.mav import Message
 from sitl.procrun import free_port

@@ -5,8 +5,8 @@ from __future__ import annotations
 
 from autopilot.app import AppConfig, Autopilot
 from autopilot.control.factory import Kind
+from autopilot.manager.params import ParamTable
 from autopilot.model.vehicle import load_vehicle
-from autopilot.params import ParamTable
 from messages import mav
 from messages.mav import Message
 

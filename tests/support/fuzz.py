@@ -8,8 +8,8 @@ from collections import Counter
 from collections.abc import Sequence
 from typing import Any
 
-from autopilot.app import ACCEPTED_MASKS
-from autopilot.params import SPECS
+from autopilot.gcs.protocol import ACCEPTED_MASKS
+from autopilot.manager.params import SPECS
 from messages import mav
 from messages.mav import Message
 from sitl.setpoints import GCS_COMPID, GCS_SYSID

@@ -6,7 +6,7 @@ import socket
 import time
 from collections.abc import Callable
 
-from autopilot.app import SIGNING_ALLOW_UNSIGNED
+from autopilot.links.signing import SIGNING_ALLOW_UNSIGNED
 from messages import mav
 from messages.mav import Message
 from sitl.setpoints import GCS_COMPID, GCS_SYSID, command
