@@ -11,6 +11,7 @@ import pytest
 
 from sitl.campaign import (
     CampaignSpec,
+    Executor,
     PoolExecutor,
     finalize,
     load_table,
@@ -19,17 +20,21 @@ from sitl.campaign import (
 from tests.support.campaigns import assert_same_results
 
 
+def _table_on(executor: Executor, spec: CampaignSpec, out: Path) -> dict[str, np.ndarray]:
+    """The campaign run to completion on `executor` (closed whatever happens), finalized, its table."""
+    try:
+        assert run_campaign(spec, out, executor).complete
+    finally:
+        executor.close()
+    finalize(spec, out, figures=False)
+    return load_table(out / "results.npz")
+
+
 def test_local_pool_gives_identical_results(
     spec_and_reference: tuple[CampaignSpec, dict[str, np.ndarray]], tmp_path: Path
 ) -> None:
     spec, reference = spec_and_reference
-    pool = PoolExecutor(2)
-    try:
-        assert run_campaign(spec, tmp_path, pool).complete
-    finally:
-        pool.close()
-    finalize(spec, tmp_path, figures=False)
-    assert_same_results(reference, load_table(tmp_path / "results.npz"))
+    assert_same_results(reference, _table_on(PoolExecutor(2), spec, tmp_path))
     assert list(reference["run_index"]) == [0, 0, 1, 1, 2, 2, 3, 3]
     assert list(reference["controller"]) == ["lpv-mpc", "pid"] * 4
 
@@ -41,10 +46,4 @@ def test_ray_gives_identical_results(
     from sitl.campaign import RayExecutor
 
     spec, reference = spec_and_reference
-    ray_exec = RayExecutor("local", 2)
-    try:
-        assert run_campaign(spec, tmp_path, ray_exec).complete
-    finally:
-        ray_exec.close()
-    finalize(spec, tmp_path, figures=False)
-    assert_same_results(reference, load_table(tmp_path / "results.npz"))
+    assert_same_results(reference, _table_on(RayExecutor("local", 2), spec, tmp_path))

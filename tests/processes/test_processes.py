@@ -21,6 +21,8 @@ from messages.mav import Message
 from sitl.procrun import free_port, run_processes
 from sitl.scenario import load_scenario
 from sitl.setpoints import command, setpoint
+from tests.support.gcs import arm_retrying
+from tests.support.messages import is_msg
 from tests.support.procs import realtime_pair as start_realtime_pair
 
 Q_REF, R_REF = math.radians(2.0), math.radians(-3.0)
@@ -128,10 +130,6 @@ class Gcs:
         self.conn.close()
 
 
-def _is(kind: str, **fields: object) -> Callable[[Message], bool]:
-    return lambda m: mav.msg_type(m) == kind and all(getattr(m, k) == v for k, v in fields.items())
-
-
 @pytest.fixture
 def realtime_pair(tmp_path: Path) -> Iterator[tuple[Gcs, dict[str, subprocess.Popen[bytes]]]]:
     gcs_port, veh_port = free_port(), free_port()
@@ -147,11 +145,11 @@ def test_gcs_protocol_setpoints_failsafe_and_sigterm(
     realtime_pair: tuple[Gcs, dict[str, subprocess.Popen[bytes]]],
 ) -> None:
     gcs, procs = realtime_pair
-    hb = gcs.wait(_is("HEARTBEAT"), timeout_s=30.0)
+    hb = gcs.wait(is_msg("HEARTBEAT"), timeout_s=30.0)
     assert hb.type == mav.MAV_TYPE_SUBMARINE and hb.autopilot == mav.MAV_AUTOPILOT_GENERIC
 
     # The estimator reports its covariance: ODOMETRY with finite, non-negative variances on the diagonals.
-    odo = gcs.wait(_is("ODOMETRY"), timeout_s=10.0)
+    odo = gcs.wait(is_msg("ODOMETRY"), timeout_s=10.0)
     for cov in (odo.pose_covariance, odo.velocity_covariance):
         diag = [cov[i] for i in (0, 6, 11, 15, 18, 20)]  # the 6x6 diagonal in the 21-entry upper triangle
         assert all(math.isfinite(v) for v in cov[:21])
@@ -162,7 +160,7 @@ def test_gcs_protocol_setpoints_failsafe_and_sigterm(
     gcs.send(mav.message("PARAM_REQUEST_LIST", target_system=1, target_component=1))
     seen: dict[str, float] = {}
     while len(seen) < len(SPECS):
-        pv = gcs.wait(_is("PARAM_VALUE"))
+        pv = gcs.wait(is_msg("PARAM_VALUE"))
         assert pv.param_count == len(SPECS) and pv.param_type == mav.MAV_PARAM_TYPE_REAL32
         seen[str(pv.param_id)] = float(pv.param_value)
     assert set(seen) == {s.name for s in SPECS}
@@ -171,18 +169,18 @@ def test_gcs_protocol_setpoints_failsafe_and_sigterm(
     gcs.send(
         mav.message("PARAM_SET", target_system=1, target_component=1, param_id="MPC_N", param_value=12.0, param_type=9)
     )
-    assert gcs.wait(_is("PARAM_VALUE", param_id="MPC_N")).param_value == 12.0
+    assert gcs.wait(is_msg("PARAM_VALUE", param_id="MPC_N")).param_value == 12.0
     gcs.send(mav.message("PARAM_REQUEST_READ", target_system=1, target_component=1, param_id="MPC_N", param_index=-1))
-    assert gcs.wait(_is("PARAM_VALUE", param_id="MPC_N")).param_value == 12.0
+    assert gcs.wait(is_msg("PARAM_VALUE", param_id="MPC_N")).param_value == 12.0
     gcs.send(
         mav.message("PARAM_SET", target_system=1, target_component=1, param_id="MPC_N", param_value=500.0, param_type=9)
     )
-    assert gcs.wait(_is("PARAM_VALUE", param_id="MPC_N")).param_value == 12.0
+    assert gcs.wait(is_msg("PARAM_VALUE", param_id="MPC_N")).param_value == 12.0
     gcs.wait_text("out of range")
 
     # Unknown command: UNSUPPORTED.
     gcs.send(command(31000, 1.0))
-    assert gcs.wait(_is("COMMAND_ACK", command=31000)).result == mav.MAV_RESULT_UNSUPPORTED
+    assert gcs.wait(is_msg("COMMAND_ACK", command=31000)).result == mav.MAV_RESULT_UNSUPPORTED
 
     # Arm (retry while the vehicle link comes up), then track a pitch-rate setpoint.
     q_ref = math.radians(3.0)
@@ -194,14 +192,7 @@ def test_gcs_protocol_setpoints_failsafe_and_sigterm(
             gcs.send(setpoint(q_ref, 0.0))
 
     state = {"sent": 0.0}
-    for _ in range(40):
-        gcs.send(command(mav.MAV_CMD_COMPONENT_ARM_DISARM, 1.0))
-        ack = gcs.wait(_is("COMMAND_ACK", command=mav.MAV_CMD_COMPONENT_ARM_DISARM))
-        if ack.result == mav.MAV_RESULT_ACCEPTED:
-            break
-        time.sleep(0.25)
-    assert ack.result == mav.MAV_RESULT_ACCEPTED
-    gcs.wait(lambda m: mav.msg_type(m) == "HEARTBEAT" and bool(m.base_mode & mav.MAV_MODE_FLAG_SAFETY_ARMED))
+    arm_retrying(gcs, 40)  # retried until the vehicle link is up
     q_est: list[float] = []
     t_end = time.monotonic() + 6.0
 

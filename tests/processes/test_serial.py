@@ -19,6 +19,8 @@ from messages import mav
 from messages.mav import Message
 from sitl.procrun import free_port
 from sitl.setpoints import command
+from tests.support.gcs import arm_retrying
+from tests.support.messages import is_msg
 from tests.support.procs import realtime_pair
 
 
@@ -56,10 +58,6 @@ class PtyGcs:
         os.close(self._slave)
 
 
-def _is(kind: str, **fields: object) -> Callable[[Message], bool]:
-    return lambda m: mav.msg_type(m) == kind and all(getattr(m, k) == v for k, v in fields.items())
-
-
 @pytest.fixture
 def pty_pair(tmp_path: Path) -> Iterator[PtyGcs]:
     gcs = PtyGcs()
@@ -73,25 +71,18 @@ def pty_pair(tmp_path: Path) -> Iterator[PtyGcs]:
 
 def test_serial_session_heartbeat_parameters_commands_and_arming(pty_pair: PtyGcs) -> None:
     gcs = pty_pair
-    hb = gcs.wait(_is("HEARTBEAT"), timeout_s=60.0)
+    hb = gcs.wait(is_msg("HEARTBEAT"), timeout_s=60.0)
     assert hb.type == mav.MAV_TYPE_SUBMARINE
 
     gcs.send(mav.message("PARAM_REQUEST_LIST", target_system=1, target_component=1))
     seen: set[str] = set()
     while len(seen) < len(SPECS):
-        seen.add(str(gcs.wait(_is("PARAM_VALUE")).param_id))
+        seen.add(str(gcs.wait(is_msg("PARAM_VALUE")).param_id))
     assert seen == {s.name for s in SPECS}
 
     gcs.send(command(31000, 1.0))
-    assert gcs.wait(_is("COMMAND_ACK", command=31000)).result == mav.MAV_RESULT_UNSUPPORTED
+    assert gcs.wait(is_msg("COMMAND_ACK", command=31000)).result == mav.MAV_RESULT_UNSUPPORTED
 
-    for _ in range(80):  # until the vehicle link is up
-        gcs.send(command(mav.MAV_CMD_COMPONENT_ARM_DISARM, 1.0))
-        ack = gcs.wait(_is("COMMAND_ACK", command=mav.MAV_CMD_COMPONENT_ARM_DISARM))
-        if ack.result == mav.MAV_RESULT_ACCEPTED:
-            break
-        time.sleep(0.25)
-    assert ack.result == mav.MAV_RESULT_ACCEPTED
-    gcs.wait(lambda m: mav.msg_type(m) == "HEARTBEAT" and bool(m.base_mode & mav.MAV_MODE_FLAG_SAFETY_ARMED))
+    arm_retrying(gcs, 80)  # retried until the vehicle link is up
     gcs.send(command(mav.MAV_CMD_COMPONENT_ARM_DISARM, 0.0))
-    assert gcs.wait(_is("COMMAND_ACK", command=mav.MAV_CMD_COMPONENT_ARM_DISARM)).result == mav.MAV_RESULT_ACCEPTED
+    assert gcs.wait(is_msg("COMMAND_ACK", command=mav.MAV_CMD_COMPONENT_ARM_DISARM)).result == mav.MAV_RESULT_ACCEPTED

@@ -7,7 +7,7 @@ import hashlib
 import subprocess
 import sys
 import time
-from collections.abc import Callable, Iterator
+from collections.abc import Iterator
 from contextlib import contextmanager
 from pathlib import Path
 
@@ -17,6 +17,7 @@ from sitl.procrun import free_port, stop_process
 from sitl.setpoints import command, setpoint
 from tests.support.gcs import RawGcs
 from tests.support.keys import PASSPHRASE, PASSPHRASE_KEY, key_file
+from tests.support.messages import is_msg
 
 FORCE = 21196.0  # COMMAND_LONG param2 that forces arming (no vehicle link in these tests)
 
@@ -33,7 +34,7 @@ def autopilot(tmp_path: Path, *extra: str) -> Iterator[tuple[RawGcs, subprocess.
     try:
         with (tmp_path / "autopilot.err").open("wb") as err:
             proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=err)
-            assert gcs.wait(_is("HEARTBEAT"), timeout_s=30.0) is not None
+            assert gcs.wait(is_msg("HEARTBEAT"), timeout_s=30.0) is not None
             yield gcs, proc
     finally:
         if proc is not None:
@@ -41,17 +42,13 @@ def autopilot(tmp_path: Path, *extra: str) -> Iterator[tuple[RawGcs, subprocess.
         gcs.close()
 
 
-def _is(kind: str, **fields: object) -> Callable[[Message], bool]:
-    return lambda m: mav.msg_type(m) == kind and all(getattr(m, k) == v for k, v in fields.items())
-
-
 def _ack(gcs: RawGcs, cmd: int, timeout_s: float = 3.0) -> int | None:
-    m = gcs.wait(_is("COMMAND_ACK", command=cmd), timeout_s)
+    m = gcs.wait(is_msg("COMMAND_ACK", command=cmd), timeout_s)
     return None if m is None else int(m.result)
 
 
 def _sys_status(gcs: RawGcs) -> Message:
-    m = gcs.wait(_is("SYS_STATUS"), timeout_s=3.0)
+    m = gcs.wait(is_msg("SYS_STATUS"), timeout_s=3.0)
     assert m is not None
     return m
 
@@ -92,11 +89,11 @@ def test_signed_link_rejects_unsigned_wrong_key_and_replayed_frames(tmp_path: Pa
             ),
             good,
         )
-        pv = gcs.wait(_is("PARAM_VALUE", param_id="MPC_N"))
+        pv = gcs.wait(is_msg("PARAM_VALUE", param_id="MPC_N"))
         assert pv is not None and pv.param_value == 7.0
 
         # What the autopilot sends is signed.
-        hb = gcs.wait(_is("HEARTBEAT"))
+        hb = gcs.wait(is_msg("HEARTBEAT"))
         assert hb is not None and hb.get_msgbuf()[2] & 0x01  # MAVLINK_IFLAG_SIGNED
 
 
@@ -151,7 +148,7 @@ def test_signed_vehicle_link_runs_lockstep_and_refuses_an_unkeyed_sitl(tmp_path:
             for name, cmd in (("sitl", sitl), ("autopilot", ap)):
                 with (tmp_path / f"{name}-{keyed_sitl}.err").open("wb") as err:
                     procs.append(subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=err))
-            assert gcs.wait(_is("HEARTBEAT"), timeout_s=30.0) is not None
+            assert gcs.wait(is_msg("HEARTBEAT"), timeout_s=30.0) is not None
             result = None
             for _ in range(40 if keyed_sitl else 6):  # retried while the SITL comes up
                 gcs.send(command(mav.MAV_CMD_COMPONENT_ARM_DISARM, 1.0))

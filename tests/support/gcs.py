@@ -5,11 +5,13 @@ from __future__ import annotations
 import socket
 import time
 from collections.abc import Callable
+from typing import Protocol
 
 from autopilot.links.signing import SIGNING_ALLOW_UNSIGNED
 from messages import mav
 from messages.mav import Message
 from sitl.setpoints import GCS_COMPID, GCS_SYSID, command
+from tests.support.messages import is_msg
 
 
 class RawGcs:
@@ -99,3 +101,25 @@ def arm(gcs: RawGcs, timeout_s: float = 30.0) -> None:
     """As `try_arm`, but a TimeoutError when the vehicle could not be armed."""
     if not try_arm(gcs, timeout_s):
         raise TimeoutError("could not arm")
+
+
+class Station(Protocol):
+    """What arm_retrying needs of a test ground station (on UDP, a pty, a mav.Connection)."""
+
+    def send(self, m: Message) -> object: ...
+
+    def wait(self, pred: Callable[[Message], bool], timeout_s: float = ...) -> Message | None: ...
+
+
+def arm_retrying(gcs: Station, attempts: int, pause_s: float = 0.25) -> None:
+    """Arm, retried while the vehicle link comes up, until ACCEPTED (asserted), then wait for the armed HEARTBEAT."""
+    arm_cmd = mav.MAV_CMD_COMPONENT_ARM_DISARM
+    ack = None
+    for _ in range(attempts):
+        gcs.send(command(arm_cmd, 1.0))
+        ack = gcs.wait(is_msg("COMMAND_ACK", command=arm_cmd))
+        if ack is not None and ack.result == mav.MAV_RESULT_ACCEPTED:
+            break
+        time.sleep(pause_s)
+    assert ack is not None and ack.result == mav.MAV_RESULT_ACCEPTED
+    gcs.wait(lambda m: mav.msg_type(m) == "HEARTBEAT" and bool(m.base_mode & mav.MAV_MODE_FLAG_SAFETY_ARMED))

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import time
+from collections.abc import Callable
 
 from messages import mav
 
@@ -40,3 +41,8 @@ def poll_until(conn: mav.Connection, kind: str, timeout_s: float = 5.0) -> list[
     while time.monotonic() < deadline and kind not in {mav.msg_type(m) for m in got}:
         got += conn.poll(0.1)
     return got
+
+
+def is_msg(kind: str, **fields: object) -> Callable[[mav.Message], bool]:
+    """A predicate: a message of type `kind` whose `fields` have these values."""
+    return lambda m: mav.msg_type(m) == kind and all(getattr(m, k) == v for k, v in fields.items())
