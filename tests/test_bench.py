@@ -144,7 +144,7 @@ def _lines_executed(mpc: LpvMpc, x: np.ndarray, ref: np.ndarray) -> int:
     return count
 
 
-@pytest.mark.parametrize("backend", list(Backend))
+@pytest.mark.parametrize("backend", [b for b in Backend if b is not Backend.AUTO])  # AUTO switches by N
 def test_no_python_loop_over_the_horizon(vehicle: Vehicle, backend: Backend) -> None:
     """The Python lines one tick executes do not depend on N: every loop over the horizon is compiled code."""
     x, ref = _inputs(40)

@@ -65,7 +65,8 @@ class MpcController:
 def mpc_settings(vehicle: Vehicle, overrides: dict[str, Any] | None = None) -> MpcSettings:
     """MpcSettings with the vehicle's limits and the paper's Table 1, then ``overrides`` (field: value).
 
-    ``backend`` may be given as a string ("gi", "daqp", "osqp", "analytic"). Unknown keys raise ValueError.
+    ``backend`` may be given as a string ("auto", "gi", "riccati", "daqp", "osqp", "analytic"). Unknown keys
+    raise ValueError.
     """
     lim = limits_of(vehicle)
     kw: dict[str, Any] = {"u_min": lim.u_min, "u_max": lim.u_max}

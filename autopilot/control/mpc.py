@@ -38,6 +38,7 @@ from autopilot.control.qp import (
     SolveStatus,
     gi_iter_limit,
 )
+from autopilot.control.riccati import RiccatiSolver
 
 Array = NDArray[np.float64]
 IntArray = NDArray[np.int64]
@@ -71,6 +72,19 @@ class Backend(enum.Enum):
     DAQP = "daqp"
     ANALYTIC = "analytic"  # unconstrained eq. 31; the applied command is then clipped to the limits
     GI = "gi"  # Goldfarb-Idnani dual active set, compiled for eq. 32's rows (autopilot.control.qp.GiSolver)
+    RICCATI = "riccati"  # stage-wise interior point, O(N) (autopilot.control.riccati.RiccatiSolver)
+    AUTO = "auto"  # GI below RICCATI_MIN_HORIZON, RICCATI from there on: the faster of the two (measured)
+
+
+RICCATI_MIN_HORIZON = 30
+"""Backend.AUTO picks RICCATI from this horizon on (docs/performance.md: GI's condensed tick grows like N²)."""
+
+
+def resolve_backend(backend: Backend, horizon: int) -> Backend:
+    """The backend a controller of this horizon runs: AUTO resolved, the others as given."""
+    if backend is not Backend.AUTO:
+        return backend
+    return Backend.RICCATI if horizon >= RICCATI_MIN_HORIZON else Backend.GI
 
 
 def weight_matrix(name: str, spec: WeightSpec) -> Array:
@@ -112,9 +126,11 @@ class MpcSettings:
     """Input-increment weight on Δu (m×m, or its diagonal; m = number of inputs)."""
     du_max: tuple[float, ...] = (math.radians(1.6), math.radians(1.6), 0.48)
     """Largest |Δu| per step, one per input (rad, rad, N for REMUS)."""
-    backend: Backend = Backend.GI
-    """QP backend. GI (compiled Goldfarb-Idnani) is the default: exact on the active set, and with a model that
-    implements CompiledLpvModel (REMUS) the whole tick is one compiled call. DAQP gives the same solutions."""
+    backend: Backend = Backend.AUTO
+    """QP backend. AUTO (the default) runs GI (compiled Goldfarb-Idnani: exact on the active set, and with a
+    model that implements CompiledLpvModel (REMUS) the whole tick is one compiled call) below
+    RICCATI_MIN_HORIZON and the stage-wise RICCATI interior point from there on. DAQP gives the same
+    solutions."""
     schedule_iterations: int = 1
     """Schedule/solve passes per tick; 1 = the paper (schedule from the previous plan shifted), more passes
     re-schedule along the plan just solved before accepting it."""
@@ -417,13 +433,15 @@ class MpcOutput:
 
 
 def make_solver(settings: MpcSettings, nu: int) -> QpSolver:
-    """The QP backend named by settings.backend, sized for nu inputs over the horizon."""
+    """The condensed QP backend named by settings.backend, sized for nu inputs over the horizon (RICCATI, which
+    solves the stage-wise problem instead: GI, the condensed solver a wrapped RICCATI controller runs)."""
     N = settings.horizon
-    if settings.backend is Backend.OSQP:
+    backend = resolve_backend(settings.backend, N)
+    if backend is Backend.OSQP:
         return OsqpSolver(nu, N, eps_abs=settings.osqp_eps, eps_rel=settings.osqp_eps, max_iter=settings.osqp_max_iter)
-    if settings.backend is Backend.DAQP:
+    if backend is Backend.DAQP:
         return DaqpSolver(nu, N)
-    if settings.backend is Backend.GI:
+    if backend in (Backend.GI, Backend.RICCATI):
         return GiSolver(nu, N)
     return AnalyticSolver(nu, N)
 
@@ -480,7 +498,8 @@ class LpvMpc:
     solution or, with the ANALYTIC backend, a saturation).
 
     With the GI backend and a model that implements CompiledLpvModel, a tick is one compiled call (two with
-    a deadline); its time is reported as ``solve_us`` (``build_us`` = 0).
+    a deadline); its time is reported as ``solve_us`` (``build_us`` = 0). With RICCATI nothing is condensed:
+    ``build_us`` is the schedule, ``solve_us`` the stage-wise interior point.
     """
 
     def __init__(
@@ -502,10 +521,14 @@ class LpvMpc:
         self.tracked = tracked
         self._model = model
         self._solver = solver if solver is not None else make_solver(settings, nu)
+        self.backend = backend = resolve_backend(settings.backend, N)
+        """The backend this controller runs (settings.backend with AUTO resolved by the horizon)."""
+        stagewise = solver is None and backend is Backend.RICCATI
+        self._stagewise = RiccatiSolver(nx, nu, N, tracked, Q, S, R) if stagewise else None
         self._gi_iter_limit = gi_iter_limit(N * nu)
         self._qp = CondensedQp(N, nx, nu, tracked, Q, S, R)
         self._b = b = TickBuffers(N, nx, nu, self._qp)
-        compiled = solver is None and settings.backend is Backend.GI and isinstance(model, CompiledLpvModel)
+        compiled = solver is None and backend is Backend.GI and isinstance(model, CompiledLpvModel)
         self._compiled = model.bind_compiled_tick(b) if compiled else None  # type: ignore[attr-defined]
         self._nx, self._nu = nx, nu
         self._x = b.x_aug[:nx]
@@ -522,9 +545,11 @@ class LpvMpc:
 
     def wrap_solver(self, wrap: Callable[[QpSolver], QpSolver]) -> None:
         """Replace the QP backend by ``wrap(backend)`` (fault injection, instrumentation). The tick then runs
-        the generic path, so that every solve goes through the wrapper."""
+        the generic path, so that every solve goes through the wrapper (a RICCATI controller then condenses
+        and solves with the wrapped GI)."""
         self._solver = wrap(self._solver)
         self._compiled = None
+        self._stagewise = None
 
     @property
     def u_prev(self) -> Array:
@@ -582,7 +607,7 @@ class LpvMpc:
 
     def _solve_generic(self) -> tuple[SolveStatus, bool, int, int]:
         """Schedule, condense and solve with the settings' QP backend (a Python call per stage)."""
-        s, qp, b = self.settings, self._qp, self._b
+        s, qp, b, stagewise = self.settings, self._qp, self._b, self._stagewise
         prepare_tick(b.plans, self._u_prev, b.vec_nu, b.lb_cum, b.ub_cum)
         warm = self._guess_flat if b.ints[I_HAS_PLAN] else None
         build_ns = solve_ns = 0
@@ -591,9 +616,14 @@ class LpvMpc:
         for _ in range(s.schedule_iterations):
             t0 = time.perf_counter_ns()
             self._model.schedule(self._x, self._u_prev, b.guess, s.dt_s, b.Ad, b.Bd)
-            b.floats[F_C0] = qp.build(b.Ad, b.Bd, b.x_aug, b.r)
-            t1 = time.perf_counter_ns()
-            result = self._solver.solve(qp.H, qp.f, b.lb_box, b.ub_box, b.lb_cum, b.ub_cum, warm)
+            if stagewise is not None:  # its cost is J itself: no constant term
+                b.floats[F_C0] = 0.0
+                t1 = time.perf_counter_ns()
+                result = stagewise.solve(b.Ad, b.Bd, b.x_aug, b.r, b.lb_box, b.ub_box, b.lb_cum, b.ub_cum, warm)
+            else:
+                b.floats[F_C0] = qp.build(b.Ad, b.Bd, b.x_aug, b.r)
+                t1 = time.perf_counter_ns()
+                result = self._solver.solve(qp.H, qp.f, b.lb_box, b.ub_box, b.lb_cum, b.ub_cum, warm)
             t2 = time.perf_counter_ns()
             build_ns += t1 - t0
             solve_ns += t2 - t1

@@ -1,0 +1,510 @@
+"""The LPV-MPC problem in its sparse stage-wise form, solved in O(N) by a Riccati-recursion interior point.
+
+The condensed QP of autopilot.control.qp (eq. 30) costs O(N²) to form and O((Nm)³) to factorise; at N = 100
+that is milliseconds. The same problem, kept stage-wise over the augmented state x̃ = [x; u_{k-1}] (eq. 22), is
+
+    minimise   Σ_{i=1}^{N} ½ (C̃x̃_i − r_i)ᵀ Q_i (C̃x̃_i − r_i) + Σ_{i=0}^{N-1} ½ Δu_iᵀ R Δu_i     (eq. 21, Q_N = S)
+    subject to x̃_{i+1} = Ã_i x̃_i + B̃_i Δu_i,   x̃_0 = [x_k; u_{k-1}]
+               −Δu_max ≤ Δu_i ≤ Δu_max                        (simple bounds on the input)
+               u_min ≤ (x̃_{i+1})_u ≤ u_max                    (the cumulative rows of eq. 32 are state bounds)
+
+so every constraint is a simple bound on one stage variable. A primal-dual interior point (Mehrotra predictor-
+corrector, as in HPIPM's ocp_qp IPM) turns each Newton step into an unconstrained LQ problem with the barrier
+terms on the diagonal of the stage Hessians, solved by the Riccati recursion: one factorisation per iteration
+(O(N (nx+m)³)), two vector passes (O(N (nx+m)²)). Written for this project from the textbook algorithm
+(Rao, Wright & Rawlings 1998; Frison's HPIPM): no code is taken from either.
+
+The state ψ (or any state that neither the cost nor the constraints see, directly or through the dynamics of
+the states they do see) does not change the optimum; it is dropped from the recursion on every solve (the
+test is on the stage matrices' zeros, so it is exact for any model).
+
+Same optimum as GiSolver/DaqpSolver on the condensed problem to the interior point's tolerance (property-
+tested); the solution is strictly inside its bounds by about that tolerance.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+
+import numpy as np
+from numba import njit
+from numpy.typing import NDArray
+
+from autopilot.control.qp import QpResult, SolveStatus, count_active
+
+Array = NDArray[np.float64]
+IntArray = NDArray[np.int64]
+
+_OK, _ITER_LIMIT, _NOT_PD, _BAD = 0, 1, 2, 3
+_TAU = 0.995  # fraction to the boundary
+_INIT_FRACTION = 0.1  # initial slack at least this fraction of the bound's width
+
+
+class RiccatiSolver:
+    """Interior point on the stage-wise problem (module docstring) for nx states, nu inputs, horizon N.
+
+    ``solve`` takes the stage matrices Ad (N,nx,nx), Bd (N,nx,nu), x̃_k, the reference r (N,p) and the bounds of
+    eq. 32 as stacked (N·nu,) arrays (the condensed backends' convention; ±inf is a missing bound), and returns
+    the stacked ΔU with ``cost`` = J of eq. 21 including the constant term (the condensed backends leave c0
+    out). ``warm`` (a primal guess, e.g. the last plan shifted) sets the starting inputs.
+    """
+
+    def __init__(
+        self,
+        nx: int,
+        nu: int,
+        horizon: int,
+        tracked: Sequence[int],
+        Q: Array,
+        S: Array,
+        R: Array,
+        *,
+        tol: float = 1e-9,
+        tol_mu: float = 1e-14,
+        iter_limit: int = 50,
+    ) -> None:
+        N, nt, p = horizon, nx + nu, len(tracked)
+        self._nx, self._nu, self._N = nx, nu, N
+        self._tol, self._tol_mu, self._iter_limit = tol, tol_mu, iter_limit
+        self._tracked = np.array(tracked, dtype=np.int64)
+        self._Qs = np.array([Q] * (N - 1) + [S], dtype=np.float64).reshape(N, p, p)
+        self._R = np.ascontiguousarray(R, dtype=np.float64)
+        self._stage = np.zeros((N, nt, nt))  # the kept rows and columns of [Ad Bd] (Ã = [[A, B], [0, I]])
+        self._Hx = np.zeros((N, nt, nt))  # C̃ᵀQ_iC̃ on the kept x̃
+        self._P = np.zeros((N + 1, nt, nt))
+        self._L = np.zeros((N, nu, nu))
+        self._W = np.zeros((N, nu, nt))
+        self._x = np.zeros((2, N + 1, nt))  # x̃, Δx̃
+        self._u = np.zeros((2, N, nu))  # Δu, its Newton step
+        self._vec = np.zeros((2, N, nt))  # gradient g_x, linear cost q_x
+        self._work = np.zeros((3, nt, nt))  # P Ã, Ãᵀ P Ã, vectors of the LQ solve
+        self._vu = np.zeros((4, N, nu))  # gradient g_u, w, barrier diagonals D_u, D_x
+        # Bounds flat, in four groups of N·nu (box lower, box upper, cumulative lower, cumulative upper).
+        self._ipm = np.zeros((10, 4 * N * nu))  # s, λ, Δs, Δλ, Δs_aff, Δλ_aff, r_c, bound, z, Δz
+        self._keep = np.zeros(nt, dtype=np.int64)
+        self._out = np.zeros(N * nu)
+        self._info = np.zeros(3, dtype=np.int64)  # flag, iterations, kept x̃ components
+        self._cost = np.zeros(1)
+
+    def solve(
+        self,
+        Ad: Array,
+        Bd: Array,
+        x_aug: Array,
+        r: Array,
+        lb_box: Array,
+        ub_box: Array,
+        lb_cum: Array,
+        ub_cum: Array,
+        warm: Array | None,
+    ) -> QpResult:
+        N, nu = self._N, self._nu
+        has_warm = warm is not None
+        riccati_ipm(
+            Ad, Bd, x_aug, r, self._tracked, self._Qs, self._R, lb_box, ub_box, lb_cum, ub_cum,
+            warm if warm is not None else self._out, has_warm, self._tol, self._tol_mu, self._iter_limit,
+            self._stage, self._Hx, self._P, self._L, self._W, self._x, self._u, self._vec, self._work, self._vu,
+            self._ipm, self._keep, self._out, self._info, self._cost,
+        )  # fmt: skip
+        flag, iterations = int(self._info[0]), int(self._info[1])
+        if flag != _OK:
+            status = SolveStatus.INACCURATE if flag == _ITER_LIMIT else SolveStatus.FAILED
+            return QpResult(np.full(N * nu, np.nan), status, iterations, math.nan, 0)
+        active = count_active(self._out, nu, lb_box, ub_box, lb_cum, ub_cum)
+        return QpResult(self._out, SolveStatus.OK, iterations, float(self._cost[0]), active)
+
+
+# ----------------------------------------------------------------------------------------------------------
+# Kernels. Stage variables: Δu_i (i = 0..N−1) and the kept components of x̃_i (i = 1..N); x̃_0 is fixed. The
+# kept x̃ is [s; u]: ns states, then the nu components of u_{k-1} + Σ Δu. Row i of x-indexed stage arrays
+# (gradients, Hx) belongs to x̃_{i+1}.
+
+
+@njit(cache=True)
+def _kept_states(Ad: Array, Bd: Array, tracked: IntArray, keep: IntArray) -> int:
+    """Fill keep[:n] with the x̃ components the cost or the constraints depend on (tracked states, the inputs'
+    memory u, and every state some kept state's dynamics reads at some stage); return n. Ordered: states
+    first, then the nu input components (always kept, they carry the absolute-limit rows)."""
+    N, nx, nu = Bd.shape
+    need = np.zeros(nx, dtype=np.bool_)
+    for t in tracked:
+        need[t] = True
+    changed = True
+    while changed:
+        changed = False
+        for a in range(nx):
+            if not need[a]:
+                continue
+            for b in range(nx):
+                if need[b] or a == b:
+                    continue
+                for i in range(N):
+                    if Ad[i, a, b] != 0.0:
+                        need[b] = True
+                        changed = True
+                        break
+    n = 0
+    for a in range(nx):
+        if need[a]:
+            keep[n] = a
+            n += 1
+    for b in range(nu):
+        keep[n] = nx + b
+        n += 1
+    return n
+
+
+@njit(cache=True)
+def _factorise(
+    stage: Array, ns: int, nu: int, Hx: Array, R: Array, Du: Array, Dx: Array, P: Array, L: Array, W: Array,
+    PM: Array, G: Array,
+) -> bool:  # fmt: skip
+    """Riccati factorisation of the Newton LQ problem, stage Hessians Hx_i + diag(D_x) (on x̃_{i+1}'s u part)
+    and R + diag(D_u). With Ã = [[A, B], [0, I]] and B̃ = [B; I] (eq. 22) B̃ is Ã's u columns, so one product
+    G = Ãᵀ P_{i+1} Ã gives all three blocks: P_N = H_N and for i = N−1..0
+        Re = R̃_i + G_uu = L_i L_iᵀ,   W_i = L_i⁻¹ G_u·,   P_i = H_i + G − W_iᵀ W_i.
+    False if some Re is not positive definite (or not finite). PM, G (nk, nk) are scratch."""
+    N = stage.shape[0]
+    nk = ns + nu
+    for a in range(nk):
+        for b in range(nk):
+            P[N, a, b] = Hx[N - 1, a, b]
+    for c in range(nu):
+        P[N, ns + c, ns + c] += Dx[N - 1, c]
+    for i in range(N - 1, -1, -1):
+        M, Pn = stage[i], P[i + 1]
+        # PM = P Ã: the state columns P_·s A, the u columns P_·s B + P_·u.
+        for a in range(nk):
+            for b in range(nk):
+                PM[a, b] = Pn[a, b] if b >= ns else 0.0
+            for k in range(ns):
+                pak = Pn[a, k]
+                if pak == 0.0:
+                    continue
+                for b in range(nk):
+                    PM[a, b] += pak * M[k, b]
+        # G = Ãᵀ PM (upper triangle): state rows Aᵀ PM_s·, u rows Bᵀ PM_s· + PM_u·.
+        for a in range(nk):
+            for b in range(a, nk):
+                G[a, b] = PM[a, b] if a >= ns else 0.0
+            for k in range(ns):
+                mka = M[k, a]
+                if mka == 0.0:
+                    continue
+                for b in range(a, nk):
+                    G[a, b] += mka * PM[k, b]
+        for a in range(nk):
+            for b in range(a):
+                G[a, b] = G[b, a]
+        Li, Wi = L[i], W[i]
+        for j in range(nu):  # Cholesky of Re = R + D_u + G_uu
+            s = R[j, j] + Du[i, j] + G[ns + j, ns + j]
+            for k in range(j):
+                s -= Li[j, k] * Li[j, k]
+            if not s > 0.0:
+                return False
+            Li[j, j] = math.sqrt(s)
+            for a in range(j + 1, nu):
+                t = R[a, j] + G[ns + a, ns + j]
+                for k in range(j):
+                    t -= Li[a, k] * Li[j, k]
+                Li[a, j] = t / Li[j, j]
+                Li[j, a] = 0.0
+        for c in range(nu):  # W = L⁻¹ G_u·
+            for b in range(nk):
+                s = G[ns + c, b]
+                for k in range(c):
+                    s -= Li[c, k] * Wi[k, b]
+                Wi[c, b] = s / Li[c, c]
+        if i == 0:
+            break
+        Pi = P[i]
+        for a in range(nk):
+            for b in range(a, nk):
+                s = Hx[i - 1, a, b] + G[a, b]
+                for c in range(nu):
+                    s -= Wi[c, a] * Wi[c, b]
+                Pi[a, b] = s
+                Pi[b, a] = s
+        for c in range(nu):
+            Pi[ns + c, ns + c] += Dx[i - 1, c]
+    return True
+
+
+@njit(cache=True)
+def _solve_lq(
+    stage: Array, ns: int, nu: int, P: Array, L: Array, W: Array, gx: Array, gu: Array, w: Array, dx: Array,
+    du: Array, pv: Array,
+) -> None:  # fmt: skip
+    """The Newton step of the factorised LQ problem: minimise Σ ½ΔᵀHΔ + gᵀΔ over Δx̃_{i+1} = Ã Δx̃_i + B̃ Δu_i
+    with Δx̃_0 = 0 (the iterates satisfy the dynamics, so the step does too). pv (2, nk) is scratch."""
+    N = stage.shape[0]
+    nk = ns + nu
+    p, t = pv[0], pv[1]
+    p[:nk] = gx[N - 1, :nk]  # p_N
+    for i in range(N - 1, -1, -1):
+        M = stage[i]
+        # t = Ãᵀ p: state rows Aᵀ p_s, u rows Bᵀ p_s + p_u (= B̃ᵀ p).
+        for a in range(nk):
+            s = p[a] if a >= ns else 0.0
+            for k in range(ns):
+                s += M[k, a] * p[k]
+            t[a] = s
+        wi = w[i]
+        for c in range(nu):
+            s = gu[i, c] + t[ns + c]
+            for k in range(c):
+                s -= L[i, c, k] * wi[k]
+            wi[c] = s / L[i, c, c]
+        if i == 0:
+            break
+        for a in range(nk):
+            s = gx[i - 1, a] + t[a]
+            for c in range(nu):
+                s -= W[i, c, a] * wi[c]
+            p[a] = s
+    dx[0, :nk] = 0.0
+    for i in range(N):
+        M, ui = stage[i], du[i]
+        for c in range(nu - 1, -1, -1):  # Δu_i = −L⁻ᵀ (W Δx̃_i + w)
+            s = w[i, c]
+            for b in range(nk):
+                s += W[i, c, b] * dx[i, b]
+            for k in range(c + 1, nu):
+                s += L[i, k, c] * ui[k]
+            ui[c] = -s / L[i, c, c]
+        _step(M, ns, nu, dx[i], ui, dx[i + 1])
+
+
+@njit(cache=True)
+def _step(M: Array, ns: int, nu: int, x: Array, u: Array, out: Array) -> None:
+    """out = Ã x + B̃ u on the kept components: s⁺ = A s + B (u_prev + Δu), u⁺ = u_prev + Δu."""
+    for c in range(nu):
+        out[ns + c] = x[ns + c] + u[c]
+    for a in range(ns):
+        s = 0.0
+        for b in range(ns):
+            s += M[a, b] * x[b]
+        for c in range(nu):
+            s += M[a, ns + c] * out[ns + c]
+        out[a] = s
+
+
+@njit(cache=True)
+def _gather(x: Array, u: Array, ns: int, nu: int, z: Array) -> None:
+    """z = the bounded values in the four groups: Δu (twice) and the u part of x̃_{i+1} (twice)."""
+    N = u.shape[0]
+    m = N * nu
+    for i in range(N):
+        for c in range(nu):
+            q = i * nu + c
+            z[q] = z[m + q] = u[i, c]
+            z[2 * m + q] = z[3 * m + q] = x[i + 1, ns + c]
+
+
+@njit(cache=True)
+def _newton_gradient(
+    Hx: Array, qx: Array, R: Array, x: Array, u: Array, ipm: Array, nk: int, nu: int, gx: Array, gu: Array,
+    Du: Array, Dx: Array,
+) -> None:  # fmt: skip
+    """Gradient of the Newton LQ problem: the cost gradient plus, per bound z·side ≥ bound·side with slack s,
+    multiplier λ and complementarity target r_c, the eliminated slack and multiplier terms
+    −side λ + side (λ r_p − r_c)/s (r_p = side (z − bound) − s), and the barrier diagonals λ/s."""
+    N = u.shape[0]
+    m = N * nu
+    ns = nk - nu
+    for i in range(N):
+        for a in range(nk):
+            s = qx[i, a]
+            for b in range(nk):
+                s += Hx[i, a, b] * x[i + 1, b]
+            gx[i, a] = s
+        for c in range(nu):
+            s = 0.0
+            for d in range(nu):
+                s += R[c, d] * u[i, d]
+            gu[i, c] = s
+            Du[i, c] = 0.0
+            Dx[i, c] = 0.0
+    sl, lam, rc, bound, z = ipm[0], ipm[1], ipm[6], ipm[7], ipm[8]
+    for j in range(4 * m):
+        if not math.isfinite(bound[j]):
+            continue
+        side = 1.0 if (j // m) % 2 == 0 else -1.0
+        rp = side * (z[j] - bound[j]) - sl[j]
+        term = side * (lam[j] * rp - rc[j]) / sl[j] - side * lam[j]
+        d = lam[j] / sl[j]
+        q = j % m
+        i, c = q // nu, q % nu
+        if j < 2 * m:
+            gu[i, c] += term
+            Du[i, c] += d
+        else:
+            gx[i, ns + c] += term
+            Dx[i, c] += d
+
+
+@njit(cache=True)
+def _recover(ipm: Array, m4: int, nu: int, dx: Array, du: Array, ns: int, ds_row: int) -> float:
+    """Δs, Δλ of the step (Δx̃, Δu) into ipm rows ds_row, ds_row + 1; return the largest step ≤ 1 keeping s, λ
+    non-negative. Missing bounds (infinite) keep Δs = Δλ = 0."""
+    dz = ipm[9]
+    _gather(dx, du, ns, nu, dz)
+    sl, lam, rc, bound, z = ipm[0], ipm[1], ipm[6], ipm[7], ipm[8]
+    ds_out, dl_out = ipm[ds_row], ipm[ds_row + 1]
+    m = m4 // 4
+    alpha = 1.0
+    for j in range(m4):
+        if not math.isfinite(bound[j]):
+            ds_out[j] = dl_out[j] = 0.0
+            continue
+        side = 1.0 if (j // m) % 2 == 0 else -1.0
+        ds = side * dz[j] + side * (z[j] - bound[j]) - sl[j]
+        dl = (rc[j] - lam[j] * ds) / sl[j]
+        ds_out[j], dl_out[j] = ds, dl
+        if ds < 0.0 and -sl[j] / ds < alpha:
+            alpha = -sl[j] / ds
+        if dl < 0.0 and -lam[j] / dl < alpha:
+            alpha = -lam[j] / dl
+    return alpha
+
+
+@njit(cache=True)
+def riccati_ipm(
+    Ad: Array, Bd: Array, x_aug: Array, r: Array, tracked: IntArray, Qs: Array, R: Array, lb_box: Array,
+    ub_box: Array, lb_cum: Array, ub_cum: Array, warm: Array, has_warm: bool, tol: float, tol_mu: float,
+    iter_limit: int, stage: Array, Hx: Array, P: Array, L: Array, W: Array, xs: Array, us: Array, vec: Array,
+    work: Array, vu: Array, ipm: Array, keep: IntArray, out: Array, info: IntArray, cost: Array,
+) -> None:  # fmt: skip
+    """The interior point of RiccatiSolver; out = stacked ΔU, info = (flag, iterations, kept x̃ components),
+    cost[0] = J (eq. 21)."""
+    N, nx, nu = Bd.shape
+    p = tracked.shape[0]
+    m = N * nu
+    info[0], info[1] = _BAD, 0
+    nk = _kept_states(Ad, Bd, tracked, keep)
+    info[2] = nk
+    ns = nk - nu
+    x, dx, u, du = xs[0], xs[1], us[0], us[1]
+    gx, qx = vec[0], vec[1]
+    PM, G, pv = work[0], work[1], work[2, :2]
+    gu, w, Du, Dx = vu[0], vu[1], vu[2], vu[3]
+    for i in range(N):  # the kept rows and columns of [Ad Bd]
+        for a in range(ns):
+            for b in range(ns):
+                stage[i, a, b] = Ad[i, keep[a], keep[b]]
+            for c in range(nu):
+                stage[i, a, ns + c] = Bd[i, keep[a], c]
+    # Stage cost on the kept x̃: Hx = C̃ᵀQ_iC̃, qx = −C̃ᵀQ_i r_i, and the constant ½ Σ r_iᵀ Q_i r_i.
+    pos = np.empty(p, dtype=np.int64)
+    for a in range(p):
+        for j in range(ns):
+            if keep[j] == tracked[a]:
+                pos[a] = j
+    Hx[:, :nk, :nk] = 0.0
+    qx[:, :nk] = 0.0
+    c_ref = 0.0
+    for i in range(N):
+        for a in range(p):
+            for b in range(p):
+                Hx[i, pos[a], pos[b]] = Qs[i, a, b]
+                qx[i, pos[a]] -= Qs[i, a, b] * r[i, b]
+                c_ref += 0.5 * r[i, a] * Qs[i, a, b] * r[i, b]
+    # Bounds: eq. 32's cumulative rows bound Σ Δu, the state holds u_{k-1} + Σ Δu.
+    sl, lam, bound, z = ipm[0], ipm[1], ipm[7], ipm[8]
+    for q in range(m):
+        c = q % nu
+        bound[q], bound[m + q] = lb_box[q], ub_box[q]
+        bound[2 * m + q], bound[3 * m + q] = lb_cum[q] + x_aug[nx + c], ub_cum[q] + x_aug[nx + c]
+        for g in (0, 2):
+            lo, hi = bound[g * m + q], bound[(g + 1) * m + q]
+            if math.isnan(lo) or math.isnan(hi) or lo > hi:
+                return
+    # Start: the warm inputs (or zero) and the states they give; slacks at least a fraction of each bound's
+    # width, multipliers 1/width.
+    for j in range(nk):
+        x[0, j] = x_aug[keep[j]]
+    for i in range(N):
+        for c in range(nu):
+            u[i, c] = warm[i * nu + c] if has_warm else 0.0
+        _step(stage[i], ns, nu, x[i], u[i], x[i + 1])
+    _gather(x, u, ns, nu, z)
+    n_bounds = 0
+    for j in range(4 * m):
+        if not math.isfinite(bound[j]):
+            sl[j], lam[j] = 1.0, 0.0
+            continue
+        n_bounds += 1
+        side = 1.0 if (j // m) % 2 == 0 else -1.0
+        other = bound[j + m] if (j // m) % 2 == 0 else bound[j - m]
+        width = max(abs(other - bound[j]), 1e-8) if math.isfinite(other) else 1.0
+        sl[j] = max(side * (z[j] - bound[j]), _INIT_FRACTION * width)
+        lam[j] = 1.0 / width
+    rc = ipm[6]
+    rc[:] = 0.0
+    _newton_gradient(Hx, qx, R, x, u, ipm, nk, nu, gx, gu, Du, Dx)
+    dual_scale = max(np.max(np.abs(gx[:, :nk])), np.max(np.abs(gu)))
+    dual = 1.0  # the stationarity residual shrinks by (1 − α) per step (it is linear in the iterates)
+    it = 0
+    while True:
+        mu = 0.0
+        primal = 0.0
+        for j in range(4 * m):
+            if math.isfinite(bound[j]):
+                side = 1.0 if (j // m) % 2 == 0 else -1.0
+                mu += sl[j] * lam[j]
+                primal = max(primal, abs(side * (z[j] - bound[j]) - sl[j]))
+        mu = mu / n_bounds if n_bounds > 0 else 0.0
+        if mu <= tol_mu and primal <= tol and dual * dual_scale <= tol:
+            break
+        if it >= iter_limit:
+            info[0], info[1] = _ITER_LIMIT, it
+            return
+        it += 1
+        # Predictor (affine scaling): complementarity target 0.
+        for j in range(4 * m):
+            rc[j] = -sl[j] * lam[j]
+        _newton_gradient(Hx, qx, R, x, u, ipm, nk, nu, gx, gu, Du, Dx)
+        if not _factorise(stage, ns, nu, Hx, R, Du, Dx, P, L, W, PM, G):
+            info[0], info[1] = _NOT_PD, it
+            return
+        _solve_lq(stage, ns, nu, P, L, W, gx, gu, w, dx, du, pv)
+        alpha = _recover(ipm, 4 * m, nu, dx, du, ns, 4)
+        mu_aff = 0.0
+        for j in range(4 * m):
+            if math.isfinite(bound[j]):
+                mu_aff += (sl[j] + alpha * ipm[4, j]) * (lam[j] + alpha * ipm[5, j])
+        mu_aff = mu_aff / n_bounds if n_bounds > 0 else 0.0
+        sigma = min(1.0, (mu_aff / mu) ** 3) if mu > 0.0 else 0.0
+        # Corrector: centring σμ and the second-order term of the predictor.
+        for j in range(4 * m):
+            rc[j] = sigma * mu - sl[j] * lam[j] - ipm[4, j] * ipm[5, j] if math.isfinite(bound[j]) else 0.0
+        _newton_gradient(Hx, qx, R, x, u, ipm, nk, nu, gx, gu, Du, Dx)
+        _solve_lq(stage, ns, nu, P, L, W, gx, gu, w, dx, du, pv)
+        alpha = min(1.0, _TAU * _recover(ipm, 4 * m, nu, dx, du, ns, 2))
+        for i in range(N):
+            for c in range(nu):
+                u[i, c] += alpha * du[i, c]
+            for a in range(nk):
+                x[i + 1, a] += alpha * dx[i + 1, a]
+        for j in range(4 * m):
+            sl[j] += alpha * ipm[2, j]
+            lam[j] += alpha * ipm[3, j]
+            z[j] += alpha * ipm[9, j]
+        dual *= 1.0 - alpha
+    # The plan, the states it gives exactly, and its cost.
+    J = c_ref
+    for i in range(N):
+        _step(stage[i], ns, nu, x[i], u[i], x[i + 1])
+        for a in range(nk):
+            t = qx[i, a]
+            for b in range(nk):
+                t += 0.5 * Hx[i, a, b] * x[i + 1, b]
+            J += t * x[i + 1, a]
+        for c in range(nu):
+            for d in range(nu):
+                J += 0.5 * u[i, c] * R[c, d] * u[i, d]
+            out[i * nu + c] = u[i, c]
+    cost[0] = J
+    info[0], info[1] = _OK, it

@@ -1,0 +1,188 @@
+"""The stage-wise Riccati interior point (autopilot.control.riccati.RiccatiSolver) against the condensed GI and
+DAQP solvers on random and replayed problems, and its place in the controller (Backend.RICCATI, Backend.AUTO)."""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from autopilot.control.factory import mpc_settings
+from autopilot.control.mpc import RICCATI_MIN_HORIZON, Backend, LpvMpc, condense_reference, resolve_backend
+from autopilot.control.qp import DaqpSolver, GiSolver, QpResult, SolveStatus, cumulative_matrix
+from autopilot.control.riccati import RiccatiSolver
+from autopilot.model.lpv import RemusLpv
+from autopilot.model.state import TRACKED
+from autopilot.model.vehicle import load_vehicle
+
+Array = np.ndarray[Any, np.dtype[np.float64]]
+
+
+def _pd(rng: np.random.Generator, n: int, diagonal: bool) -> Array:
+    if diagonal:
+        return np.diag(rng.uniform(0.05, 5.0, n))
+    M = rng.normal(size=(n, n))
+    return M @ M.T / n + rng.uniform(0.05, 1.0) * np.eye(n)
+
+
+def random_stage_problem(seed: int, nx: int, nu: int, horizon: int) -> dict[str, Any]:
+    """A time-varying LTI problem of the controller's form: stable-ish Ad_i near I (some columns zero, so that
+    states drop out), tracked outputs, weights, bounds around a feasible u_{k-1} (possibly on a limit) and a
+    reference far enough to push many rows active."""
+    rng = np.random.default_rng(seed)
+    N = horizon
+    Ad = np.eye(nx) + 0.1 * rng.normal(size=(N, nx, nx))
+    dead = rng.random(nx) < 0.3  # states no other state reads: dropped from the recursion
+    for j in np.flatnonzero(dead):
+        Ad[:, :, j] = 0.0
+        Ad[:, j, j] = 1.0
+    Bd = 0.2 * rng.normal(size=(N, nx, nu))
+    p = int(rng.integers(1, nx + 1))
+    tracked = tuple(int(t) for t in rng.choice(nx, size=p, replace=False))
+    diagonal = bool(rng.random() < 0.5)
+    Q, S, R = _pd(rng, p, diagonal), _pd(rng, p, diagonal), _pd(rng, nu, diagonal)
+    du = rng.uniform(0.05, 1.0, nu)
+    lo, hi = -rng.uniform(0.0, 2.0, nu), rng.uniform(0.0, 2.0, nu)
+    u_prev = rng.normal(size=nu)
+    x_aug = np.r_[rng.normal(size=nx), u_prev]
+    r = rng.normal(size=(N, p)) * 10.0 ** rng.uniform(-1, 1.5)
+    return {
+        "Ad": Ad,
+        "Bd": Bd,
+        "tracked": tracked,
+        "weights": (Q, S, R),
+        "x_aug": x_aug,
+        "r": r,
+        "bounds": (-np.tile(du, N), np.tile(du, N), np.tile(lo, N), np.tile(hi, N)),
+    }
+
+
+def solve_both(pb: dict[str, Any]) -> tuple[QpResult, QpResult, QpResult, float]:
+    """(riccati, gi, daqp, c0) on the problem: stage-wise, and condensed by the plain-numpy reference."""
+    Ad, Bd = pb["Ad"], pb["Bd"]
+    N, nx, nu = Bd.shape
+    Q, S, R = pb["weights"]
+    c = condense_reference(Ad, Bd, pb["tracked"], Q, S, R, pb["x_aug"], pb["r"])
+    ric = RiccatiSolver(nx, nu, N, pb["tracked"], Q, S, R).solve(Ad, Bd, pb["x_aug"], pb["r"], *pb["bounds"], None)
+    gi = GiSolver(nu, N).solve(c.H, c.f, *pb["bounds"], None)
+    daqp = DaqpSolver(nu, N).solve(c.H, c.f, *pb["bounds"], None)
+    return ric, gi, daqp, c.c0
+
+
+@settings(max_examples=150, deadline=None)
+@given(seed=st.integers(0, 2**32 - 1), nx=st.integers(1, 6), nu=st.integers(1, 3), horizon=st.integers(1, 15))
+def test_riccati_equals_gi_and_daqp_feasible_cost_is_j(seed: int, nx: int, nu: int, horizon: int) -> None:
+    pb = random_stage_problem(seed, nx, nu, horizon)
+    ric, gi, daqp, c0 = solve_both(pb)
+    assert ric.status is SolveStatus.OK and gi.status is SolveStatus.OK and daqp.status is SolveStatus.OK
+    x = ric.x
+    lb_box, ub_box, lb_cum, ub_cum = pb["bounds"]
+    T = cumulative_matrix(nu, horizon)
+    assert np.all(x >= lb_box - 1e-9) and np.all(x <= ub_box + 1e-9)
+    assert np.all(T @ x >= lb_cum - 1e-9) and np.all(T @ x <= ub_cum + 1e-9)
+    # The unique optimum of a strictly convex QP: the interior point reaches it to its tolerance.
+    scale = 1.0 + np.max(np.abs(gi.x))
+    np.testing.assert_allclose(x, gi.x, atol=1e-6 * scale)
+    np.testing.assert_allclose(x, daqp.x, atol=2e-6 * scale)
+    # Its cost is J (eq. 21) with the constant term; the condensed solvers leave c0 out.
+    assert ric.cost == pytest.approx(gi.cost + c0, rel=1e-7, abs=1e-9)
+
+
+def test_missing_bounds_are_ignored() -> None:
+    pb = random_stage_problem(7, 4, 2, 8)
+    lb_box, ub_box, lb_cum, ub_cum = (b.copy() for b in pb["bounds"])
+    lb_box[::3], ub_cum[1::2] = -np.inf, np.inf
+    pb["bounds"] = (lb_box, ub_box, lb_cum, ub_cum)
+    ric, gi, _, c0 = solve_both(pb)
+    assert ric.status is SolveStatus.OK and gi.status is SolveStatus.OK
+    np.testing.assert_allclose(ric.x, gi.x, atol=1e-6 * (1.0 + np.max(np.abs(gi.x))))
+
+
+@pytest.mark.parametrize("bad", ["crossed", "nan"])
+def test_bad_bounds_or_data_fail_cleanly(bad: str) -> None:
+    pb = random_stage_problem(11, 3, 2, 5)
+    Q, S, R = pb["weights"]
+    lb_box, ub_box, lb_cum, ub_cum = pb["bounds"]
+    x_aug = pb["x_aug"].copy()
+    if bad == "crossed":
+        lb_box = ub_box + 1.0
+    else:
+        x_aug[0] = np.nan
+    res = RiccatiSolver(3, 2, 5, pb["tracked"], Q, S, R).solve(
+        pb["Ad"], pb["Bd"], x_aug, pb["r"], lb_box, ub_box, lb_cum, ub_cum, None
+    )
+    assert res.status is not SolveStatus.OK and np.all(np.isnan(res.x))
+
+
+# -- in the controller -----------------------------------------------------------------------------------------
+
+
+def test_auto_picks_gi_for_short_and_riccati_for_long_horizons() -> None:
+    assert resolve_backend(Backend.AUTO, RICCATI_MIN_HORIZON - 1) is Backend.GI
+    assert resolve_backend(Backend.AUTO, RICCATI_MIN_HORIZON) is Backend.RICCATI
+    assert resolve_backend(Backend.DAQP, 100) is Backend.DAQP
+    vehicle = load_vehicle()
+    short = LpvMpc(RemusLpv(vehicle), mpc_settings(vehicle), TRACKED)
+    long = LpvMpc(RemusLpv(vehicle), mpc_settings(vehicle, {"horizon": RICCATI_MIN_HORIZON}), TRACKED)
+    assert short.backend is Backend.GI and short._compiled is not None
+    assert long.backend is Backend.RICCATI and long._stagewise is not None and long._compiled is None
+
+
+@pytest.mark.parametrize("horizon", [10, 40])
+def test_riccati_controller_replays_the_gi_controller(horizon: int) -> None:
+    """Closed-loop-like replay with saturating references: the same commands, plans and costs as GI."""
+    vehicle = load_vehicle().with_ballast(0.0)
+    mpcs = [
+        LpvMpc(RemusLpv(vehicle), mpc_settings(vehicle, {"backend": b, "horizon": horizon}), TRACKED)
+        for b in (Backend.RICCATI, Backend.GI)
+    ]
+    rng = np.random.default_rng(horizon)
+    x = np.zeros(9)
+    x[0] = 1.5
+    for mpc in mpcs:
+        mpc.reset(np.array([0.0, 0.0, 3.9]))
+    active = 0
+    for k in range(40):
+        ref = np.array([1.5 + 0.8 * np.sin(k / 7), 0.2 * rng.normal(), 0.3 * np.sign(np.sin(k / 11))])
+        a, b = (mpc.step(x, ref, with_plan=True) for mpc in mpcs)
+        assert a.plan is not None and b.plan is not None
+        assert a.status is SolveStatus.OK and not a.fallback
+        scale = 1.0 + float(np.max(np.abs(b.plan)))
+        np.testing.assert_allclose(a.plan, b.plan, atol=1e-6 * scale)
+        np.testing.assert_allclose(a.u, b.u, atol=1e-6 * scale)
+        assert a.cost == pytest.approx(b.cost, rel=1e-6, abs=1e-9)
+        active += b.active_constraints > 0
+        for mpc in mpcs:  # the same u_{k-1} for the next tick (the two differ by rounding otherwise)
+            mpc.reset(b.u)
+        x = x + 0.01 * np.r_[0.0, 0.0, 0.0, 0.0, ref[1:], 0.0, 0.0, 0.0]
+    assert active > 5  # the replay exercised the constraints
+    assert mpcs[0].clipped == 0 and mpcs[0].failures == 0
+
+
+def test_riccati_controller_falls_back_on_a_non_finite_state_and_can_be_wrapped() -> None:
+    vehicle = load_vehicle()
+    mpc = LpvMpc(RemusLpv(vehicle), mpc_settings(vehicle, {"backend": Backend.RICCATI, "horizon": 12}), TRACKED)
+    mpc.reset(np.array([0.01, 0.0, 3.0]))
+    x = np.zeros(9)
+    x[0] = np.nan
+    out = mpc.step(x, np.array([1.5, 0.0, 0.0]))
+    assert out.fallback and out.status is not SolveStatus.OK and mpc.failures == 1
+    np.testing.assert_array_equal(out.u, [0.01, 0.0, 3.0])
+    seen: list[int] = []
+
+    class Counting:
+        def __init__(self, inner: Any) -> None:
+            self.inner = inner
+
+        def solve(self, *args: Any) -> QpResult:
+            seen.append(1)
+            result: QpResult = self.inner.solve(*args)
+            return result
+
+    mpc.wrap_solver(Counting)
+    x[0] = 1.5
+    out = mpc.step(x, np.array([1.5, 0.0, 0.0]))
+    assert seen == [1] and out.status is SolveStatus.OK and not out.fallback
