@@ -38,7 +38,7 @@ IntArray = NDArray[np.int64]
 
 _OK, _ITER_LIMIT, _NOT_PD, _BAD = 0, 1, 2, 3
 _TAU = 0.995  # fraction to the boundary
-_INIT_FRACTION = 0.1  # initial slack at least this fraction of the bound's width
+_INIT_FRACTION = 1e-3  # initial slack at least this fraction of the bound's width (fewest iterations, measured)
 
 
 class RiccatiSolver:
@@ -47,7 +47,8 @@ class RiccatiSolver:
     ``solve`` takes the stage matrices Ad (N,nx,nx), Bd (N,nx,nu), x̃_k, the reference r (N,p) and the bounds of
     eq. 32 as stacked (N·nu,) arrays (the condensed backends' convention; ±inf is a missing bound), and returns
     the stacked ΔU with ``cost`` = J of eq. 21 including the constant term (the condensed backends leave c0
-    out). ``warm`` (a primal guess, e.g. the last plan shifted) sets the starting inputs.
+    out). ``warm`` (a primal guess, e.g. the last plan shifted) sets the interior point's starting inputs.
+    ``iterations`` counts Riccati factorisations: 1 when the unconstrained optimum is within every bound.
     """
 
     def __init__(
@@ -306,11 +307,12 @@ def _gather(x: Array, u: Array, ns: int, nu: int, z: Array) -> None:
 @njit(cache=True)
 def _newton_gradient(
     Hx: Array, qx: Array, R: Array, x: Array, u: Array, ipm: Array, nk: int, nu: int, gx: Array, gu: Array,
-    Du: Array, Dx: Array,
+    Du: Array, Dx: Array, with_bounds: bool,
 ) -> None:  # fmt: skip
     """Gradient of the Newton LQ problem: the cost gradient plus, per bound z·side ≥ bound·side with slack s,
     multiplier λ and complementarity target r_c, the eliminated slack and multiplier terms
-    −side λ + side (λ r_p − r_c)/s (r_p = side (z − bound) − s), and the barrier diagonals λ/s."""
+    −side λ + side (λ r_p − r_c)/s (r_p = side (z − bound) − s), and the barrier diagonals λ/s (unless not
+    with_bounds: the unconstrained problem)."""
     N = u.shape[0]
     m = N * nu
     ns = nk - nu
@@ -327,6 +329,8 @@ def _newton_gradient(
             gu[i, c] = s
             Du[i, c] = 0.0
             Dx[i, c] = 0.0
+    if not with_bounds:
+        return
     sl, lam, rc, bound, z = ipm[0], ipm[1], ipm[6], ipm[7], ipm[8]
     for j in range(4 * m):
         if not math.isfinite(bound[j]):
@@ -421,10 +425,36 @@ def riccati_ipm(
             lo, hi = bound[g * m + q], bound[(g + 1) * m + q]
             if math.isnan(lo) or math.isnan(hi) or lo > hi:
                 return
-    # Start: the warm inputs (or zero) and the states they give; slacks at least a fraction of each bound's
-    # width, multipliers 1/width.
     for j in range(nk):
         x[0, j] = x_aug[keep[j]]
+    # First the unconstrained optimum (one Newton step from zero, exact on a quadratic): if it is within every
+    # bound it is the solution, as for GI, and a tick with no active constraint costs one recursion.
+    u[:, :] = 0.0
+    for i in range(N):
+        _step(stage[i], ns, nu, x[i], u[i], x[i + 1])
+    _newton_gradient(Hx, qx, R, x, u, ipm, nk, nu, gx, gu, Du, Dx, False)
+    if not _factorise(stage, ns, nu, Hx, R, Du, Dx, P, L, W, PM, G):
+        info[0] = _NOT_PD
+        return
+    _solve_lq(stage, ns, nu, P, L, W, gx, gu, w, dx, du, pv)
+    for i in range(N):
+        for c in range(nu):
+            u[i, c] = du[i, c]
+        _step(stage[i], ns, nu, x[i], u[i], x[i + 1])
+    _gather(x, u, ns, nu, z)
+    inside = True
+    for j in range(4 * m):
+        side = 1.0 if (j // m) % 2 == 0 else -1.0
+        inside &= side * (z[j] - bound[j]) >= 0.0 or not math.isfinite(bound[j])
+    if inside:
+        _finish(stage, ns, nu, Hx, qx, R, c_ref, x, u, out, cost)
+        if not np.isfinite(cost[0]):
+            info[0] = _NOT_PD
+            return
+        info[0], info[1] = _OK, 1
+        return
+    # Else the interior point from the warm inputs (or zero) and the states they give; slacks at least a
+    # fraction of each bound's width, multipliers 1/width.
     for i in range(N):
         for c in range(nu):
             u[i, c] = warm[i * nu + c] if has_warm else 0.0
@@ -443,7 +473,7 @@ def riccati_ipm(
         lam[j] = 1.0 / width
     rc = ipm[6]
     rc[:] = 0.0
-    _newton_gradient(Hx, qx, R, x, u, ipm, nk, nu, gx, gu, Du, Dx)
+    _newton_gradient(Hx, qx, R, x, u, ipm, nk, nu, gx, gu, Du, Dx, True)
     dual_scale = max(np.max(np.abs(gx[:, :nk])), np.max(np.abs(gu)))
     dual = 1.0  # the stationarity residual shrinks by (1 − α) per step (it is linear in the iterates)
     it = 0
@@ -465,7 +495,7 @@ def riccati_ipm(
         # Predictor (affine scaling): complementarity target 0.
         for j in range(4 * m):
             rc[j] = -sl[j] * lam[j]
-        _newton_gradient(Hx, qx, R, x, u, ipm, nk, nu, gx, gu, Du, Dx)
+        _newton_gradient(Hx, qx, R, x, u, ipm, nk, nu, gx, gu, Du, Dx, True)
         if not _factorise(stage, ns, nu, Hx, R, Du, Dx, P, L, W, PM, G):
             info[0], info[1] = _NOT_PD, it
             return
@@ -480,7 +510,7 @@ def riccati_ipm(
         # Corrector: centring σμ and the second-order term of the predictor.
         for j in range(4 * m):
             rc[j] = sigma * mu - sl[j] * lam[j] - ipm[4, j] * ipm[5, j] if math.isfinite(bound[j]) else 0.0
-        _newton_gradient(Hx, qx, R, x, u, ipm, nk, nu, gx, gu, Du, Dx)
+        _newton_gradient(Hx, qx, R, x, u, ipm, nk, nu, gx, gu, Du, Dx, True)
         _solve_lq(stage, ns, nu, P, L, W, gx, gu, w, dx, du, pv)
         alpha = min(1.0, _TAU * _recover(ipm, 4 * m, nu, dx, du, ns, 2))
         for i in range(N):
@@ -493,7 +523,18 @@ def riccati_ipm(
             lam[j] += alpha * ipm[3, j]
             z[j] += alpha * ipm[9, j]
         dual *= 1.0 - alpha
-    # The plan, the states it gives exactly, and its cost.
+    _finish(stage, ns, nu, Hx, qx, R, c_ref, x, u, out, cost)
+    info[0], info[1] = _OK, it + 1
+
+
+@njit(cache=True)
+def _finish(
+    stage: Array, ns: int, nu: int, Hx: Array, qx: Array, R: Array, c_ref: float, x: Array, u: Array,
+    out: Array, cost: Array,
+) -> None:  # fmt: skip
+    """out = the plan u stacked, x̃ = the states it gives (exactly), cost[0] = J (eq. 21) of the plan."""
+    N = u.shape[0]
+    nk = ns + nu
     J = c_ref
     for i in range(N):
         _step(stage[i], ns, nu, x[i], u[i], x[i + 1])
@@ -507,4 +548,3 @@ def riccati_ipm(
                 J += 0.5 * u[i, c] * R[c, d] * u[i, d]
             out[i * nu + c] = u[i, c]
     cost[0] = J
-    info[0], info[1] = _OK, it
