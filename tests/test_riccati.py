@@ -99,6 +99,7 @@ def test_missing_bounds_are_ignored() -> None:
     ric, gi, _, c0 = solve_both(pb)
     assert ric.status is SolveStatus.OK and gi.status is SolveStatus.OK
     np.testing.assert_allclose(ric.x, gi.x, atol=1e-6 * (1.0 + np.max(np.abs(gi.x))))
+    assert ric.cost == pytest.approx(gi.cost + c0, rel=1e-7, abs=1e-9)
 
 
 @pytest.mark.parametrize("bad", ["crossed", "nan"])
