@@ -38,6 +38,7 @@ IntArray = NDArray[np.int64]
 
 _OK, _ITER_LIMIT, _NOT_PD, _BAD = 0, 1, 2, 3
 _TAU = 0.995  # fraction to the boundary
+_BREAKDOWN_MU = 100.0  # a failed factorisation within this times tol_mu of the end (λ/s ~ 1e17) ends the solve
 _INIT_FRACTION = 1e-3  # initial slack at least this fraction of the bound's width (fewest iterations, measured)
 
 
@@ -497,6 +498,10 @@ def riccati_ipm(
             rc[j] = -sl[j] * lam[j]
         _newton_gradient(Hx, qx, R, x, u, ipm, nk, nu, gx, gu, Du, Dx, True)
         if not _factorise(stage, ns, nu, Hx, R, Du, Dx, P, L, W, PM, G):
+            # Next to the end the barrier diagonals of the active bounds reach ~1e17 and P's cancellation
+            # breaks Cholesky: the iterate is then as good as converged.
+            if primal <= tol and mu <= _BREAKDOWN_MU * tol_mu and dual * dual_scale <= tol:
+                break
             info[0], info[1] = _NOT_PD, it
             return
         _solve_lq(stage, ns, nu, P, L, W, gx, gu, w, dx, du, pv)
