@@ -26,12 +26,12 @@ from typing import IO, Literal
 
 import numpy as np
 
-from autopilot.app import read_run_log
 from autopilot.control.base import Mode, Status
 from autopilot.control.factory import Kind, limits_of
 from autopilot.model.actuators import trim_position
 from autopilot.model.state import U
 from autopilot.model.vehicle import Vehicle, load_vehicle
+from autopilot.runlog import read_run_log
 from messages import mav
 from messages.mav import Message
 from sitl.log import RunLog

@@ -25,7 +25,7 @@ from mavsdk.plugins.param.param import Param, ParamError
 from mavsdk.plugins.telemetry.telemetry import Telemetry
 from proc_pair import realtime_pair
 
-from autopilot.params import SPECS
+from autopilot.manager.params import SPECS
 from messages import mav
 from sitl.procrun import free_port
 

@@ -17,8 +17,8 @@ from autopilot.manager.param_file import (
     parse_params,
     save_params,
 )
+from autopilot.manager.params import ParamTable
 from autopilot.model.vehicle import load_vehicle
-from autopilot.params import ParamTable
 
 VEHICLE = load_vehicle()
 
