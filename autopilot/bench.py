@@ -444,7 +444,7 @@ def main_bench(argv: Sequence[str] | None = None) -> int:
     p.add_argument("--json", action="store_true", help="print a JSON list, one object per window, backend and horizon")
     p.add_argument("--repeats", type=int, default=3, help="replays of each window per measurement (default 3)")
     p.add_argument("--ticks", type=int, default=None, help="time only the first TICKS ticks of each window")
-    p.add_argument("--horizons", type=int, nargs="+", default=[10, 30, 50])
+    p.add_argument("--horizons", type=int, nargs="+", default=None, help="default 10 30 50 (--peers: 10 30 100)")
     p.add_argument("--backends", nargs="+", default=[b.value for b in Backend], choices=[b.value for b in Backend])
     p.add_argument(
         "--compare",
@@ -458,6 +458,11 @@ def main_bench(argv: Sequence[str] | None = None) -> int:
         default="default",
         help="--compare: garbage collector during the measured runs (default: the interpreter's)",
     )
+    p.add_argument(
+        "--peers",
+        action="store_true",
+        help="the replayed QPs solved by the project's backends and each installed QP solver peer (extra `peers`)",
+    )
     args = p.parse_args(argv)
     if args.duration is not None and not args.duration > 0.0:
         p.error("--duration must be positive")
@@ -465,6 +470,12 @@ def main_bench(argv: Sequence[str] | None = None) -> int:
         p.error("--repeats and --ticks must be positive")
     if args.compare:
         return main_compare(args)
-    rows = bench([Backend(b) for b in args.backends], args.horizons, args.repeats, args.ticks)
+    if args.peers:
+        from autopilot.bench_peers import PEER_HORIZONS, bench_peers, format_peers
+
+        peer_rows = bench_peers(args.horizons or PEER_HORIZONS, args.ticks)
+        print(json.dumps(peer_rows, indent=2) if args.json else format_peers(peer_rows))
+        return 0
+    rows = bench([Backend(b) for b in args.backends], args.horizons or [10, 30, 50], args.repeats, args.ticks)
     print(json.dumps(rows, indent=2) if args.json else format_bench(rows))
     return 0
