@@ -42,12 +42,12 @@ class PidGains:
 class PidSettings:
     """Defaults: result of scripts/tune.py (see its header and docs/evaluation.md for the method)."""
 
-    u: PidGains = PidGains(kp=1.738, ki=42.12)
+    u: PidGains = PidGains(kp=2.849, ki=45.13)
     """speed loop: thrust N per m/s of speed error"""
-    q: PidGains = PidGains(kp=4.383, ki=1.751, kd=0.1185)
-    """pitch-rate loop: stern-plane rad per rad/s of pitch-rate error"""
-    r: PidGains = PidGains(kp=2.137, ki=1.928, kd=2.079)
-    """yaw-rate loop: rudder rad per rad/s of yaw-rate error"""
+    q: PidGains = PidGains(kp=11.99, ki=1.274, kd=0.05589)
+    """pitch-rate loop: stern-plane rad per rad/s of pitch-rate error, at schedule_speed_m_s"""
+    r: PidGains = PidGains(kp=4.785, ki=3.163, kd=0.5674)
+    """yaw-rate loop: rudder rad per rad/s of yaw-rate error, at schedule_speed_m_s"""
     dt_s: float = 0.01
     """tick period"""
     derivative_tau_s: float = 0.05
