@@ -154,7 +154,7 @@ def _daqp(nu: int, N: int, mpc: LpvMpc) -> Solve:
     return solve
 
 
-def _upper_csc(n: int) -> tuple[Any, Array]:
+def _upper_csc(n: int) -> tuple[Any, np.ndarray[Any, np.dtype[np.intp]]]:
     """A dense upper-triangular CSC pattern (values 1) and the flat indices of H giving its data in order: the
     sparse peers keep their symbolic factorisation only if the pattern never changes (no dropped zeros)."""
     import scipy.sparse as sp
