@@ -14,7 +14,7 @@ from sitl.metrics import compute_metrics
 from sitl.procrun import read_truth
 from sitl.runner import scenario_vehicle
 from sitl.scenario import parse_scenario
-from sitl.vehicle_sim import TruthLog
+from sitl.truth_log import TruthLog
 
 SCENARIO = parse_scenario('name = "t"\nduration_s = 0.1\n[initial]\nu_m_s = 1.5\n[reference.u_m_s]\noffset = 1.5\n')
 
