@@ -1,6 +1,6 @@
 """Choose the PID gains AND the LPV-MPC weights by one procedure, with the same budget, on the tuning scenarios only.
 
-Method (docs/tuning.md): for each controller, Nelder-Mead (scipy) over the logarithms of its 8 free parameters,
+Method (docs/evaluation.md): for each controller, Nelder-Mead (scipy) over the logarithms of its 8 free parameters,
 starting from its current defaults, stopped after the same number of closed-loop evaluations (``--budget``).
 
 - PID: u (kp, ki), q (kp, ki, kd), r (kp, ki, kd); the fin gains are those at the schedule speed (they scale as
@@ -10,7 +10,7 @@ starting from its current defaults, stopped after the same number of closed-loop
 One evaluation = the in-process closed loop of every tuning scenario (``sitl.evaluate.TUNING``, never the
 evaluation set), the fed-back u, q, r carrying white noise at the level of the EKF's OUTPUT error, which is
 what each controller sees in the loop through the processes (``--noise`` u m/s, q deg/s, r deg/s; the
-default is the measured EKF error of a process run, docs/tuning.md), seeded by the scenario so the objective is
+default is the measured EKF error of a process run, docs/evaluation.md), seeded by the scenario so the objective is
 deterministic. The objective, the same for both: the paper's eq. 21 running cost with Table 1's weights summed
 over every tick, J = sum e^T diag(0.1, 2, 0.2) e + du^T diag(0.1, 0.1, 0.1) du, on the true outputs and the
 ACTUAL actuator increments, plus 1e3 per constraint violation and 1e6 for a run that fails or leaves the
@@ -45,7 +45,7 @@ from sitl.scenario import Scenario, load_scenario
 Q_EVAL = np.array([0.1, 2.0, 0.2])
 R_EVAL = np.array([0.1, 0.1, 0.1])
 EKF_NOISE = (0.0025, 0.10, 0.11)
-"""EKF output error, u m/s, q deg/s, r deg/s (measured through the processes, docs/tuning.md)."""
+"""EKF output error, u m/s, q deg/s, r deg/s (measured through the processes, docs/evaluation.md)."""
 Q_Q = 2.0
 BOUNDS = Stability(steady_rate_max_deg_s=math.inf)
 """mismatch20's bounds on the angles and the RMSE; the steady-offset test is left to the cost itself."""

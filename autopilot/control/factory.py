@@ -63,12 +63,13 @@ class MpcController:
 
 
 TUNED_MPC: dict[str, tuple[float, float, float]] = {
-    "Q": (0.1, 2.0, 0.2),
-    "S": (5.0, 10.0, 1.0),
-    "R": (0.1, 0.1, 0.1),
+    "Q": (0.1599, 2.0, 0.2621),
+    "S": (8.088, 7.393, 0.9987),
+    "R": (0.1583, 0.08313, 0.0344),
 }
-"""The product's LPV-MPC weights (diagonals), chosen by scripts/tune.py on the tuning scenarios (docs/tuning.md);
-the paper's Table 1 values are MpcSettings' own defaults and the scenario paper_table1."""
+"""The product's LPV-MPC weights (diagonals), chosen by scripts/tune.py on the tuning scenarios with the same
+budget as the PID's gains (docs/evaluation.md); the paper's Table 1 values are MpcSettings' own defaults and the
+scenario paper_table1."""
 
 
 def mpc_settings(vehicle: Vehicle, overrides: dict[str, Any] | None = None) -> MpcSettings:
