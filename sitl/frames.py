@@ -7,11 +7,11 @@ import math
 
 from autopilot.control.base import Array
 from autopilot.model.state import PHI, PSI, THETA, P, Q, R, U, W, X, Y, Z
-from messages import mav
+from messages import mav, wire
 from messages.mav import Message
 from sitl.sensors import SensorFrame
 
-DT_USEC = 10_000
+DT_USEC = wire.STEP_USEC
 """One lockstep step of vehicle time (µs)."""
 _M_PER_DEG = 111_320.0
 
@@ -41,7 +41,7 @@ def step_frames(k: int, x: Array, s: SensorFrame) -> list[Message]:
         out.append(
             mav.packed_message(
                 "ATTITUDE",
-                time_boot_ms=(t_usec // 1000) & 0xFFFFFFFF,
+                time_boot_ms=wire.boot_ms(t_usec),
                 roll=float(a[0]),
                 pitch=float(a[1]),
                 yaw=float(a[2]),

@@ -108,7 +108,7 @@ _PRIMS: dict[str, tuple[str, ...]] = {
     "doublets": ("t_s", "width_s", "amplitude"),
     "table": ("t_s", "value"),
 }
-_INITIAL = {
+INITIAL_FIELDS: dict[str, int] = {
     "u_m_s": U,
     "v_m_s": V,
     "w_m_s": W,
@@ -120,6 +120,7 @@ _INITIAL = {
     "psi_deg": PSI,
     "depth_m": Z,
 }
+"""The [initial] table's fields and the state index each sets (degrees for angles and rates, else SI)."""
 
 
 def _num(path: str, where: str, v: object) -> float:
@@ -225,9 +226,9 @@ def parse_scenario(text: str, path: str = "<string>") -> Scenario:
     q_ref = _reference(path, ref, "q_deg_s", MAX_RATE_DEG_S).scaled(math.pi / 180.0)
     r_ref = _reference(path, ref, "r_deg_s", MAX_RATE_DEG_S).scaled(math.pi / 180.0)
     x0 = np.zeros(NX)
-    for key, val in _table(path, "initial", top.get("initial", {}), set(_INITIAL)).items():
+    for key, val in _table(path, "initial", top.get("initial", {}), set(INITIAL_FIELDS)).items():
         x = _bounded(path, f"initial.{key}", val, *_initial_limit(key))
-        x0[_INITIAL[key]] = math.radians(x) if key.endswith("_deg") or key.endswith("_deg_s") else x
+        x0[INITIAL_FIELDS[key]] = math.radians(x) if key.endswith("_deg") or key.endswith("_deg_s") else x
     cur = _table(path, "current", top.get("current", {}), {"north_m_s", "east_m_s", "down_m_s"})
     current = tuple(
         _bounded(path, f"current.{k}", cur.get(k, 0.0), MAX_CURRENT_M_S) for k in ("north_m_s", "east_m_s", "down_m_s")

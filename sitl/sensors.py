@@ -17,23 +17,11 @@ import numpy as np
 from numpy.typing import NDArray
 
 from autopilot.model.state import PHI, PSI, P, R, U, W, Z
+from messages.wire import depth_to_abs_pressure_hpa
 
 Array = NDArray[np.float64]
 
-SURFACE_PRESSURE_HPA = 1013.25  # standard atmosphere at the surface
-WATER_DENSITY_KG_M3 = 1025.0
-GRAVITY_M_S2 = 9.81
 _T_EPS_S = 1e-9  # tolerance for "t reached a multiple of 1/rate", absorbs rounding of t = n * dt
-
-
-def depth_to_abs_pressure_hpa(depth_m: float) -> float:
-    """Absolute pressure (hPa) at depth (m, positive down): 1013.25 + rho g z / 100, the SITL's wire encoding."""
-    return SURFACE_PRESSURE_HPA + WATER_DENSITY_KG_M3 * GRAVITY_M_S2 * depth_m / 100.0
-
-
-def abs_pressure_hpa_to_depth(pressure_hpa: float) -> float:
-    """Inverse of :func:`depth_to_abs_pressure_hpa` (m)."""
-    return (pressure_hpa - SURFACE_PRESSURE_HPA) * 100.0 / (WATER_DENSITY_KG_M3 * GRAVITY_M_S2)
 
 
 @dataclass(frozen=True)

@@ -8,12 +8,11 @@ import numpy as np
 import pytest
 
 from autopilot.model.state import NX, PSI, P, R, U, W, Z
+from messages.wire import abs_pressure_hpa_to_depth, depth_to_abs_pressure_hpa
 from sitl.sensors import (
     SensorFrame,
     SensorSettings,
     SensorSuite,
-    abs_pressure_hpa_to_depth,
-    depth_to_abs_pressure_hpa,
 )
 
 TRUTH = np.array([1.5, 0.05, -0.02, 0.01, -0.03, 0.04, 0.05, -0.1, 3.1, 10.0, -4.0, 12.0])

@@ -11,25 +11,15 @@ from pathlib import Path
 from typing import Any
 
 from autopilot.control.factory import Kind
-from autopilot.model.state import PHI, PSI, THETA, P, Q, R, U, V, W
 from autopilot.model.vehicle import Hydrodynamics
 from sitl import tomlcheck
-from sitl.scenario import Scenario, ScenarioError, load_scenario
+from sitl.scenario import INITIAL_FIELDS, Scenario, ScenarioError, load_scenario
 
 HYDRO_NAMES: tuple[str, ...] = tuple(f.name for f in dataclasses.fields(Hydrodynamics))
 
 
-_INITIAL: dict[str, int] = {
-    "u_m_s": U,
-    "v_m_s": V,
-    "w_m_s": W,
-    "p_deg_s": P,
-    "q_deg_s": Q,
-    "r_deg_s": R,
-    "phi_deg": PHI,
-    "theta_deg": THETA,
-    "psi_deg": PSI,
-}
+_INITIAL = {k: i for k, i in INITIAL_FIELDS.items() if k != "depth_m"}
+"""Initial-state offsets a campaign may draw: the scenario's [initial] fields but depth."""
 
 
 class CampaignSpecError(tomlcheck.FieldError):
