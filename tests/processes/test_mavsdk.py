@@ -23,13 +23,11 @@ from mavsdk.plugins.info.info import Info
 from mavsdk.plugins.manual_control.manual_control import ManualControl
 from mavsdk.plugins.param.param import Param, ParamError
 from mavsdk.plugins.telemetry.telemetry import Telemetry
-from proc_pair import realtime_pair
 
 from autopilot.manager.params import SPECS
 from messages import mav
 from sitl.procrun import free_port
-
-pytestmark = pytest.mark.processes
+from tests.support.procs import realtime_pair
 
 PHASE_B = "MAVSDK conformance (issue 14) not built yet"
 
