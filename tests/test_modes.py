@@ -215,3 +215,14 @@ def test_surface_brings_the_vehicle_up() -> None:
     xs = _fly(FlightMode.SURFACE, lambda t: CENTRED, 60.0, _state(1.0, z=8.0))
     assert np.min(xs[:, Z]) < 0.5
     assert np.max(np.degrees(xs[:, THETA])) < math.degrees(S.surface_pitch_rad) + 3.0
+
+
+def test_mode_requests_as_ground_stations_send_them() -> None:
+    from autopilot.manager.modes import ModeRequestError, requested_mode
+
+    assert requested_mode(1, 19) is FlightMode.MANUAL
+    assert requested_mode(1 | 128, 2) is FlightMode.DEPTH_HOLD  # MAVSDK's altitude control, armed flag set
+    for base, custom, sub, reason in ((0, 19, 0, "CUSTOM_MODE_ENABLED"), (1, 3, 0, "mode 3 not implemented"),
+                                      (1, 4, 3, "sub-mode 3 not implemented")):  # fmt: skip
+        with pytest.raises(ModeRequestError, match=reason):
+            requested_mode(base, custom, sub)

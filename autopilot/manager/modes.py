@@ -33,6 +33,7 @@ import numpy as np
 import numpy.typing as npt
 
 from autopilot.model.state import PHI, PSI, THETA, U, V, W, Z
+from messages import mav
 
 Array = npt.NDArray[np.float64]
 
@@ -57,6 +58,26 @@ MODE_NAMES: Mapping[FlightMode, str] = MappingProxyType(
     }
 )
 """Names published to ground stations (AVAILABLE_MODES, STATUSTEXT). DEPTH_HOLD is ArduSub's ALT_HOLD (2)."""
+
+
+class ModeRequestError(ValueError):
+    """A mode change refused: the reason, for the COMMAND_ACK's STATUSTEXT."""
+
+
+def requested_mode(base_mode: int, custom_mode: int, custom_sub_mode: int = 0) -> FlightMode:
+    """The mode a DO_SET_MODE (or SET_MODE) asks for, or ModeRequestError with the reason: the custom-mode flag must be
+    set, the number must be one of ours, and no sub-mode is implemented (MAVSDK's `hold()` asks for main mode 4
+    with sub-mode 3: that is refused, not read as GUIDED)."""
+    if not base_mode & mav.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED:
+        raise ModeRequestError(f"mode: base mode {base_mode} without MAV_MODE_FLAG_CUSTOM_MODE_ENABLED")
+    try:
+        mode = FlightMode(custom_mode)
+    except ValueError:
+        raise ModeRequestError(f"mode {custom_mode} not implemented") from None
+    if custom_sub_mode:
+        raise ModeRequestError(f"mode {MODE_NAMES[mode]}: sub-mode {custom_sub_mode} not implemented")
+    return mode
+
 
 PILOT_MODES = frozenset({FlightMode.MANUAL, FlightMode.STABILIZE, FlightMode.DEPTH_HOLD})
 """Modes flown with the sticks (MANUAL_CONTROL or RC_CHANNELS_OVERRIDE)."""
