@@ -226,3 +226,20 @@ def test_mode_requests_as_ground_stations_send_them() -> None:
                                       (1, 4, 3, "sub-mode 3 not implemented")):  # fmt: skip
         with pytest.raises(ModeRequestError, match=reason):
             requested_mode(base, custom, sub)
+
+
+def test_available_modes_name_every_mode_once() -> None:
+    from autopilot.gcs.mode_messages import available_modes, current_mode
+
+    from messages import mav
+
+    msgs = available_modes()
+    assert [m.mode_index for m in msgs] == list(range(1, len(FlightMode) + 1))
+    assert {m.custom_mode: m.mode_name for m in msgs} == {int(k): v for k, v in MODE_NAMES.items()}
+    assert all(m.number_modes == len(FlightMode) for m in msgs)
+    assert [m.custom_mode for m in available_modes(3)] == [msgs[2].custom_mode]
+    with pytest.raises(ValueError):
+        available_modes(99)
+    cm = current_mode(FlightMode.SURFACE, FlightMode.DEPTH_HOLD)
+    assert (cm.custom_mode, cm.intended_custom_mode) == (9, 2)
+    assert mav.Codec(2, 2).decode(mav.Codec(1, 1).encode(msgs[0]))[0].mode_name == "MANUAL"
