@@ -297,6 +297,30 @@ def packed_message(name: str, /, **fields: FieldValue) -> PackedMessage:
     return PackedMessage(lay, fields, payload.rstrip(b"\0") or payload[:1])  # MAVLink 2 truncation
 
 
+_PARAM_INT_FORMATS: Final = {1: "<Bxxx", 2: "<bxxx", 3: "<Hxx", 4: "<hxx", 5: "<I", 6: "<i"}
+"""MAV_PARAM_TYPE_UINT8..INT32 -> how the integer sits in param_value's four bytes (little-endian, as sent)."""
+
+
+def param_to_wire(value: float, param_type: int) -> float:
+    """The float to put in PARAM_VALUE / PARAM_SET.param_value for `value` of MAV_PARAM_TYPE `param_type`:
+    the value itself for REAL32, the integer's bytes reinterpreted as a float for the integer types (the
+    MAVLink "bytewise" encoding, MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_BYTEWISE, as MAVSDK and QGC read it)."""
+    fmt = _PARAM_INT_FORMATS.get(param_type)
+    if fmt is None:
+        return float(value)
+    as_float: float = struct.unpack("<f", struct.pack(fmt, int(value)))[0]
+    return as_float
+
+
+def param_from_wire(wire_value: float, param_type: int) -> float:
+    """The inverse of `param_to_wire`: the value a PARAM_VALUE / PARAM_SET of `param_type` carries."""
+    fmt = _PARAM_INT_FORMATS.get(param_type)
+    if fmt is None:
+        return float(wire_value)
+    as_int: int = struct.unpack(fmt, struct.pack("<f", wire_value))[0]
+    return float(as_int)
+
+
 def msg_type(m: Message) -> str:
     """Message name, e.g. "HEARTBEAT"."""
     return m.get_type()
