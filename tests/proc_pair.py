@@ -23,7 +23,8 @@ def realtime_pair(
 ) -> Iterator[dict[str, subprocess.Popen[bytes]]]:
     """SITL listening on `sitl_port`, autopilot sending to `autopilot_vehicle_port` (the same port, or a relay's)
     and to the GCS on `gcs_port` (or on the `--mavlink` connection string `mavlink`, e.g. a serial device); both
-    in real time, the SITL from `scenario` (name or TOML file; default paper), neutral ballast. stderr goes to tmp_path."""
+    in real time, the SITL from `scenario` (name or TOML file; default paper), neutral ballast. stderr goes to
+    tmp_path."""
     cmds = {
         "sitl": [sys.executable, "-m", "sitl.vehicle_sim", "--link", f"udpin:127.0.0.1:{sitl_port}", "--realtime"],
         "autopilot": [sys.executable, "-m", "autopilot.cli", "--mavlink", mavlink or f"udp:{gcs_port}", "--realtime"],
