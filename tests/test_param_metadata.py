@@ -7,7 +7,7 @@ import json
 from pathlib import Path
 
 from autopilot.gcs.param_metadata import SCHEMA_VERSION, render
-from autopilot.params import SPECS
+from autopilot.manager.params import SPECS
 
 SHIPPED = Path(__file__).resolve().parents[1] / "autopilot" / "data" / "parameters.json"
 

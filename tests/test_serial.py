@@ -15,7 +15,7 @@ from pathlib import Path
 import pytest
 from proc_pair import realtime_pair
 
-from autopilot.params import SPECS
+from autopilot.manager.params import SPECS
 from messages import mav
 from messages.mav import Message
 from sitl.procrun import command, free_port

@@ -18,7 +18,7 @@ _UNIT = re.compile(r"\(([^()]+)\)\s*$")
 _GROUPS = (("MPC_", "MPC"), ("LIM_", "Limits"), ("FS_", "Failsafe"), ("MODE_", "Modes"))
 
 
-class _Spec(Protocol):  # autopilot.params.ParamSpec, read-only
+class _Spec(Protocol):  # autopilot.manager.params.ParamSpec, read-only
     @property
     def name(self) -> str: ...
     @property
@@ -71,7 +71,7 @@ def render(specs: Iterable[_Spec]) -> str:
 
 
 def main(argv: list[str] | None = None) -> int:
-    from autopilot.params import SPECS
+    from autopilot.manager.params import SPECS
 
     args = sys.argv[1:] if argv is None else argv
     text = render(SPECS)
