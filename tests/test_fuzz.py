@@ -183,18 +183,25 @@ def test_core_guards_a_non_finite_controller_output() -> None:
 
 def test_core_rejects_bad_gcs_inputs_with_the_documented_answers() -> None:
     app, gcs, _link = _core()
-    app.on_gcs(command(mav.MAV_CMD_COMPONENT_ARM_DISARM, 0.0))
+    for m in mav.Codec(1, 1).decode(mav.Codec(255, 190).encode(command(mav.MAV_CMD_COMPONENT_ARM_DISARM, 0.0))):
+        app.on_gcs(m)  # disarmed by whoever armed the shared core (the fuzz test does, as 255/190)
+    assert not app.core.armed and app.core.owner is None
+    app.on_gcs(command(mav.MAV_CMD_DO_SET_MODE, 1.0, 4.0))  # GUIDED (the fuzzer may have chosen another mode)
     gcs.sent.clear()
     app.status.allow_next()
     n0 = app.core.count.rejected_inputs
-    app.on_gcs(command(mav.MAV_CMD_DO_CHANGE_SPEED, 1.0, math.nan, -1.0))
-    app.on_gcs(command(mav.MAV_CMD_DO_CHANGE_SPEED, 1.0, 1.0, math.inf))
+    app.on_gcs(command(mav.MAV_CMD_DO_CHANGE_SPEED, 1.0, math.nan, -1.0))  # NaN speed: "no change" (accepted)
+    app.on_gcs(command(mav.MAV_CMD_DO_CHANGE_SPEED, 1.0, math.inf, -1.0))
+    app.on_gcs(command(mav.MAV_CMD_DO_CHANGE_SPEED, 1.0, 9.0, -1.0))  # out of the envelope
     sp = setpoint(0.0, 0.0)
-    sp.thrust = math.nan
+    sp.body_pitch_rate = math.nan
     app.on_gcs(sp)
+    ignored = setpoint(0.0, 0.0)
+    ignored.thrust = math.nan  # type_mask 0xC1 ignores thrust: anything may be there
+    app.on_gcs(ignored)
     app.on_gcs(setpoint(1.0, 0.0))  # outside the envelope
     n_before = app.core.params["MPC_N"]
-    for value, ptype in ((math.nan, 9), (math.inf, 9), (500.0, 9), (5.0, 6)):
+    for value, ptype in ((math.nan, 9), (math.inf, 9), (500.0, 9), (mav.param_to_wire(500, 6), 6), (5.0, 4)):
         app.on_gcs(
             mav.message(
                 "PARAM_SET", target_system=1, target_component=1, param_id="MPC_N", param_value=value, param_type=ptype
@@ -205,12 +212,18 @@ def test_core_rejects_bad_gcs_inputs_with_the_documented_answers() -> None:
     )
     acks = [m for m in gcs.sent if mav.msg_type(m) == "COMMAND_ACK"]
     values = [m for m in gcs.sent if mav.msg_type(m) == "PARAM_VALUE"]
-    assert [a.result for a in acks] == [mav.MAV_RESULT_DENIED] * 2
-    assert len(values) == 4 and all(v.param_value == n_before for v in values)
+    errors = [m for m in gcs.sent if mav.msg_type(m) == "PARAM_ERROR"]
+    assert [a.result for a in acks] == [mav.MAV_RESULT_ACCEPTED, mav.MAV_RESULT_DENIED, mav.MAV_RESULT_DENIED], [
+        m.text for m in gcs.sent if mav.msg_type(m) == "STATUSTEXT"
+    ]
+    assert len(values) == 5
+    assert all(v.param_type == mav.MAV_PARAM_TYPE_INT32 for v in values)  # an integer parameter, bytewise
+    assert all(mav.param_from_wire(v.param_value, v.param_type) == n_before for v in values)
+    assert [(e.param_id, e.error) for e in errors] == [("NO_SUCH", mav.MAV_PARAM_ERROR_DOES_NOT_EXIST)]
     assert app.core.params["MPC_N"] == n_before
-    assert app.core.count.rejected_inputs - n0 == 9
+    assert app.core.count.rejected_inputs - n0 == 10
     texts = [m.text for m in gcs.sent if mav.msg_type(m) == "STATUSTEXT"]
-    assert len(texts) == 1  # rate limited: one per second, the rest summed later
+    assert texts  # each refusal says why (rate-limited per reason)
 
 
 # ------------------------------------------------------------------------------------------------ processes

@@ -6,10 +6,13 @@ from __future__ import annotations
 
 from collections.abc import Callable
 
+from autopilot.gcs.commands import CommandParamError, command_params, params_of_command_int
 from autopilot.gcs.ftp import ftp_nak
+from autopilot.gcs.mode_messages import available_modes
 from autopilot.gcs.status import StatusReporter
 from autopilot.gcs.streams import STREAMS, LinkErrors, StreamContext, StreamSchedule
 from autopilot.manager.core import StepAnswer, VehicleCore
+from autopilot.manager.modes import ModeRequestError, requested_mode, sticks_from_manual_control, sticks_from_rc
 from autopilot.manager.params import ParamError
 from autopilot.manager.setpoints import TimedSetpoint, finite
 from autopilot.model.vehicle import Limits
@@ -18,9 +21,19 @@ from messages.mav import Message
 
 FORCE_MAGIC = 21196
 """MAV_CMD_COMPONENT_ARM_DISARM param2 that forces arming."""
-ACCEPTED_MASKS = (0x80, 0x81, 0xC0, 0xC1)
-"""SET_ATTITUDE_TARGET type_masks taken (attitude ignored; roll rate and thrust may be ignored)."""
-CONTROL_MESSAGES = frozenset({"COMMAND_LONG", "SET_ATTITUDE_TARGET", "REMUS_TIMED_SETPOINT", "PARAM_SET"})
+ACCEPTED_MASKS = (0x81, 0xC1)
+"""SET_ATTITUDE_TARGET type_masks taken (messages/README.md): attitude and roll rate ignored, thrust may be."""
+CONTROL_MESSAGES = frozenset(
+    {
+        "COMMAND_LONG",
+        "COMMAND_INT",
+        "SET_ATTITUDE_TARGET",
+        "REMUS_TIMED_SETPOINT",
+        "PARAM_SET",
+        "MANUAL_CONTROL",
+        "RC_CHANNELS_OVERRIDE",
+    }
+)
 TELEMETRY_COMMANDS = frozenset(
     {mav.MAV_CMD_SET_MESSAGE_INTERVAL, mav.MAV_CMD_REQUEST_MESSAGE, mav.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES}
 )
@@ -51,11 +64,21 @@ class GroundStation:
         self._heard = False
         self._handlers: dict[str, Callable[[Message], None]] = {
             "COMMAND_LONG": self._on_command,
+            "COMMAND_INT": self._on_command_int,
             "SET_ATTITUDE_TARGET": self._on_setpoint,
             "REMUS_TIMED_SETPOINT": self._on_timed_setpoint,
+            "MANUAL_CONTROL": self._on_manual_control,
+            "RC_CHANNELS_OVERRIDE": self._on_rc_override,
             "PARAM_REQUEST_LIST": self._on_param_list,
             "PARAM_REQUEST_READ": self._on_param_read,
             "PARAM_SET": self._on_param_set,
+            "PARAM_EXT_REQUEST_LIST": self._on_param_ext,
+            "PARAM_EXT_REQUEST_READ": self._on_param_ext,
+            "PARAM_EXT_SET": self._on_param_ext,
+            "MISSION_REQUEST_LIST": self._on_mission_request_list,
+            "MISSION_COUNT": self._on_mission_count,
+            "MISSION_CLEAR_ALL": self._on_mission_clear_all,
+            "LOG_REQUEST_LIST": self._on_log_request_list,
             "FILE_TRANSFER_PROTOCOL": self._on_ftp,
         }
 
@@ -69,7 +92,7 @@ class GroundStation:
         handler = self._handlers.get(kind)
         if handler is None:
             return
-        if int(getattr(m, "target_system", 0)) not in (0, self.sysid):
+        if int(getattr(m, "target_system", getattr(m, "target", 0))) not in (0, self.sysid):
             return
         if int(getattr(m, "target_component", 0)) not in (0, self.compid):
             return
@@ -87,11 +110,11 @@ class GroundStation:
         src, owner = mav.source(m), self.core.owner
         if owner is None or src == owner:
             return True
-        if kind == "COMMAND_LONG" and int(m.command) in TELEMETRY_COMMANDS:
+        if kind in ("COMMAND_LONG", "COMMAND_INT") and int(m.command) in TELEMETRY_COMMANDS:
             return True
         self.core.count.foreign += 1
         self.status.reject(f"ignored GCS {src[0]}/{src[1]}: owner {owner[0]}/{owner[1]}")
-        if kind == "COMMAND_LONG":
+        if kind in ("COMMAND_LONG", "COMMAND_INT"):
             self._ack(m, mav.MAV_RESULT_DENIED)
         elif kind == "PARAM_SET":
             name = str(m.param_id).rstrip("\x00")
@@ -104,10 +127,17 @@ class GroundStation:
         q, r = float(m.body_pitch_rate), float(m.body_yaw_rate)
         if int(m.type_mask) not in ACCEPTED_MASKS:
             self.core.reject_setpoint(f"setpoint ignored: type_mask {int(m.type_mask):#x}")
-        elif not finite(*m.q, m.body_roll_rate, q, r, m.thrust):
+        elif not finite(q, r) or (not int(m.type_mask) & 0x40 and not finite(m.thrust)):  # ignored fields: anything
             self.core.reject_setpoint("setpoint rejected: non-finite field")
         else:
-            self.core.live_rates(q, r)
+            self.core.live_rates(q, r, mav.source(m))
+
+    def _on_manual_control(self, m: Message) -> None:
+        self.core.sticks(sticks_from_manual_control(int(m.x), int(m.z), int(m.r)), mav.source(m))
+
+    def _on_rc_override(self, m: Message) -> None:
+        channels = [int(getattr(m, f"chan{i}_raw")) for i in range(1, 9)]
+        self.core.sticks(sticks_from_rc(channels, self.core.pilot.sticks), mav.source(m))
 
     def _on_timed_setpoint(self, m: Message) -> None:
         sp = TimedSetpoint(
@@ -131,12 +161,25 @@ class GroundStation:
         )
 
     def _on_command(self, m: Message) -> None:
+        self._command(m, [float(getattr(m, f"param{i}")) for i in range(1, 8)])
+
+    def _on_command_int(self, m: Message) -> None:
+        """COMMAND_INT: the same commands as COMMAND_LONG (params 5 and 6 are integers x, y)."""
+        p1, p2, p3, p4 = (float(getattr(m, f"param{i}")) for i in range(1, 5))
+        self._command(m, params_of_command_int(p1, p2, p3, p4, int(m.x), int(m.y), float(m.z)))
+
+    def _refuse(self, m: Message, result: int, why: str) -> None:
+        """A command refused: the reason by STATUSTEXT (rate-limited per reason), then the ACK."""
+        self.core.count.rejected_commands += 1
+        self.status.reject(why[:50])
+        self._ack(m, result)
+
+    def _command(self, m: Message, raw: list[float]) -> None:
         cmd = int(m.command)
-        params = [float(getattr(m, f"param{i}")) for i in range(1, 8)]
-        if not finite(*params):
-            self.core.count.rejected_commands += 1
-            self.status.reject(f"command {cmd} denied: non-finite param")
-            self._ack(m, mav.MAV_RESULT_DENIED)
+        try:
+            params = command_params(cmd, raw)
+        except CommandParamError as exc:
+            self._refuse(m, mav.MAV_RESULT_DENIED, str(exc))
             return
         core = self.core
         if cmd == mav.MAV_CMD_COMPONENT_ARM_DISARM:
@@ -145,35 +188,78 @@ class GroundStation:
                 self._send_answer(outcome.answer)
             self._ack(m, outcome.result)
         elif cmd == mav.MAV_CMD_DO_SET_MODE:
-            ok = bool(int(m.param1) & mav.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED) and core.set_mode(int(m.param2))
-            self._ack(m, mav.MAV_RESULT_ACCEPTED if ok else mav.MAV_RESULT_DENIED)
+            try:
+                mode = requested_mode(int(params[0]), int(params[1]), int(params[2]))
+            except ModeRequestError as exc:
+                self._refuse(m, mav.MAV_RESULT_DENIED, str(exc))
+                return
+            core.set_mode(mode)
+            self._ack(m, mav.MAV_RESULT_ACCEPTED)
+            self.send_message("CURRENT_MODE")
         elif cmd == mav.MAV_CMD_DO_CHANGE_SPEED:
-            self._ack(m, mav.MAV_RESULT_ACCEPTED if core.change_speed(float(m.param2)) else mav.MAV_RESULT_DENIED)
+            why = core.change_speed(params[1], mav.source(m))
+            if why is None:
+                self._ack(m, mav.MAV_RESULT_ACCEPTED)
+            else:
+                self.status.reject(why[:50])
+                self._ack(m, mav.MAV_RESULT_DENIED)
         elif cmd == mav.MAV_CMD_SET_MESSAGE_INTERVAL:
-            self._ack(m, self.schedule.set_interval(mav.msg_name(int(m.param1)) or "", float(m.param2)))
+            self._ack(m, self.schedule.set_interval(mav.msg_name(int(params[0])) or "", params[1]))
         elif cmd == mav.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES:
             self._ack(m, mav.MAV_RESULT_ACCEPTED)
             self.send_message("AUTOPILOT_VERSION")
         elif cmd == mav.MAV_CMD_REQUEST_MESSAGE:
-            name = mav.msg_name(int(m.param1)) or ""
-            if name in STREAMS:
-                self._ack(m, mav.MAV_RESULT_ACCEPTED)
-                self.send_message(name)
-            else:
-                self._ack(m, mav.MAV_RESULT_UNSUPPORTED)
+            self._request_message(m, int(params[0]), int(params[1]))
         else:
-            self._ack(m, mav.MAV_RESULT_UNSUPPORTED)
+            self._refuse(m, mav.MAV_RESULT_UNSUPPORTED, f"command {cmd} not supported")
+
+    def _request_message(self, m: Message, message_id: int, param2: int) -> None:
+        name = mav.msg_name(message_id) or ""
+        if name == "AVAILABLE_MODES":
+            try:
+                msgs = available_modes(param2)
+            except ValueError as exc:
+                self._refuse(m, mav.MAV_RESULT_DENIED, str(exc))
+                return
+            self._ack(m, mav.MAV_RESULT_ACCEPTED)
+            for msg in msgs:
+                self.conn.send(msg)
+        elif name in STREAMS:
+            self._ack(m, mav.MAV_RESULT_ACCEPTED)
+            self.send_message(name)
+        else:
+            self._refuse(m, mav.MAV_RESULT_UNSUPPORTED, f"message {message_id} not available")
 
     # ---------------------------------------------------------------- parameters
+    def _param_type(self, name: str) -> int:
+        return mav.MAV_PARAM_TYPE_INT32 if self.core.params.spec(name).integer else mav.MAV_PARAM_TYPE_REAL32
+
     def _param_value(self, name: str) -> Message:
+        """PARAM_VALUE of `name`: integer parameters as INT32 in the bytewise encoding (AUTOPILOT_VERSION says
+        MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_BYTEWISE), the others as REAL32."""
         params = self.core.params
+        ptype = self._param_type(name)
         return mav.message(
             "PARAM_VALUE",
             param_id=name,
-            param_value=params[name],
-            param_type=mav.MAV_PARAM_TYPE_REAL32,
+            param_value=mav.param_to_wire(params[name], ptype),
+            param_type=ptype,
             param_count=len(params),
             param_index=params.index(name),
+        )
+
+    def _param_error(self, m: Message, name: str, index: int, error: int) -> None:
+        """PARAM_ERROR: the parameter protocol's answer to a request it cannot serve (never silence)."""
+        src_sys, src_comp = mav.source(m)
+        self.conn.send(
+            mav.message(
+                "PARAM_ERROR",
+                target_system=src_sys,
+                target_component=src_comp,
+                param_id=name,
+                param_index=index,
+                error=error,
+            )
         )
 
     def _on_param_list(self, _m: Message) -> None:
@@ -183,13 +269,16 @@ class GroundStation:
     def _on_param_read(self, m: Message) -> None:
         idx = int(m.param_index)
         names = self.core.params.names
+        name = str(m.param_id).rstrip("\x00")
         if idx >= 0:
             if idx < len(names):
                 self.conn.send(self._param_value(names[idx]))
-            return
-        name = str(m.param_id).rstrip("\x00")
-        if name in names:
+                return
+        elif name in names:
             self.conn.send(self._param_value(name))
+            return
+        self.status.reject(f"unknown parameter {name!r}" if idx < 0 else f"no parameter index {idx}")
+        self._param_error(m, name, idx, mav.MAV_PARAM_ERROR_DOES_NOT_EXIST)
 
     def _on_param_set(self, m: Message) -> None:
         name = str(m.param_id).rstrip("\x00")
@@ -197,18 +286,75 @@ class GroundStation:
         if name not in core.params.names:
             core.count.rejected_params += 1
             self.status.reject(f"unknown parameter {name!r}"[:50])
+            self._param_error(m, name, -1, mav.MAV_PARAM_ERROR_DOES_NOT_EXIST)
             return
-        if int(m.param_type) != mav.MAV_PARAM_TYPE_REAL32:
+        ptype, integer = int(m.param_type), core.params.spec(name).integer
+        if ptype != mav.MAV_PARAM_TYPE_REAL32 and not (integer and ptype == mav.MAV_PARAM_TYPE_INT32):
             core.count.rejected_params += 1
-            self.status.reject(f"{name}: param_type {int(m.param_type)} is not REAL32"[:50])
+            want = "INT32 or REAL32" if integer else "REAL32"
+            self.status.reject(f"{name}: param_type {ptype}, want {want}"[:50])
             self.conn.send(self._param_value(name))
             return
         try:
-            core.set_param(name, float(m.param_value))
+            core.set_param(name, mav.param_from_wire(float(m.param_value), ptype))
         except ParamError as exc:
             core.count.rejected_params += 1
             self.status.reject(str(exc)[:50])
         self.conn.send(self._param_value(name))
+
+    def _on_param_ext(self, m: Message) -> None:
+        """The extended parameter protocol (cameras) is not offered: PARAM_EXT_ACK PARAM_ACK_FAILED at once, so a
+        ground station falls back to the PARAM_* protocol instead of waiting."""
+        self.conn.send(
+            mav.message(
+                "PARAM_EXT_ACK",
+                param_id=str(getattr(m, "param_id", "")).rstrip("\x00"),
+                param_value="",
+                param_type=int(getattr(m, "param_type", mav.MAV_PARAM_EXT_TYPE_REAL32)),
+                param_result=mav.PARAM_ACK_FAILED,
+            )
+        )
+        self.status.reject("PARAM_EXT not supported: use PARAM_*")
+
+    # ---------------------------------------------------------------- missions and logs: none, said at once
+    def _mission_ack(self, m: Message, result: int) -> None:
+        src_sys, src_comp = mav.source(m)
+        self.conn.send(
+            mav.message(
+                "MISSION_ACK",
+                target_system=src_sys,
+                target_component=src_comp,
+                type=result,
+                mission_type=int(m.mission_type),
+            )
+        )
+
+    def _on_mission_request_list(self, m: Message) -> None:
+        """No mission on board: MISSION_COUNT 0 (the download ends there)."""
+        src_sys, src_comp = mav.source(m)
+        self.conn.send(
+            mav.message(
+                "MISSION_COUNT",
+                target_system=src_sys,
+                target_component=src_comp,
+                count=0,
+                mission_type=int(m.mission_type),
+            )
+        )
+
+    def _on_mission_count(self, m: Message) -> None:
+        """Mission upload: not supported (MISSION_ACK UNSUPPORTED); an empty upload is accepted."""
+        self._mission_ack(m, mav.MAV_MISSION_ACCEPTED if int(m.count) == 0 else mav.MAV_MISSION_UNSUPPORTED)
+        if int(m.count):
+            self.status.reject("missions not supported")
+
+    def _on_mission_clear_all(self, m: Message) -> None:
+        self._mission_ack(m, mav.MAV_MISSION_ACCEPTED)
+
+    def _on_log_request_list(self, m: Message) -> None:
+        """No onboard logs (the run log is a file on the vehicle computer): one LOG_ENTRY with id 0 and
+        num_logs 0, as the log protocol says for an empty list."""
+        self.conn.send(mav.message("LOG_ENTRY", id=0, num_logs=0, last_log_num=0, time_utc=0, size=0))
 
     def _on_ftp(self, m: Message) -> None:
         nak = ftp_nak(m)

@@ -12,7 +12,9 @@ from dataclasses import dataclass
 import numpy as np
 
 from autopilot.control.base import Mode, Status
+from autopilot.gcs.mode_messages import current_mode
 from autopilot.manager.core import VehicleCore
+from autopilot.manager.modes import FlightMode
 from autopilot.model.dynamics import J1
 from autopilot.model.state import PHI, PSI, THETA, P, R, U, W, Z
 from autopilot.model.vehicle import Limits
@@ -25,10 +27,13 @@ SENSORS = 1 | 8 | 2097152 | 32768  # MAV_SYS_STATUS 3D_GYRO | ABSOLUTE_PRESSURE 
 _AHRS = 2097152
 CAPABILITIES = (
     mav.MAV_PROTOCOL_CAPABILITY_PARAM_FLOAT
+    | mav.MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_BYTEWISE
+    | mav.MAV_PROTOCOL_CAPABILITY_COMMAND_INT
     | mav.MAV_PROTOCOL_CAPABILITY_SET_ATTITUDE_TARGET
     | mav.MAV_PROTOCOL_CAPABILITY_MAVLINK2
 )
-"""What AUTOPILOT_VERSION advertises: float parameters, attitude-target setpoints, MAVLink 2; no MAVLink FTP."""
+"""What AUTOPILOT_VERSION advertises: parameters (integers bytewise), COMMAND_INT, attitude-target setpoints,
+MAVLink 2; no MAVLink FTP, no missions."""
 
 
 def _package_version() -> tuple[int, int, int]:
@@ -74,6 +79,7 @@ def _u16(n: int) -> int:
 def heartbeat(ctx: StreamContext) -> Message:
     c = ctx.core
     base = mav.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED | (mav.MAV_MODE_FLAG_SAFETY_ARMED if c.armed else 0)
+    base |= _MODE_FLAGS[c.pilot.mode]
     status = mav.MAV_STATE_CRITICAL if c.fs.any else (mav.MAV_STATE_ACTIVE if c.armed else mav.MAV_STATE_STANDBY)
     return mav.message(
         "HEARTBEAT",
@@ -84,6 +90,20 @@ def heartbeat(ctx: StreamContext) -> Message:
         system_status=status,
         mavlink_version=3,
     )
+
+
+_MODE_FLAGS = {
+    FlightMode.MANUAL: mav.MAV_MODE_FLAG_MANUAL_INPUT_ENABLED,
+    FlightMode.STABILIZE: mav.MAV_MODE_FLAG_MANUAL_INPUT_ENABLED | mav.MAV_MODE_FLAG_STABILIZE_ENABLED,
+    FlightMode.DEPTH_HOLD: mav.MAV_MODE_FLAG_MANUAL_INPUT_ENABLED | mav.MAV_MODE_FLAG_STABILIZE_ENABLED,
+    FlightMode.GUIDED: mav.MAV_MODE_FLAG_STABILIZE_ENABLED | mav.MAV_MODE_FLAG_GUIDED_ENABLED,
+    FlightMode.SURFACE: mav.MAV_MODE_FLAG_STABILIZE_ENABLED | mav.MAV_MODE_FLAG_AUTO_ENABLED,
+}
+"""HEARTBEAT base-mode flags per mode, besides CUSTOM_MODE_ENABLED and SAFETY_ARMED."""
+
+
+def current_mode_msg(ctx: StreamContext) -> Message:
+    return current_mode(ctx.core.pilot.mode, ctx.core.pilot.intended)
 
 
 def sys_status(ctx: StreamContext) -> Message:
@@ -249,6 +269,7 @@ STREAMS: Mapping[str, StreamSpec] = {
     "SERVO_OUTPUT_RAW": StreamSpec(servo_output_raw, 0.1),
     "ACTUATOR_OUTPUT_STATUS": StreamSpec(actuator_output_status, 0.1),
     "REMUS_MPC_STATUS": StreamSpec(remus_mpc_status, 0.1),
+    "CURRENT_MODE": StreamSpec(current_mode_msg, 2.0),
     "AUTOPILOT_VERSION": StreamSpec(autopilot_version, None),
 }
 """Every message the ground-station side builds, by name (MAV_CMD_REQUEST_MESSAGE asks by id)."""

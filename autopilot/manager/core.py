@@ -7,11 +7,13 @@ that step, then one controller tick when armed (disarmed: neutral fins, zero thr
 REMUS_ACTUATOR carrying the same time_usec. A repeated time is answered again with the same frame, never stepped
 again. Failsafes, each announced and cleared (announced) when the cause goes away:
 
-- setpoint loss: no valid setpoint for FS_SP_TIMEOUT s of vehicle time while armed -> hold the speed reference,
-  pitch- and yaw-rate references zero; the next valid setpoint clears it;
+- setpoint loss: no valid setpoint (GUIDED) or stick input (MANUAL, STABILIZE, DEPTH_HOLD) for FS_SP_TIMEOUT s of
+  vehicle time while armed -> the FS_ACTION failsafe action (autopilot/manager/pilot.py): hold depth and heading at
+  FS_SPEED, or surface; the next valid setpoint or stick input clears it and returns to the intended mode;
 - sensors stale (reported by the shell, which owns the wall clock): the next command is neutral until sensors
   return;
-- estimator unhealthy -> neutral fins, zero thrust, EKF re-initialised from the next ATTITUDE (and DVL);
+- estimator unhealthy -> neutral fins, zero thrust (buoyancy lifts the vehicle), EKF re-initialised from the next
+  ATTITUDE (and DVL), and SURFACE, latched: once the estimate is back the vehicle climbs to the surface;
 - vehicle link lost (reported by the shell).
 """
 
@@ -28,7 +30,9 @@ from autopilot.estimation.ekf import Estimator
 from autopilot.estimation.fins import FIN_MIN_SPEED_M_S, FinMonitor
 from autopilot.estimation.sensor_step import EstimateOutcome, EstimatorFrontEnd, SensorStep
 from autopilot.manager.guard import guard_command
+from autopilot.manager.modes import MODE_NAMES, PILOT_MODES, FlightMode, Sticks, capture
 from autopilot.manager.params import CONTROLLER_PARAMS, ParamTable
+from autopilot.manager.pilot import FailsafeAction, Pilot
 from autopilot.manager.setpoints import (
     DEFAULT_SPEED_M_S,
     TimedSchedule,
@@ -46,9 +50,6 @@ Array = NDArray[np.float64]
 ControllerBuilder = Callable[[ParamTable], Supervisor]
 """Builds the controller the parameters select (the shell's: it may wrap the QP solver, e.g. fault injection)."""
 
-MODE_MANUAL = 19  # ArduSub custom-mode numbers (MAVProxy decodes MAV_TYPE_SUBMARINE with the ArduSub table)
-MODE_GUIDED = 4
-MODES = {MODE_MANUAL: "MANUAL", MODE_GUIDED: "GUIDED"}
 _ENGAGED = (Mode.LPV_MPC, Mode.PID)
 
 
@@ -86,9 +87,12 @@ class VehicleCore:
         self.estimator = EstimatorFrontEnd(vehicle)
         self.ctrl: Supervisor = build(params)
         self.armed = False
-        self.mode = MODE_MANUAL
+        self.pilot = Pilot()
+        """The flight mode in force and what it holds (GUIDED at boot: the ground station's setpoints)."""
         self.ref = np.array([DEFAULT_SPEED_M_S, 0.0, 0.0])
-        """References [u m/s, q rad/s, r rad/s] the controller tracks."""
+        """The ground station's setpoints [u m/s, q rad/s, r rad/s]: the references in GUIDED."""
+        self.ref_source: tuple[int, int] | None = None
+        """The GCS the live setpoints or sticks in force came from (dropped at arming if another one arms)."""
         self.u_last = np.zeros(3)
         self.tick: Tick = Tick(u=np.zeros(3), mode=Mode.NONE)
         self.fs = Failsafes()
@@ -108,6 +112,11 @@ class VehicleCore:
     @property
     def ekf(self) -> Estimator:
         return self.estimator.ekf
+
+    @property
+    def mode(self) -> int:
+        """The custom mode in force (HEARTBEAT.custom_mode, ArduSub numbering)."""
+        return int(self.pilot.mode)
 
     def vehicle_time_s(self) -> float:
         return 0.0 if self.t_vehicle_usec is None else self.t_vehicle_usec * 1e-6
@@ -152,9 +161,7 @@ class VehicleCore:
         # A repeated time steps the controller only if the earlier answer did not (it was disarmed).
         first_armed_answer = fresh or (self._last is not None and not self._last.armed)
         if self.armed and first_armed_answer and not (self.fs.estimator or self.fs.sensors):
-            ref = self.ref.copy()
-            if self.fs.setpoint:
-                ref[1:] = 0.0
+            ref = self.pilot.references(self.ekf.x, self.ref, self._step_usec * 1e-6)
             tick = self.ctrl.step(self.ekf.x, ref)
             self.tick = tick
             if tick.fallback:
@@ -206,15 +213,26 @@ class VehicleCore:
             if not self.fs.estimator:
                 self.fs.estimator = True
                 self.report.say(mav.MAV_SEVERITY_CRITICAL, f"failsafe: estimator unhealthy: {out.failure}"[:50])
+                if self.armed and self.pilot.mode is not FlightMode.SURFACE:
+                    self.pilot.surface_latched(self.ekf.x)
+                    self.report.say(mav.MAV_SEVERITY_CRITICAL, "failsafe: surfacing (mode SURFACE)")
         elif out.updated and self.fs.estimator:
             self.fs.estimator = False
             self.ctrl.reset(self.u_last)
+            if self.pilot.mode is FlightMode.SURFACE:
+                self.pilot.hold = capture(self.ekf.x)  # the heading to climb on, from the estimate that is back
             self.report.say(mav.MAV_SEVERITY_NOTICE, "failsafe cleared: estimator healthy")
 
     def _check_setpoint_timeout(self, t_s: float) -> None:
-        if self.armed and not self.fs.setpoint and t_s - self.last_setpoint_s > self.params["FS_SP_TIMEOUT"]:
+        needs_input = self.pilot.intended is FlightMode.GUIDED or self.pilot.intended in PILOT_MODES
+        if not (self.armed and needs_input and not self.fs.setpoint):
+            return
+        if t_s - self.last_setpoint_s > self.params["FS_SP_TIMEOUT"]:
             self.fs.setpoint = True
-            self.report.say(mav.MAV_SEVERITY_CRITICAL, "failsafe: setpoint timeout")
+            action = FailsafeAction(int(self.params["FS_ACTION"]))
+            self.pilot.failsafe(action, self.params["FS_SPEED"], self.ekf.x)
+            what = "surfacing" if action is FailsafeAction.SURFACE else "holding depth"
+            self.report.say(mav.MAV_SEVERITY_CRITICAL, f"failsafe: setpoint timeout: {what}")
 
     # ---------------------------------------------------------------- the vehicle link
     def restart(self, why: str) -> None:
@@ -254,6 +272,8 @@ class VehicleCore:
             return ArmOutcome(mav.MAV_RESULT_TEMPORARILY_REJECTED)
         self.armed = arm
         if arm:
+            if self.ref_source not in (None, by):
+                self._drop_inputs_of_others()
             self.ctrl.reset(self.u_last)
             self.last_setpoint_s = self.vehicle_time_s()
             self.report.say(mav.MAV_SEVERITY_INFO, "armed")
@@ -275,34 +295,69 @@ class VehicleCore:
         if self.owner is not None and self.timed.keep_from(self.owner):
             self.report.say(mav.MAV_SEVERITY_NOTICE, "timed setpoints of other GCSs dropped at arming")
 
-    def set_mode(self, mode: int) -> bool:
-        """Switch to custom mode `mode` (MODES); False if unknown."""
-        if mode not in MODES:
-            return False
-        if self.mode != mode:
-            self.mode = mode
-            self.report.say(mav.MAV_SEVERITY_INFO, f"mode {MODES[mode]}")
-        return True
+    def _drop_inputs_of_others(self) -> None:
+        """Arming by another GCS than the one whose setpoints or sticks are in force: those are dropped."""
+        self.ref = np.array([DEFAULT_SPEED_M_S, 0.0, 0.0])
+        self.pilot.on_sticks(Sticks())
+        self.ref_source = None
+        self.report.say(mav.MAV_SEVERITY_NOTICE, "setpoints of another GCS dropped at arming")
 
-    def change_speed(self, speed_m_s: float) -> bool:
-        """DO_CHANGE_SPEED: -1 no change, -2 the default, else a speed inside the envelope; False if refused."""
+    def set_mode(self, mode: FlightMode) -> None:
+        """The operator's mode (the hold modes capture the estimated state now); ends a failsafe action, and the
+        setpoint timeout starts afresh for the new mode's input."""
+        changed = mode is not self.pilot.mode or self.pilot.in_failsafe
+        self.pilot.set_mode(mode, self.ekf.x)
+        self.last_setpoint_s = self.vehicle_time_s()
+        self.fs.setpoint = False
+        if changed:
+            self.report.say(mav.MAV_SEVERITY_INFO, f"mode {MODE_NAMES[mode]}")
+
+    def _setpoints_refused(self) -> str | None:
+        """Why a ground-station setpoint is not taken now (None: it is): only GUIDED follows setpoints."""
+        if self.pilot.intended is FlightMode.GUIDED:
+            return None
+        return f"setpoint ignored: mode {MODE_NAMES[self.pilot.intended]}"
+
+    def change_speed(self, speed_m_s: float, by: tuple[int, int] | None = None) -> str | None:
+        """DO_CHANGE_SPEED: -1 no change, -2 the default, else a speed inside the envelope. None if taken, else
+        why not (counted)."""
         if speed_m_s == -1.0:
-            return True
-        if not (speed_m_s == -2.0 or speed_in_envelope(speed_m_s)):
+            return None
+        why = self._setpoints_refused()
+        if why is None and not (speed_m_s == -2.0 or speed_in_envelope(speed_m_s)):
+            why = f"speed {speed_m_s:g} m/s out of envelope"
+        if why is not None:
             self.count.rejected_commands += 1
-            return False
+            return why
         self._cancel_timed("live speed setpoint")
         self.ref[0] = DEFAULT_SPEED_M_S if speed_m_s == -2.0 else speed_m_s
-        return True
+        self.ref_source = by
+        return None
 
-    def live_rates(self, q_rad_s: float, r_rad_s: float) -> bool:
-        """A live pitch- and yaw-rate setpoint (finite); False (counted, announced) outside the envelope."""
-        if not rates_in_envelope(q_rad_s, r_rad_s):
-            self.reject_setpoint("setpoint rejected: rate out of envelope")
+    def live_rates(self, q_rad_s: float, r_rad_s: float, by: tuple[int, int] | None = None) -> bool:
+        """A live pitch- and yaw-rate setpoint (finite); False (counted, announced) outside the envelope or in a
+        mode that does not follow setpoints."""
+        why = self._setpoints_refused()
+        if why is None and not rates_in_envelope(q_rad_s, r_rad_s):
+            why = "setpoint rejected: rate out of envelope"
+        if why is not None:
+            self.reject_setpoint(why)
             return False
         self._cancel_timed("live setpoint")
         self.ref[1], self.ref[2] = q_rad_s, r_rad_s
+        self.ref_source = by
         self._setpoint_received(self.vehicle_time_s())
+        return True
+
+    def sticks(self, sticks: Sticks, by: tuple[int, int] | None = None) -> bool:
+        """Pilot input (MANUAL_CONTROL, RC_CHANNELS_OVERRIDE): taken in MANUAL, STABILIZE and DEPTH_HOLD, where it
+        also keeps the setpoint timeout from firing; False (counted, announced) in the other modes."""
+        if self.pilot.intended not in PILOT_MODES:
+            self.reject_setpoint(f"sticks ignored: mode {MODE_NAMES[self.pilot.intended]}")
+            return False
+        self._setpoint_received(self.vehicle_time_s())  # first: a failsafe ends before the sticks take effect
+        self.pilot.on_sticks(sticks)
+        self.ref_source = by
         return True
 
     def reject_setpoint(self, text: str) -> None:
@@ -313,6 +368,8 @@ class VehicleCore:
         """Hold a timed setpoint until the vehicle clock reaches its time (TimedSchedule); one whose time has come
         takes effect at once (counted late while armed)."""
         why = timed_rejection(sp, self.t_vehicle_usec)
+        if why is None and self.pilot.intended is not FlightMode.GUIDED:
+            why = f"mode {MODE_NAMES[self.pilot.intended]}"
         if why is None and self.timed.full_for(sp):
             why = "schedule full"
         if why is not None:
@@ -341,7 +398,8 @@ class VehicleCore:
         self.last_setpoint_s = t_s
         if self.fs.setpoint:
             self.fs.setpoint = False
-            self.report.say(mav.MAV_SEVERITY_NOTICE, "failsafe cleared: setpoint received")
+            self.pilot.clear_failsafe(self.ekf.x)
+            self.report.say(mav.MAV_SEVERITY_NOTICE, f"failsafe cleared: mode {MODE_NAMES[self.pilot.mode]}")
 
     def _cancel_timed(self, why: str) -> None:
         if self.timed.clear():

@@ -57,9 +57,13 @@ SPECS: tuple[ParamSpec, ...] = (
     ParamSpec("LIM_DDR_DEG", math.degrees(_DU[1]), 0.01, 13.6, "largest rudder change per tick (deg)"),
     ParamSpec("LIM_DX_N", _DU[2], 0.01, 10.0, "largest thrust change per tick (N)"),
     ParamSpec("ENGAGE_SPD", ENGAGE_SPEED_M_S, 0.1, 2.0, "speed above which the main controller engages (m/s)"),
-    ParamSpec("FS_SP_TIMEOUT", 1.0, 0.1, 60.0, "setpoint-loss failsafe timeout, vehicle time (s)"),
+    ParamSpec("FS_SP_TIMEOUT", 1.0, 0.1, 60.0, "setpoint or stick loss failsafe timeout, vehicle time (s)"),
     ParamSpec("FS_SENS_TIMEOUT", 0.5, 0.05, 10.0, "sensor-stale failsafe timeout, wall clock, real time (s)"),
     ParamSpec("CTRL_KIND", 0.0, 0, 1, "controller: 0 LPV-MPC, 1 PID", integer=True),
+    ParamSpec(
+        "FS_ACTION", 0.0, 0, 1, "on setpoint/stick loss: 0 hold depth+heading at FS_SPEED, 1 surface", integer=True
+    ),
+    ParamSpec("FS_SPEED", 1.0, 0.6, 2.0, "speed of the hold failsafe (m/s)"),
 )
 
 CONTROLLER_PARAMS = frozenset(s.name for s in SPECS if s.name.startswith(("MPC_", "LIM_", "ENGAGE", "CTRL")))
@@ -87,6 +91,10 @@ class ParamTable:
 
     def __len__(self) -> int:
         return len(SPECS)
+
+    def spec(self, name: str) -> ParamSpec:
+        """The spec of `name` (KeyError if unknown)."""
+        return self._specs[name]
 
     def index(self, name: str) -> int:
         """Index of `name` (KeyError if unknown)."""
