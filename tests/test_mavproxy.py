@@ -63,7 +63,7 @@ def test_mavproxy_session_connects_and_downloads_every_parameter(tmp_path: Path)
         )
         console = Console(proc)
         try:
-            console.wait(lambda line: "Mode MANUAL" in line, 60.0)  # custom_mode 19 through MAVProxy's ArduSub table
+            console.wait(lambda line: "Mode GUIDED" in line, 60.0)  # custom_mode 4 through MAVProxy's ArduSub table
             console.wait(lambda line: f"Received {len(SPECS)} parameters" in line, 60.0)
         finally:
             stop_process(proc)  # type: ignore[arg-type]

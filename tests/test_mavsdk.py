@@ -31,9 +31,6 @@ from sitl.procrun import free_port
 
 pytestmark = pytest.mark.processes
 
-PHASE_B = "MAVSDK conformance (issue 14) not built yet"
-
-
 @dataclass
 class Rig:
     """One MAVSDK System connected to the autopilot, with the plugins the tests use."""
@@ -122,7 +119,6 @@ def test_refused_float_value_is_answered_not_ignored(rig: Rig) -> None:
     assert rig.param.get_param_float("FS_SP_TIMEOUT") == before
 
 
-@pytest.mark.xfail(strict=True, reason=PHASE_B + ": every parameter is REAL32 (WRONG_TYPE)")
 def test_reads_and_sets_an_int_parameter(rig: Rig) -> None:
     assert rig.param.get_param_int("MPC_N") == 10
     rig.param.set_param_int("MPC_N", 12)
@@ -130,20 +126,17 @@ def test_reads_and_sets_an_int_parameter(rig: Rig) -> None:
     rig.param.set_param_int("MPC_N", 10)
 
 
-@pytest.mark.xfail(strict=True, reason=PHASE_B + ": an unknown parameter gets silence (MAVSDK times out)")
 def test_unknown_parameter_is_answered(rig: Rig) -> None:
     with pytest.raises(ParamError) as e:
         rig.param.get_param_float("NO_SUCH_PARAM")
     assert "TIMEOUT" not in str(e.value)
 
 
-@pytest.mark.xfail(strict=True, reason=PHASE_B + ": REQUEST_MESSAGE with NaN params is denied")
 def test_reads_the_version(rig: Rig) -> None:
     version = rig.info.get_version()
     assert (version.flight_sw_major, version.flight_sw_minor) >= (0, 1)
 
 
-@pytest.mark.xfail(strict=True, reason=PHASE_B + ": NaN in unused float params is denied")
 def test_arms_sets_speed_changes_mode_and_disarms(rig: Rig) -> None:
     for attempt in range(20):  # the vehicle link may still be settling on a loaded machine
         try:
@@ -156,6 +149,7 @@ def test_arms_sets_speed_changes_mode_and_disarms(rig: Rig) -> None:
     try:
         _first(rig.telemetry, "armed", lambda armed: armed is True)
         rig.action.set_current_speed(1.2)
+        rig.manual.set_manual_control_input(0.6, 0.0, 0.5, 0.0)  # MAVSDK wants input first (z 0.5: centred)
         rig.manual.start_altitude_control()  # MAVSDK's altitude control: main mode 2, ArduSub's ALT_HOLD
         with pytest.raises(ActionError) as e:
             rig.action.hold()  # main mode 4 with a sub-mode: not implemented, so DENIED (never ACCEPTED idly)
