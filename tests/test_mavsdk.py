@@ -31,6 +31,7 @@ from sitl.procrun import free_port
 
 pytestmark = pytest.mark.processes
 
+
 @dataclass
 class Rig:
     """One MAVSDK System connected to the autopilot, with the plugins the tests use."""

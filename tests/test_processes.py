@@ -129,6 +129,11 @@ class Gcs:
         self.conn.close()
 
 
+def _value(pv: Message) -> float:
+    """PARAM_VALUE's value (integer parameters are INT32, bytewise)."""
+    return mav.param_from_wire(pv.param_value, pv.param_type)
+
+
 def _is(kind: str, **fields: object) -> Callable[[Message], bool]:
     return lambda m: mav.msg_type(m) == kind and all(getattr(m, k) == v for k, v in fields.items())
 
@@ -164,21 +169,23 @@ def test_gcs_protocol_setpoints_failsafe_and_sigterm(
     seen: dict[str, float] = {}
     while len(seen) < len(SPECS):
         pv = gcs.wait(_is("PARAM_VALUE"))
-        assert pv.param_count == len(SPECS) and pv.param_type == mav.MAV_PARAM_TYPE_REAL32
-        seen[str(pv.param_id)] = float(pv.param_value)
+        integer = next(s.integer for s in SPECS if s.name == str(pv.param_id))
+        assert pv.param_count == len(SPECS)
+        assert pv.param_type == (mav.MAV_PARAM_TYPE_INT32 if integer else mav.MAV_PARAM_TYPE_REAL32)
+        seen[str(pv.param_id)] = mav.param_from_wire(pv.param_value, pv.param_type)
     assert set(seen) == {s.name for s in SPECS}
 
     # PARAM_SET applied and read back; out of range refused with the old value and a STATUSTEXT.
     gcs.send(
         mav.message("PARAM_SET", target_system=1, target_component=1, param_id="MPC_N", param_value=12.0, param_type=9)
     )
-    assert gcs.wait(_is("PARAM_VALUE", param_id="MPC_N")).param_value == 12.0
+    assert _value(gcs.wait(_is("PARAM_VALUE", param_id="MPC_N"))) == 12.0
     gcs.send(mav.message("PARAM_REQUEST_READ", target_system=1, target_component=1, param_id="MPC_N", param_index=-1))
-    assert gcs.wait(_is("PARAM_VALUE", param_id="MPC_N")).param_value == 12.0
+    assert _value(gcs.wait(_is("PARAM_VALUE", param_id="MPC_N"))) == 12.0
     gcs.send(
         mav.message("PARAM_SET", target_system=1, target_component=1, param_id="MPC_N", param_value=500.0, param_type=9)
     )
-    assert gcs.wait(_is("PARAM_VALUE", param_id="MPC_N")).param_value == 12.0
+    assert _value(gcs.wait(_is("PARAM_VALUE", param_id="MPC_N"))) == 12.0
     gcs.wait_text("out of range")
 
     # Unknown command: UNSUPPORTED.

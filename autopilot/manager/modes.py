@@ -96,6 +96,9 @@ class ModeSettings:
     at 4-8° of rudder (tests/test_modes.py), so 5 leaves fin travel for the controller to correct with."""
     rate_cap_rad_s: float = math.radians(10.0)
     """Largest pitch or yaw rate reference at any speed (rad/s)."""
+    rate_slew_rad_s2: float = math.radians(3.0)
+    """Fastest change of a pitch or yaw rate reference in the pilot and hold modes (rad/s²): a stick flicked
+    over is a ramp, not a step (a step in a rate asks for unbounded angular acceleration, so the fins bang)."""
     pitch_max_rad: float = math.radians(20.0)
     """Largest held pitch angle, either way (rad)."""
     pitch_stick_rad_s: float = math.radians(5.0)
@@ -240,9 +243,12 @@ def stabilize(hold: Hold, sticks: Sticks, x: Array, dt_s: float, s: ModeSettings
 
 
 def depth_hold(hold: Hold, sticks: Sticks, x: Array, dt_s: float, s: ModeSettings) -> tuple[References, Hold]:
-    """DEPTH_HOLD: hold depth through pitch, and heading; the vertical stick moves the depth (up = shallower,
-    never above the surface), the yaw stick the heading."""
-    depth = max(hold.depth_m - dead_band(sticks.vertical, s.dead_band) * s.depth_stick_m_s * dt_s, 0.0)
+    """DEPTH_HOLD: hold depth through pitch, and heading; the vertical stick moves the depth (up = shallower;
+    the stick never takes it above the surface), the yaw stick the heading."""
+    up_m = dead_band(sticks.vertical, s.dead_band) * s.depth_stick_m_s * dt_s
+    depth = hold.depth_m - up_m
+    if up_m > 0.0:  # the stick never raises the held depth above the surface (a held depth is kept as captured)
+        depth = max(depth, min(hold.depth_m, 0.0))
     heading = _steer_heading(hold.heading_rad, sticks, x, dt_s, s)
     pitch, integral = depth_to_pitch(depth, hold.depth_integral_m_s, x, dt_s, s)
     q, r = _attitude_loop(pitch, heading, x, s)

@@ -32,6 +32,7 @@ from autopilot.manager.modes import (
     stabilize,
     surface,
 )
+from autopilot.model.state import Q, R
 
 
 class FailsafeAction(enum.IntEnum):
@@ -57,6 +58,8 @@ class Pilot:
     sticks: Sticks = CENTRED
     failsafe_speed_m_s: float | None = None
     """While a HOLD failsafe acts: the speed it holds (sticks are ignored)."""
+    last_ref: Array | None = None
+    """The references of the last tick outside GUIDED (their rates are slew-limited from there)."""
 
     @property
     def takes_sticks(self) -> bool:
@@ -99,10 +102,20 @@ class Pilot:
         self._enter(FlightMode.SURFACE, x)
 
     def references(self, x: Array, guided_ref: Array, dt_s: float) -> Array:
-        """The (u, q, r) references of this tick. `guided_ref`: the ground station's setpoints (GUIDED)."""
-        s = self.settings
+        """The (u, q, r) references of this tick. `guided_ref`: the ground station's setpoints (GUIDED); in the
+        other modes the rates move at most `rate_slew_rad_s2` per second, starting from the measured rates."""
         if self.mode is FlightMode.GUIDED:
+            self.last_ref = None
             return np.array(guided_ref, dtype=float)
+        ref = self._mode_references(x, dt_s)
+        prev = self.last_ref if self.last_ref is not None else np.array([ref[0], x[Q], x[R]])
+        step = self.settings.rate_slew_rad_s2 * dt_s
+        ref[1:] = np.clip(ref[1:], prev[1:] - step, prev[1:] + step)
+        self.last_ref = ref.copy()
+        return ref
+
+    def _mode_references(self, x: Array, dt_s: float) -> Array:
+        s = self.settings
         if self.mode is FlightMode.MANUAL:
             return manual(self.sticks, x, s).as_array()
         hold = self.hold if self.hold is not None else capture(x)
@@ -120,5 +133,6 @@ class Pilot:
 
     def _enter(self, mode: FlightMode, x: Array) -> None:
         self.mode = mode
+        self.last_ref = None  # the new mode's rates ramp from the measured ones
         self.failsafe_speed_m_s = None
         self.hold = capture(x)
