@@ -250,6 +250,7 @@ class Autopilot:
         vals = [f"{answer.time_usec * 1e-6:.4f}", *(f"{v:.9g}" for v in core.ekf.x), *(f"{v:.9g}" for v in core.ref)]
         vals += [*(f"{v:.9g}" for v in answer.u), str(int(answer.armed_cmd)), str(int(t.mode)), str(int(t.status))]
         vals += [str(int(t.fallback)), str(core.fs.bits), *(f"{v:.6g}" for v in core.fins.residual)]
+        vals.append(f"{t.solve_us:.1f}")
         self._log.row(vals)
 
     # ---------------------------------------------------------------- GCS side

@@ -27,10 +27,12 @@ RUN_LOG_COLUMNS = (
     "failsafes",
     "res_q",
     "res_r",
+    "solve_us",
 )
 """The autopilot run log: vehicle time, EKF estimate, references, command sent, mode (REMUS_CONTROLLER),
 solver status (REMUS_SOLVER_STATUS), fallback (0/1), failsafes (bits: 1 setpoint, 2 sensors, 4 estimator, 8 link),
-res_q/res_r: the fin monitor's filtered gyro residuals (measured minus EKF-predicted pitch/yaw rate, rad/s)."""
+res_q/res_r: the fin monitor's filtered gyro residuals (measured minus EKF-predicted pitch/yaw rate, rad/s),
+solve_us: the controller's solve time of the tick (us; 0 when it did not run)."""
 FLUSH_S = 1.0
 
 
