@@ -28,12 +28,17 @@ vehicle link (--vehicle):
   a pymavlink connection string (e.g. udpout:127.0.0.1:14560 to a SITL on udpin:127.0.0.1:14560), or
   zenoh:ENDPOINT (e.g. zenoh:tcp/127.0.0.1:7447, the SITL's listen endpoint; key prefix remus/<--vehicle-id>)
 
+modes (MAV_CMD_DO_SET_MODE, ArduSub numbers; docs/ground-stations.md): GUIDED 4 (at boot: setpoints),
+  MANUAL 19, STABILIZE 0, DEPTH_HOLD 2 (sticks: MANUAL_CONTROL / RC_CHANNELS_OVERRIDE), SURFACE 9
+
 failsafes (each announced by STATUSTEXT, cleared with another when the cause goes away):
-  setpoint loss     no valid SET_ATTITUDE_TARGET for FS_SP_TIMEOUT s (vehicle time) while armed:
-                    hold the speed reference, pitch and yaw rate references zero; next setpoint clears it
+  setpoint loss     no valid setpoint (GUIDED) or stick input (MANUAL, STABILIZE, DEPTH_HOLD) for
+                    FS_SP_TIMEOUT s (vehicle time) while armed: FS_ACTION 0 holds depth and heading at
+                    FS_SPEED, 1 surfaces; the next setpoint or stick input returns to the chosen mode
   sensors stale     --realtime only: no HIL_SENSOR for FS_SENS_TIMEOUT s (wall clock); in lockstep the
                     vehicle waits for us, so there is nothing to command
-  estimator         EKF unhealthy: neutral fins, zero thrust, EKF re-initialised from the next ATTITUDE/DVL
+  estimator         EKF unhealthy: neutral fins, zero thrust, EKF re-initialised from the next ATTITUDE/DVL;
+                    then SURFACE, latched until another mode is chosen
   vehicle link      Zenoh peer token gone, or no sensor frame for 2 s: reported (CRITICAL), HELLO re-sent
 
 signing (--signing-key FILE, --vehicle-signing-key FILE): MAVLink 2 signing of the link, key file mode 600,
