@@ -315,9 +315,9 @@ class Station:
         elif kind == "STATUSTEXT":
             print(f"STATUSTEXT {m.text}", flush=True)
         elif kind == "PARAM_VALUE":
-            self.params[str(m.param_id)] = float(m.param_value)
+            self.params[str(m.param_id)] = mav.param_from_wire(float(m.param_value), int(m.param_type))
             self.param_count = int(m.param_count)
-            print(f"PARAM {m.param_id} = {m.param_value:g}", flush=True)
+            print(f"PARAM {m.param_id} = {self.params[str(m.param_id)]:g}", flush=True)
         elif kind == "COMMAND_ACK":
             print(f"ACK command {m.command} result {m.result}", flush=True)
         elif kind == "ATTITUDE":

@@ -414,9 +414,9 @@ class _Player:
                         self._next_sp_s = t_s + SETPOINT_PERIOD_S
                 elif kind == "PARAM_VALUE":
                     name = str(m.param_id)
-                    if name in self.params and abs(float(m.param_value) - self.params[name]) <= 1e-6 * max(
-                        1.0, abs(self.params[name])
-                    ):
+                    if name in self.params and abs(
+                        mav.param_from_wire(float(m.param_value), int(m.param_type)) - self.params[name]
+                    ) <= 1e-6 * max(1.0, abs(self.params[name])):
                         self._confirmed.add(name)
                 elif kind == "STATUSTEXT":
                     self.statustexts.append(str(m.text))

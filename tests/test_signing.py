@@ -155,7 +155,7 @@ def test_signed_link_rejects_unsigned_wrong_key_and_replayed_frames(tmp_path: Pa
             good,
         )
         pv = gcs.wait(_is("PARAM_VALUE", param_id="MPC_N"))
-        assert pv is not None and pv.param_value == 7.0
+        assert pv is not None and mav.param_from_wire(pv.param_value, pv.param_type) == 7.0  # MPC_N: INT32
 
         # What the autopilot sends is signed.
         hb = gcs.wait(_is("HEARTBEAT"))
