@@ -13,7 +13,8 @@ again. Failsafes, each announced and cleared (announced) when the cause goes awa
 - sensors stale (reported by the shell, which owns the wall clock): the next command is neutral until sensors
   return;
 - estimator unhealthy -> neutral fins, zero thrust (buoyancy lifts the vehicle), EKF re-initialised from the next
-  ATTITUDE (and DVL), and SURFACE, latched: once the estimate is back the vehicle climbs to the surface;
+  ATTITUDE (and DVL); with FS_EST_ACTION 1 also SURFACE, latched: once the estimate is back the vehicle climbs to
+  the surface (0, the default: the intended mode resumes);
 - vehicle link lost (reported by the shell).
 """
 
@@ -216,7 +217,8 @@ class VehicleCore:
             if not self.fs.estimator:
                 self.fs.estimator = True
                 self.report.say(mav.MAV_SEVERITY_CRITICAL, f"failsafe: estimator unhealthy: {out.failure}"[:50])
-                if self.armed and self.pilot.mode is not FlightMode.SURFACE:
+                latch = int(self.params["FS_EST_ACTION"]) == 1
+                if latch and self.armed and self.pilot.mode is not FlightMode.SURFACE:
                     self.pilot.surface_latched(self.ekf.x)
                     self.report.say(mav.MAV_SEVERITY_CRITICAL, "failsafe: surfacing (mode SURFACE)")
         elif out.updated and self.fs.estimator:

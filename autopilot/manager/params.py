@@ -64,6 +64,7 @@ SPECS: tuple[ParamSpec, ...] = (
         "FS_ACTION", 0.0, 0, 1, "on setpoint/stick loss: 0 hold depth+heading at FS_SPEED, 1 surface", integer=True
     ),
     ParamSpec("FS_SPEED", 1.0, 0.6, 2.0, "speed of the hold failsafe (m/s)"),
+    ParamSpec("FS_EST_ACTION", 0.0, 0, 1, "estimator failure: 0 resume when back, 1 surface (latched)", integer=True),
 )
 
 CONTROLLER_PARAMS = frozenset(s.name for s in SPECS if s.name.startswith(("MPC_", "LIM_", "ENGAGE", "CTRL")))
