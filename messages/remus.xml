@@ -86,6 +86,8 @@
       <field type="float" name="rudder_rad" units="rad">Rudder deflection; positive = trailing edge to port (vehicle turns to port), Prestero convention.</field>
       <field type="float" name="thrust_n" units="N">Propeller thrust along body x.</field>
       <field type="uint8_t" name="armed">1 if armed; 0 means the vehicle must apply neutral actuators.</field>
+      <extensions/>
+      <field type="uint32_t" name="session">Sender's session id: a random non-zero number drawn at process start (0: sender does not say). The vehicle takes commands from one autopilot session only.</field>
     </message>
     <message id="42003" name="REMUS_SIM_CONTROL">
       <description>Both directions on the autopilot/vehicle link: start-up handshake and restart announcements. No standard message expresses a lockstep handshake.</description>
@@ -93,6 +95,8 @@
       <field type="uint32_t" name="step">Sender's current step index.</field>
       <field type="uint8_t" name="command" enum="REMUS_SIM_COMMAND">Control command.</field>
       <field type="uint32_t" name="seq">Sender's sequence number of this control message, incremented per message.</field>
+      <extensions/>
+      <field type="uint32_t" name="session">Sender's session id: a random non-zero number drawn at process start (0: sender does not say). A HELLO from a second autopilot session while the first one answers is refused.</field>
     </message>
     <message id="42004" name="REMUS_TIMED_SETPOINT">
       <description>GCS to autopilot: forward speed, pitch rate and yaw rate that take effect at a given vehicle time. SET_ATTITUDE_TARGET and MAV_CMD_DO_CHANGE_SPEED take effect on arrival, so a ground station that is not in lockstep with a faster-than-real-time simulation cannot place a reference profile on the vehicle's clock; repeatable scripted runs need that. Its time_boot_ms fields are the sender's clock, not a schedule.</description>

@@ -5,7 +5,10 @@ frames (ATTITUDE, REMUS_DVL on DVL steps, HIL_SENSOR, then HIL_STATE_QUATERNION)
 the plant advances to k + 1 only when a REMUS_ACTUATOR with step k's time_usec arrives (duplicates, late and
 future commands are ignored and counted); step k's frames are re-sent unchanged every 0.5 s of wall time until it
 does. With --wait-armed the vehicle also holds at step 0 until that answer is armed, so a scripted run starts at a
-deterministic vehicle time. Real time (--realtime): paced by the wall clock, the newest command held.
+deterministic vehicle time. Real time (--realtime): paced by the wall clock, the newest command held for at most
+--actuator-timeout-s (then neutral fins and zero thrust, counted, as servo and ESC nodes do). Either way the
+vehicle follows one autopilot session: a second one's HELLOs and commands are refused, counted and reported
+(sitl/guards.py).
 
 The truth log (--log) is a CSV streamed and flushed at least once per wall second (also while waiting for the
 autopilot, so kill -9 loses at most the last second): one row per step with the true state at t, the command
@@ -46,6 +49,7 @@ from autopilot.shutdown import StopSignals, exit_code
 from autopilot.spin import SpinCpuError, spin_cpu_option
 from messages import mav
 from messages.mav import Message
+from sitl.guards import ACTUATOR_TIMEOUT_S, ActuatorTimeout, SessionGuard
 from sitl.scenario import ScenarioError, load_scenario
 from sitl.sensors import SensorFrame, SensorSettings, SensorSuite
 
@@ -77,6 +81,12 @@ class SimStats:
     """REMUS_ACTUATOR received outside the fin / thrust limits (the autopilot must never send one)."""
     missed: int = 0
     """Real time: steps integrated without a command answering them (lost or late); printed with --debug-events."""
+    actuator_timeouts: int = 0
+    """Real time: how often no fresh command came for the actuator timeout (fins neutral, thrust zero)."""
+    timeout_steps: int = 0
+    """Real time: steps flown neutral because of the actuator timeout."""
+    foreign_frames: int = 0
+    """Frames of a second autopilot session refused (one autopilot per vehicle)."""
     first_step_wall: float | None = None
     last_step_wall: float | None = None
     """Monotonic wall times (s) of the first and the last step taken."""
@@ -358,6 +368,8 @@ class SimConfig:
     """Print each HELLO received (an autopilot start or restart) and, at exit, the HELLO and missed counts."""
     spin_s: float = 0.0
     """Lockstep only: busy-poll the link up to this long (s) before sleeping (0: never; costs a core)."""
+    actuator_timeout_s: float = ACTUATOR_TIMEOUT_S
+    """Real time: no fresh command for this long -> neutral fins, zero thrust (sitl/guards.py)."""
 
 
 class VehicleSim:
@@ -378,6 +390,8 @@ class VehicleSim:
         self._stepped_wall = 0.0  # wall time of the last step taken (busy polling only while they come)
         self._cmd = np.zeros(3)  # real time: the command in force (zero-order hold)
         self._cmd_usec = -1
+        self.timeout = ActuatorTimeout(cfg.actuator_timeout_s, DT_S)
+        self.sessions = SessionGuard()
         self.plant.body.rk4_step(self.x, np.zeros(3), DT_S, cfg.current_ned)  # compile before the link carries traffic
 
     def _control(self, command: int) -> None:
@@ -411,6 +425,20 @@ class VehicleSim:
             st.first_step_wall = st.last_step_wall
         return row
 
+    def _admit(self, m: Message, hello: bool) -> bool:
+        """One autopilot per vehicle: False (counted, reported once) for a second session's frame."""
+        ok = self.sessions.admit(int(m.session), hello, time.monotonic())
+        if not ok:
+            self.stats.foreign_frames += 1
+            for session in self.sessions.take_reports():
+                print(
+                    f"sitl: refused a second autopilot session {session:#010x} on the link (the vehicle follows "
+                    f"session {self.sessions.owner or 0:#010x})",
+                    file=sys.stderr,
+                    flush=True,
+                )
+        return ok
+
     def _hello_event(self, m: Message) -> None:
         if self.cfg.debug_events:
             print(f"sitl: HELLO seq {int(m.seq)} at step {self.k}", file=sys.stderr, flush=True)
@@ -433,9 +461,10 @@ class VehicleSim:
             for m in self.link.poll(0.005, spin):
                 kind = mav.msg_type(m)
                 if kind == "REMUS_SIM_CONTROL" and m.command == mav.REMUS_SIM_COMMAND_HELLO:
-                    self._hello_event(m)
-                    self._on_hello()
-                elif kind == "REMUS_ACTUATOR" and self._started:
+                    if self._admit(m, hello=True):
+                        self._hello_event(m)
+                        self._on_hello()
+                elif kind == "REMUS_ACTUATOR" and self._started and self._admit(m, hello=False):
                     self._on_actuator(m)
                 if self.k >= self.cfg.n_steps:
                     break
@@ -486,10 +515,11 @@ class VehicleSim:
             for m in self.link.poll(max(0.0, min(0.002, deadline - time.monotonic()))):
                 kind = mav.msg_type(m)
                 if kind == "REMUS_SIM_CONTROL" and m.command == mav.REMUS_SIM_COMMAND_HELLO:
-                    self._hello_event(m)
-                    self.stats.hellos += 1
-                    self._control(mav.REMUS_SIM_COMMAND_HELLO_ACK)
-                elif kind == "REMUS_ACTUATOR":
+                    if self._admit(m, hello=True):
+                        self._hello_event(m)
+                        self.stats.hellos += 1
+                        self._control(mav.REMUS_SIM_COMMAND_HELLO_ACK)
+                elif kind == "REMUS_ACTUATOR" and self._admit(m, hello=False):
                     self._check_command(m)
                     t = int(m.time_usec)
                     if t < self.k * DT_USEC:
@@ -500,10 +530,13 @@ class VehicleSim:
                         cmd = np.array([m.stern_rad, m.rudder_rad, m.thrust_n], dtype=float)
                         self._cmd = cmd if ok and np.all(np.isfinite(cmd)) else np.zeros(3)
                         self._cmd_usec = t
+                        self.timeout.fresh(self.k)
             if time.monotonic() >= deadline:
                 break
         self.stats.missed += not answered
-        self.log.row(*self._advance(self._cmd, True))
+        neutral = self.timeout.neutral(self.k)  # as a servo or ESC node: a command never outlives the timeout
+        self.stats.actuator_timeouts, self.stats.timeout_steps = self.timeout.timeouts, self.timeout.neutral_steps
+        self.log.row(*self._advance(np.zeros(3) if neutral else self._cmd, True))
         self.log.tick()
 
 
@@ -572,6 +605,13 @@ def build_parser() -> argparse.ArgumentParser:
         default=RESEND_S,
         help="lockstep resend period (wall s)",
     )
+    p.add_argument(
+        "--actuator-timeout-s",
+        type=cliargs.number_type(DT_S, 60.0),
+        default=ACTUATOR_TIMEOUT_S,
+        metavar="S",
+        help=f"real time: no fresh command for S s -> fins neutral, zero thrust (default {ACTUATOR_TIMEOUT_S})",
+    )
     p.add_argument("--link-faults", type=parse_link_faults, default=None, metavar="DROP,DUP,REORDER,SEED")
     p.add_argument(
         "--debug-events", action="store_true", help="debug: print each HELLO received, HELLO and missed counts at exit"
@@ -613,6 +653,7 @@ def _main_vehicle(argv: list[str] | None) -> int:
         wait_armed=args.wait_armed,
         stuck_fin=args.stuck_fin,
         resend_s=args.resend_s,
+        actuator_timeout_s=args.actuator_timeout_s,
         debug_events=args.debug_events,
         spin_s=args.spin_us * 1e-6,
     )
@@ -644,7 +685,9 @@ def _main_vehicle(argv: list[str] | None) -> int:
             args.stats_json.write_text(json.dumps(s.as_dict(), indent=2) + "\n")
         print(
             f"sitl: {s.steps} steps, {s.resends} resends, {s.duplicates} duplicates, {s.late} late, "
-            f"{s.invalid} invalid, {s.nonfinite_cmds} non-finite commands, {s.out_of_limit_cmds} out-of-limit commands",
+            f"{s.invalid} invalid, {s.nonfinite_cmds} non-finite commands, "
+            f"{s.out_of_limit_cmds} out-of-limit commands, {s.actuator_timeouts} actuator timeouts "
+            f"({s.timeout_steps} steps neutral), {s.foreign_frames} frames of a second autopilot refused",
             file=sys.stderr,
             flush=True,
         )

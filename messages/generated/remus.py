@@ -6682,22 +6682,22 @@ class MAVLink_remus_actuator_message(MAVLink_message):
 
     id = MAVLINK_MSG_ID_REMUS_ACTUATOR
     msgname = "REMUS_ACTUATOR"
-    fieldnames = ["time_usec", "step", "stern_rad", "rudder_rad", "thrust_n", "armed"]
-    ordered_fieldnames = ["time_usec", "step", "stern_rad", "rudder_rad", "thrust_n", "armed"]
-    fieldtypes = ["uint64_t", "uint32_t", "float", "float", "float", "uint8_t"]
+    fieldnames = ["time_usec", "step", "stern_rad", "rudder_rad", "thrust_n", "armed", "session"]
+    ordered_fieldnames = ["time_usec", "step", "stern_rad", "rudder_rad", "thrust_n", "armed", "session"]
+    fieldtypes = ["uint64_t", "uint32_t", "float", "float", "float", "uint8_t", "uint32_t"]
     fielddisplays_by_name: Dict[str, str] = {}
     fieldenums_by_name: Dict[str, str] = {}
     fieldunits_by_name: Dict[str, str] = {"time_usec": "us", "stern_rad": "rad", "rudder_rad": "rad", "thrust_n": "N"}
-    native_format = bytearray(b"<QIfffB")
-    orders = [0, 1, 2, 3, 4, 5]
-    lengths = [1, 1, 1, 1, 1, 1]
-    array_lengths = [0, 0, 0, 0, 0, 0]
+    native_format = bytearray(b"<QIfffBI")
+    orders = [0, 1, 2, 3, 4, 5, 6]
+    lengths = [1, 1, 1, 1, 1, 1, 1]
+    array_lengths = [0, 0, 0, 0, 0, 0, 0]
     crc_extra = 157
-    unpacker = struct.Struct("<QIfffB")
+    unpacker = struct.Struct("<QIfffBI")
     instance_field = None
     instance_offset = -1
 
-    def __init__(self, time_usec: int, step: int, stern_rad: float, rudder_rad: float, thrust_n: float, armed: int):
+    def __init__(self, time_usec: int, step: int, stern_rad: float, rudder_rad: float, thrust_n: float, armed: int, session: int = 0):
         MAVLink_message.__init__(self, MAVLink_remus_actuator_message.id, MAVLink_remus_actuator_message.msgname)
         self._fieldnames = MAVLink_remus_actuator_message.fieldnames
         self._instance_field = MAVLink_remus_actuator_message.instance_field
@@ -6708,9 +6708,10 @@ class MAVLink_remus_actuator_message(MAVLink_message):
         self.rudder_rad = rudder_rad
         self.thrust_n = thrust_n
         self.armed = armed
+        self.session = session
 
     def pack(self, mav: "MAVLink", force_mavlink1: bool = False) -> bytes:
-        return self._pack(mav, self.crc_extra, self.unpacker.pack(self.time_usec, self.step, self.stern_rad, self.rudder_rad, self.thrust_n, self.armed), force_mavlink1=force_mavlink1)
+        return self._pack(mav, self.crc_extra, self.unpacker.pack(self.time_usec, self.step, self.stern_rad, self.rudder_rad, self.thrust_n, self.armed, self.session), force_mavlink1=force_mavlink1)
 
 
 # Define name on the class for backwards compatibility (it is now msgname).
@@ -6727,22 +6728,22 @@ class MAVLink_remus_sim_control_message(MAVLink_message):
 
     id = MAVLINK_MSG_ID_REMUS_SIM_CONTROL
     msgname = "REMUS_SIM_CONTROL"
-    fieldnames = ["time_usec", "step", "command", "seq"]
-    ordered_fieldnames = ["time_usec", "step", "seq", "command"]
-    fieldtypes = ["uint64_t", "uint32_t", "uint8_t", "uint32_t"]
+    fieldnames = ["time_usec", "step", "command", "seq", "session"]
+    ordered_fieldnames = ["time_usec", "step", "seq", "command", "session"]
+    fieldtypes = ["uint64_t", "uint32_t", "uint8_t", "uint32_t", "uint32_t"]
     fielddisplays_by_name: Dict[str, str] = {}
     fieldenums_by_name: Dict[str, str] = {"command": "REMUS_SIM_COMMAND"}
     fieldunits_by_name: Dict[str, str] = {"time_usec": "us"}
-    native_format = bytearray(b"<QIIB")
-    orders = [0, 1, 3, 2]
-    lengths = [1, 1, 1, 1]
-    array_lengths = [0, 0, 0, 0]
+    native_format = bytearray(b"<QIIBI")
+    orders = [0, 1, 3, 2, 4]
+    lengths = [1, 1, 1, 1, 1]
+    array_lengths = [0, 0, 0, 0, 0]
     crc_extra = 16
-    unpacker = struct.Struct("<QIIB")
+    unpacker = struct.Struct("<QIIBI")
     instance_field = None
     instance_offset = -1
 
-    def __init__(self, time_usec: int, step: int, command: int, seq: int):
+    def __init__(self, time_usec: int, step: int, command: int, seq: int, session: int = 0):
         MAVLink_message.__init__(self, MAVLink_remus_sim_control_message.id, MAVLink_remus_sim_control_message.msgname)
         self._fieldnames = MAVLink_remus_sim_control_message.fieldnames
         self._instance_field = MAVLink_remus_sim_control_message.instance_field
@@ -6751,9 +6752,10 @@ class MAVLink_remus_sim_control_message(MAVLink_message):
         self.step = step
         self.command = command
         self.seq = seq
+        self.session = session
 
     def pack(self, mav: "MAVLink", force_mavlink1: bool = False) -> bytes:
-        return self._pack(mav, self.crc_extra, self.unpacker.pack(self.time_usec, self.step, self.seq, self.command), force_mavlink1=force_mavlink1)
+        return self._pack(mav, self.crc_extra, self.unpacker.pack(self.time_usec, self.step, self.seq, self.command, self.session), force_mavlink1=force_mavlink1)
 
 
 # Define name on the class for backwards compatibility (it is now msgname).
@@ -17564,7 +17566,7 @@ class MAVLink(object):
         """
         self.send(self.remus_dvl_encode(time_usec, vx, vy, vz, fom, valid), force_mavlink1=force_mavlink1)
 
-    def remus_actuator_encode(self, time_usec: int, step: int, stern_rad: float, rudder_rad: float, thrust_n: float, armed: int) -> MAVLink_remus_actuator_message:
+    def remus_actuator_encode(self, time_usec: int, step: int, stern_rad: float, rudder_rad: float, thrust_n: float, armed: int, session: int = 0) -> MAVLink_remus_actuator_message:
         """
         Autopilot to vehicle: actuator command in SI units answering one
         sensor frame. HIL_ACTUATOR_CONTROLS is normalised to -1..1 and
@@ -17576,11 +17578,12 @@ class MAVLink(object):
         rudder_rad                : Rudder deflection; positive = trailing edge to port (vehicle turns to port), Prestero convention. [rad] (type:float)
         thrust_n                  : Propeller thrust along body x. [N] (type:float)
         armed                     : 1 if armed; 0 means the vehicle must apply neutral actuators. (type:uint8_t)
+        session                   : Sender's session id: a random non-zero number drawn at process start (0: sender does not say). The vehicle takes commands from one autopilot session only. (type:uint32_t)
 
         """
-        return MAVLink_remus_actuator_message(time_usec, step, stern_rad, rudder_rad, thrust_n, armed)
+        return MAVLink_remus_actuator_message(time_usec, step, stern_rad, rudder_rad, thrust_n, armed, session)
 
-    def remus_actuator_send(self, time_usec: int, step: int, stern_rad: float, rudder_rad: float, thrust_n: float, armed: int, force_mavlink1: bool = False) -> None:
+    def remus_actuator_send(self, time_usec: int, step: int, stern_rad: float, rudder_rad: float, thrust_n: float, armed: int, session: int = 0, force_mavlink1: bool = False) -> None:
         """
         Autopilot to vehicle: actuator command in SI units answering one
         sensor frame. HIL_ACTUATOR_CONTROLS is normalised to -1..1 and
@@ -17592,25 +17595,12 @@ class MAVLink(object):
         rudder_rad                : Rudder deflection; positive = trailing edge to port (vehicle turns to port), Prestero convention. [rad] (type:float)
         thrust_n                  : Propeller thrust along body x. [N] (type:float)
         armed                     : 1 if armed; 0 means the vehicle must apply neutral actuators. (type:uint8_t)
+        session                   : Sender's session id: a random non-zero number drawn at process start (0: sender does not say). The vehicle takes commands from one autopilot session only. (type:uint32_t)
 
         """
-        self.send(self.remus_actuator_encode(time_usec, step, stern_rad, rudder_rad, thrust_n, armed), force_mavlink1=force_mavlink1)
+        self.send(self.remus_actuator_encode(time_usec, step, stern_rad, rudder_rad, thrust_n, armed, session), force_mavlink1=force_mavlink1)
 
-    def remus_sim_control_encode(self, time_usec: int, step: int, command: int, seq: int) -> MAVLink_remus_sim_control_message:
-        """
-        Both directions on the autopilot/vehicle link: start-up handshake and
-        restart announcements. No standard message expresses a
-        lockstep handshake.
-
-        time_usec                 : Sender's vehicle (simulation) time. [us] (type:uint64_t)
-        step                      : Sender's current step index. (type:uint32_t)
-        command                   : Control command. (type:uint8_t, values:REMUS_SIM_COMMAND)
-        seq                       : Sender's sequence number of this control message, incremented per message. (type:uint32_t)
-
-        """
-        return MAVLink_remus_sim_control_message(time_usec, step, command, seq)
-
-    def remus_sim_control_send(self, time_usec: int, step: int, command: int, seq: int, force_mavlink1: bool = False) -> None:
+    def remus_sim_control_encode(self, time_usec: int, step: int, command: int, seq: int, session: int = 0) -> MAVLink_remus_sim_control_message:
         """
         Both directions on the autopilot/vehicle link: start-up handshake and
         restart announcements. No standard message expresses a
@@ -17620,9 +17610,25 @@ class MAVLink(object):
         step                      : Sender's current step index. (type:uint32_t)
         command                   : Control command. (type:uint8_t, values:REMUS_SIM_COMMAND)
         seq                       : Sender's sequence number of this control message, incremented per message. (type:uint32_t)
+        session                   : Sender's session id: a random non-zero number drawn at process start (0: sender does not say). A HELLO from a second autopilot session while the first one answers is refused. (type:uint32_t)
 
         """
-        self.send(self.remus_sim_control_encode(time_usec, step, command, seq), force_mavlink1=force_mavlink1)
+        return MAVLink_remus_sim_control_message(time_usec, step, command, seq, session)
+
+    def remus_sim_control_send(self, time_usec: int, step: int, command: int, seq: int, session: int = 0, force_mavlink1: bool = False) -> None:
+        """
+        Both directions on the autopilot/vehicle link: start-up handshake and
+        restart announcements. No standard message expresses a
+        lockstep handshake.
+
+        time_usec                 : Sender's vehicle (simulation) time. [us] (type:uint64_t)
+        step                      : Sender's current step index. (type:uint32_t)
+        command                   : Control command. (type:uint8_t, values:REMUS_SIM_COMMAND)
+        seq                       : Sender's sequence number of this control message, incremented per message. (type:uint32_t)
+        session                   : Sender's session id: a random non-zero number drawn at process start (0: sender does not say). A HELLO from a second autopilot session while the first one answers is refused. (type:uint32_t)
+
+        """
+        self.send(self.remus_sim_control_encode(time_usec, step, command, seq, session), force_mavlink1=force_mavlink1)
 
     def remus_timed_setpoint_encode(self, time_usec: int, target_system: int, target_component: int, speed_m_s: float, pitch_rate_rad_s: float, yaw_rate_rad_s: float) -> MAVLink_remus_timed_setpoint_message:
         """
