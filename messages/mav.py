@@ -333,7 +333,9 @@ class Codec:
     unknown message id: unknown ids cannot be CRC- or signature-checked); with signing on also
     `good_signatures`, `bad_signatures` (signed, wrong key or replayed timestamp, rejected),
     `unsigned_rejected`, `unsigned_accepted` (let through by `allow_unsigned`, including badly signed frames
-    of an allowed id: pymavlink's rule).
+    of an allowed id: pymavlink's rule), `old_streams_rejected` (a stream this codec has not seen yet whose
+    first timestamp is older than signing's start: a frame captured before a restart, replayed; also counted
+    in `bad_signatures`).
     """
 
     def __init__(self, source_system: int, source_component: int, *, stream: bool = False) -> None:
@@ -349,6 +351,8 @@ class Codec:
         self.bad_signatures = 0
         self.unsigned_accepted = 0
         self.unsigned_rejected = 0
+        self.old_streams_rejected = 0
+        self._not_before = 0
 
     def ignore(self, message_ids: frozenset[int]) -> None:
         """Datagram mode: skip whole frames of these ids without decoding them (no CRC, signature or unpack work;
@@ -450,8 +454,23 @@ class Codec:
         signing.sign_outgoing = True
         signing.link_id = link_id
         signing.timestamp = max(signing.timestamp, _signing_now())
+        # Replay protection across restarts: pymavlink accepts a new stream up to 60 s behind our clock, so a
+        # frame captured before this process started works again once. Refuse new streams older than now.
+        self._not_before = signing.timestamp
+        self._mav.check_signature = self._check_signature
         self._allow_unsigned = allow_unsigned
         signing.allow_unsigned_callback = self._allow if allow_unsigned is not None else None
+
+    def _check_signature(self, msgbuf: bytearray, src_system: int, src_component: int) -> bool:
+        """pymavlink's check, after refusing a new stream whose timestamp predates signing's start."""
+        stream = (msgbuf[-13], src_system, src_component)
+        if stream not in self._mav.signing.stream_timestamps:
+            low, high = struct.unpack("<IH", msgbuf[-12:-6])
+            if low + (high << 32) < self._not_before:
+                self.old_streams_rejected += 1
+                return False
+        ok: bool = type(self._mav).check_signature(self._mav, msgbuf, src_system, src_component)
+        return ok
 
     def disable_signing(self) -> None:
         """Stop signing and accept unsigned frames again."""

@@ -247,3 +247,36 @@ def test_signed_vehicle_link_runs_lockstep_and_refuses_an_unkeyed_sitl(tmp_path:
             for p in procs:
                 stop_process(p)
             gcs.close()
+
+
+# ------------------------------------------------------------------------------------------- replay after a restart
+def test_a_frame_signed_before_the_receiver_started_is_refused(monkeypatch: pytest.MonkeyPatch) -> None:
+    clock = iter(range(1_000_000, 10**9, 1000))
+    monkeypatch.setattr(mav, "_signing_now", lambda: next(clock))
+    before_restart = mav.Codec(1, 1)  # the autopilot that was running: accepts it once
+    before_restart.enable_signing(KEY, 0)
+    gcs = mav.Codec(255, 190)
+    gcs.enable_signing(KEY, 0)
+    captured = gcs.encode(command(mav.MAV_CMD_COMPONENT_ARM_DISARM, 1.0, FORCE))
+    restarted = mav.Codec(1, 1)  # the autopilot after a restart, same key: started after the capture
+    restarted.enable_signing(KEY, 0)
+    assert len(before_restart.decode(captured)) == 1
+    assert restarted.decode(captured) == []
+    assert restarted.old_streams_rejected == 1 and restarted.bad_signatures == 1
+    fresh = gcs.encode(command(mav.MAV_CMD_COMPONENT_ARM_DISARM, 1.0, FORCE))
+    assert len(restarted.decode(fresh)) == 1  # the live ground station is not locked out
+
+
+@pytest.mark.processes
+def test_a_signed_arm_captured_on_the_wire_is_refused_after_the_autopilot_restarts(tmp_path: Path) -> None:
+    key_file = _key_file(tmp_path, f"{PASSPHRASE}\n".encode())
+    arm = command(mav.MAV_CMD_COMPONENT_ARM_DISARM, 1.0, FORCE)
+    with autopilot(tmp_path, "--signing-key", str(key_file)) as (gcs, _proc):
+        captured = gcs.send(arm, gcs.codec_for(255, 190, KEY))
+        assert _ack(gcs, mav.MAV_CMD_COMPONENT_ARM_DISARM) == mav.MAV_RESULT_ACCEPTED
+    with autopilot(tmp_path, "--signing-key", str(key_file)) as (gcs, _proc):
+        gcs.send_raw(captured)
+        assert _ack(gcs, mav.MAV_CMD_COMPONENT_ARM_DISARM, 2.0) is None
+        hb = gcs.wait(_is("HEARTBEAT"))
+        assert hb is not None and not hb.base_mode & mav.MAV_MODE_FLAG_SAFETY_ARMED
+        assert gcs.wait_text("signing: ", timeout_s=3.0)
