@@ -46,6 +46,7 @@ def _cmd_run(args: argparse.Namespace) -> int:
     from sitl.scenario import load_scenario
 
     scenario = load_scenario(args.scenario)
+    plant = load_vehicle(args.plant_file) if args.plant_file is not None else None  # bad file: one-line error
     kinds = [Kind.LPV_MPC, Kind.PID] if args.controller == "both" else [Kind(args.controller)]
     if Kind.NMPC in kinds and not args.in_process:
         print("sitl run: error: --controller nmpc is a benchmark peer and runs --in-process only", file=sys.stderr)
@@ -55,13 +56,17 @@ def _cmd_run(args: argparse.Namespace) -> int:
     table = []
     how = "in-process" if args.in_process else f"processes, {args.vehicle_link} vehicle link, "
     how += "" if args.in_process else ("real time" if args.realtime else "lockstep")
+    how += f", plant {args.plant_file}" if args.plant_file is not None else ""
+    noise = "no noise" if args.in_process else f"sensor noise x{args.noise_scale:g}, EKF"
+    run_kind = f"{'in-process' if args.in_process else 'processes'}, {noise}"
+    run_kind += f", plant {Path(args.plant_file).name}" if args.plant_file is not None else ""
     for kind in kinds:
         sub = out / kind.value if len(kinds) > 1 else out
         sub.mkdir(parents=True, exist_ok=True)
         if args.in_process:
             from sitl.runner import run_in_process
 
-            result = run_in_process(scenario, kind, progress=not args.quiet)
+            result = run_in_process(scenario, kind, progress=not args.quiet, plant_vehicle=plant)
         else:
             from sitl.procrun import run_processes
 
@@ -75,6 +80,7 @@ def _cmd_run(args: argparse.Namespace) -> int:
                 realtime=args.realtime,
                 noise_scale=args.noise_scale,
                 busy_poll=False if args.no_busy_poll else None,
+                plant_file=args.plant_file,
             )
             if not args.quiet and result.sitl_stats.get("speedup"):
                 sim_s = result.log.k * result.log.dt_s
@@ -92,11 +98,13 @@ def _cmd_run(args: argparse.Namespace) -> int:
         result.log.write_csv(sub / "log.csv")
         metrics = compute_metrics(result.log, result.limits, kind.value, scenario.name)
         (sub / "metrics.json").write_text(json.dumps(metrics, indent=2) + "\n")
-        write_figures({kind.value: result.log}, sub)
+        fin_rate = math.radians(result.vehicle.limits.fin_rate_max_deg_s)
+        write_figures({kind.value: result.log}, sub, run_kind, result.limits, fin_rate)
         logs[kind.value] = result.log
+        table_limits = result.limits
         table.append(metrics)
     if len(kinds) > 1:
-        write_figures(logs, out)
+        write_figures(logs, out, run_kind, table_limits, fin_rate)
         (out / "comparison.json").write_text(json.dumps(table, indent=2) + "\n")
     print(f"scenario {scenario.name} ({how}): {scenario.description}")
     print(format_metrics_table(table))
@@ -174,6 +182,12 @@ def build_parser() -> argparse.ArgumentParser:
         default="both",
         choices=["lpv-mpc", "pid", "nmpc", "both"],
         help="controller(s) to run (default: both)",
+    )
+    r.add_argument(
+        "--plant-file",
+        metavar="FILE",
+        help="the simulated vehicle (SITL or in-process plant) flies this vehicle file while the autopilot keeps "
+        "the scenario's (model mismatch; e.g. sitl/plants/remus100_coeff20.toml, +-20 %% coefficient errors)",
     )
     r.add_argument("--out", metavar="DIR", help="output directory (default: runs/<scenario>-<timestamp>)")
     r.add_argument("--force", action="store_true", help="allow writing into an existing non-empty DIR")

@@ -26,7 +26,12 @@ from typing import IO, Literal
 
 import numpy as np
 
+from autopilot.app import read_run_log
+from autopilot.control.base import Mode, Status
 from autopilot.control.factory import Kind, limits_of
+from autopilot.model.actuators import trim_position
+from autopilot.model.state import U
+from autopilot.model.vehicle import Vehicle, load_vehicle
 from messages import mav
 from messages.mav import Message
 from sitl.log import RunLog
@@ -193,18 +198,26 @@ def run_processes(
     noise_scale: float = 1.0,
     timeout_s: float | None = None,
     busy_poll: bool | None = None,
+    plant_file: str | None = None,
 ) -> ProcRunResult:
     """Run `scenario` through the SITL and autopilot processes; files land in out_dir (truth CSV, tlog, logs).
+
+    ``plant_file``: the SITL flies this vehicle file while the autopilot keeps the scenario's (model mismatch
+    through the processes); the scenario's ballast applies to both.
 
     Lockstep on two or more CPUs (`busy_poll` None, the default; False turns it off): the SITL and the
     autopilot busy-poll their vehicle link (`--spin-us BUSY_POLL_US`), each from its main thread alone on a CPU
     of its own (`--spin-cpu`; the threads of a Zenoh session on the other one), which takes the wake-up
     latency out of every step. This process (the ground station) never spins."""
+    model = scenario_vehicle(scenario)
+    plant = scenario_vehicle(scenario, load_vehicle(plant_file)) if plant_file is not None else model  # checked now
     out_dir.mkdir(parents=True, exist_ok=True)
     duration = duration_s if duration_s is not None else scenario.duration_s
     n = round(duration / DT_S)
     truth = out_dir / "sitl_truth.csv"
     stats_path = out_dir / "sitl_stats.json"
+    ap_log = out_dir / "autopilot_log.csv"
+    ap_log.unlink(missing_ok=True)  # the autopilot appends: a reused directory must not mix two runs
     gcs_port = free_port()
     if vehicle_link == "zenoh":
         endpoint = f"tcp/127.0.0.1:{free_port(socket.SOCK_STREAM)}"
@@ -218,8 +231,9 @@ def run_processes(
     stats_path.unlink(missing_ok=True)  # a reused directory: never report an earlier run's figures
     sitl_cmd += ["--seed", str(seed if seed is not None else scenario.seed)]
     sitl_cmd += ["--realtime"] if realtime else ["--wait-armed"]
+    sitl_cmd += ["--vehicle-file", plant_file] if plant_file is not None else []
     ap_cmd = [sys.executable, "-m", "autopilot.cli", "--mavlink", f"udpout:127.0.0.1:{gcs_port}"]
-    ap_cmd += ["--vehicle", ap_link, "--controller", kind.value]
+    ap_cmd += ["--vehicle", ap_link, "--controller", kind.value, "--log", str(ap_log)]
     ap_cmd += ["--telemetry-clock", "wall" if realtime else "vehicle"]
     ap_cmd += ["--realtime"] if realtime else []
     if scenario.ballast_n is not None:
@@ -233,7 +247,13 @@ def run_processes(
     limit = timeout_s if timeout_s is not None else 60.0 + 3.0 * duration
     procs: dict[str, subprocess.Popen[bytes]] = {}
     files: list[IO[bytes]] = []
-    gcs = mav.Connection(f"udpin:127.0.0.1:{gcs_port}", GCS_SYSID, GCS_COMPID, tlog_path=out_dir / "telemetry.tlog")
+    gcs = mav.Connection(
+        f"udpin:127.0.0.1:{gcs_port}",
+        GCS_SYSID,
+        GCS_COMPID,
+        tlog_path=out_dir / "telemetry.tlog",
+        tlog_clock="wall" if realtime else "vehicle",  # lockstep: the log's time axis is the vehicle's
+    )
     try:
         for name, cmd in (("sitl", sitl_cmd), ("autopilot", ap_cmd)):
             out: IO[bytes] = (out_dir / f"{name}.log").open("wb")
@@ -249,18 +269,17 @@ def run_processes(
         for f in files:
             f.close()
     returncodes["autopilot"] = procs["autopilot"].returncode
-    log = read_truth(truth, scenario, n, player.mpc_status)
+    log = read_truth(truth, scenario, n, ap_log, plant)
     try:
         raw = json.loads(stats_path.read_text())
         stats = {k: v for k, v in raw.items() if isinstance(v, int | float)}
     except (OSError, ValueError, AttributeError):  # the SITL did not get to write it (killed, failed)
         stats = {}
-    vehicle = scenario_vehicle(scenario)
     return ProcRunResult(
         kind.value,
         scenario,
-        vehicle,
-        limits_of(vehicle),
+        plant,
+        limits_of(model),
         log,
         wall_s=wall_s,
         sitl_stats=stats,
@@ -407,14 +426,23 @@ class _Player:
 
 
 def read_truth(
-    path: Path, scenario: Scenario, n: int, mpc_status: list[tuple[int, int, int, int]] | None = None
+    path: Path, scenario: Scenario, n: int, autopilot_log: Path | None = None, plant: Vehicle | None = None
 ) -> RunLog:
-    """The SITL truth CSV as a RunLog: states, the scenario's references at t, the commands received."""
+    """The SITL truth CSV as a RunLog: states, the scenario's references at t, the commands received and the
+    actual actuator positions the SITL held. Mode, solver status, fallback and solve time come from the
+    autopilot's own run log (``autopilot --log``), row by row on the vehicle clock; a tick the autopilot did not
+    log keeps NOT_RUN and no solve time (never filled in from a neighbour or from the 10 Hz status stream)."""
     # A SITL killed mid-write leaves a cut last line: read up to the last complete one.
     text = path.read_text()
     rows = list(csv.DictReader(text[: text.rfind("\n") + 1].splitlines()))
     k = min(n, len(rows))
     log = RunLog(k, DT_S)
+    model = scenario_vehicle(scenario)
+    log.u_initial = trim_position(model, scenario.x0[U])  # the autopilot arms at trim thrust (its model's)
+    log.actual_initial = trim_position(plant if plant is not None else model, scenario.x0[U])  # the SITL's start
+    log.status[:] = Status.NOT_RUN
+    log.tick_us[:] = math.nan
+    log.solve_us[:] = math.nan
     if k == 0:
         return log
     t = np.array([float(r["t_s"]) for r in rows[:k]])
@@ -423,12 +451,16 @@ def read_truth(
     log.inputs[:] = [[float(r[c]) for c in CMD_COLUMNS] for r in rows[:k]]
     log.actual[:] = [[float(r[c]) for c in APPLIED_COLUMNS] for r in rows[:k]]
     log.refs[:] = scenario.references(t)
-    for time_usec, solve_us, status, controller in mpc_status or []:
-        i = round(time_usec * 1e-6 / DT_S)
-        if 0 <= i < k:
-            log.solve_us[i:] = solve_us
-            log.tick_us[i:] = solve_us
-            log.status[i:] = status
-            log.mode[i:] = controller
+    if autopilot_log is not None and autopilot_log.exists():
+        ap = read_run_log(autopilot_log)
+        i = np.rint(ap["t_s"] / DT_S).astype(np.int64)
+        ok = (i >= 0) & (i < k)
+        i = i[ok]
+        log.mode[i] = ap["mode"][ok]
+        log.status[i] = ap["solver_status"][ok]
+        log.fallback[i] = ap["fallback"][ok] != 0
+        ran = ap["mode"][ok] != Mode.NONE
+        log.solve_us[i[ran]] = ap["solve_us"][ok][ran]
+        log.tick_us[i[ran]] = ap["solve_us"][ok][ran]
     log.k = k
     return log
