@@ -14,7 +14,7 @@ from pathlib import Path
 import pytest
 from proc_pair import realtime_pair
 
-from autopilot.params import SPECS
+from autopilot.manager.params import SPECS
 from sitl.procrun import free_port, stop_process
 
 pytestmark = pytest.mark.processes
