@@ -69,6 +69,9 @@ class AppConfig:
     """Sent by STATUSTEXT WARNING at start and to the first GCS heard (e.g. an unsigned link open to the network)."""
     vehicle_spin_s: float = 0.0
     """Lockstep only: busy-poll the vehicle link up to this long before sleeping (0: never; costs a core)."""
+    session_id: int = 0
+    """Random non-zero id of this process on the vehicle link (the `session` of REMUS_SIM_CONTROL and
+    REMUS_ACTUATOR: the vehicle follows one autopilot session); 0: not given."""
 
 
 def controller_builder(cfg: AppConfig) -> Callable[[ParamTable], Supervisor]:
@@ -100,6 +103,7 @@ class Autopilot:
         self.cfg, self.gcs, self.link = cfg, gcs, link
         self.status = StatusReporter(gcs.send, time.monotonic)
         self.core = VehicleCore(cfg.vehicle, cfg.params, self.status, controller_builder(cfg))
+        self.core.session_id = cfg.session_id
         self.status.history = self.core.count.status  # one history: the core's counters keep it
         self.station = GroundStation(
             self.core,
@@ -197,6 +201,7 @@ class Autopilot:
                 step=t // wire.STEP_USEC,
                 command=mav.REMUS_SIM_COMMAND_HELLO,
                 seq=self._hello_seq,
+                session=self.cfg.session_id,
             )
         )
         self._hello_seq += 1

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import secrets
 import sys
 
 from autopilot import cliargs
@@ -201,6 +202,7 @@ def _main(argv: list[str]) -> int:
         inject_deadline_overrun_every=args.inject_deadline_overrun_every,
         log_path=args.log,
         vehicle_spin_s=args.spin_us * 1e-6,
+        session_id=secrets.randbits(32) or 1,
     )
     stop = StopSignals()  # before any link opens: threads started from here on cannot take the signals
     source = (args.sysid, mav.MAV_COMP_ID_AUTOPILOT1)

@@ -69,3 +69,13 @@ def test_prearm_names_the_first_failed_check() -> None:
     assert prearm_failure(True, None, False, False) == "PreArm: estimator not initialised"
     assert prearm_failure(True, None, True, False) == "PreArm: estimator not converged"
     assert prearm_failure(True, None, True, True) is None
+
+
+def test_settled_needs_the_whole_window_even_at_the_initialisation_step() -> None:
+    c = Convergence(window_s=0.05)
+    c.reset(3.0)
+    c.observe(3.0, GOOD_STD, healthy=True)
+    assert c.converged and not c.settled  # pre-arm may pass on a held vehicle; a failsafe does not clear
+    for k in range(1, 7):
+        c.observe(3.0 + 0.01 * k, GOOD_STD, healthy=True)
+    assert c.settled

@@ -61,7 +61,13 @@ class Convergence:
         self.held_s = self.held_s + dt if self.ok_now else 0.0
 
     @property
+    def settled(self) -> bool:
+        """The criteria held for the whole window (what leaving the estimator failsafe needs)."""
+        return self.ok_now and self.held_s >= self.window_s
+
+    @property
     def converged(self) -> bool:
+        """Settled, or good while vehicle time has not moved since the initialisation (pre-arm)."""
         if not self.ok_now:
             return False
         held_still = self._init_t_s is not None and self._last_t_s == self._init_t_s

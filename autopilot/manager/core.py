@@ -27,9 +27,10 @@ from numpy.typing import NDArray
 from autopilot.control.base import Mode, Supervisor, Tick
 from autopilot.estimation.ekf import Estimator
 from autopilot.estimation.fins import FIN_MIN_SPEED_M_S, FinMonitor
+from autopilot.estimation.readiness import Convergence, SensorAges, prearm_failure
 from autopilot.estimation.sensor_step import EstimateOutcome, EstimatorFrontEnd, SensorStep
 from autopilot.manager.guard import guard_command
-from autopilot.manager.params import CONTROLLER_PARAMS, ParamTable
+from autopilot.manager.params import CONTROLLER_PARAMS, ParamError, ParamTable
 from autopilot.manager.setpoints import (
     DEFAULT_SPEED_M_S,
     TimedSchedule,
@@ -53,6 +54,12 @@ MODE_MANUAL = 19  # ArduSub custom-mode numbers (MAVProxy decodes MAV_TYPE_SUBMA
 MODE_GUIDED = 4
 MODES = {MODE_MANUAL: "MANUAL", MODE_GUIDED: "GUIDED"}
 _ENGAGED = (Mode.LPV_MPC, Mode.PID)
+
+STRUCTURAL_PARAMS = frozenset({"MPC_N", "CTRL_KIND"})
+"""Parameters that change the controller's structure (horizon, kind): refused while armed."""
+REBUILD_MIN_INTERVAL_S = 0.5
+"""Armed, controller parameters changed: the rebuild waits at least this long (vehicle time) after the last one,
+and all the changes meanwhile go into one rebuild (a PARAM_SET flood cannot starve the loop)."""
 
 
 @dataclass(frozen=True)
@@ -97,6 +104,8 @@ class VehicleCore:
         self.fs = Failsafes()
         self.count = Counters()
         self.fins = FinMonitor()
+        self.convergence = Convergence()
+        self.sensor_ages = SensorAges()
         self.timed = TimedSchedule()
         self.owner: tuple[int, int] | None = None
         """The GCS (sysid, compid) that armed the vehicle: the only one whose control messages count until disarm."""
@@ -104,6 +113,11 @@ class VehicleCore:
         self.t_vehicle_usec: int | None = None
         self.last_setpoint_s = 0.0
         """Vehicle time (s) the last setpoint took effect: the setpoint timeout runs from there."""
+        self.session_id = 0
+        """This process's session on the vehicle link (REMUS_ACTUATOR `session`; 0: not given)."""
+        self._rebuild_pending = False
+        self._rebuilt_s = -math.inf
+        self._built_kind = params.kind
         self._last: StepAnswer | None = None
         self._step_usec = wire.STEP_USEC
         """Vehicle time between the last two sensor steps (µs): the dt the next predict is prepared for."""
@@ -177,6 +191,7 @@ class VehicleCore:
             rudder_rad=float(u[1]),
             thrust_n=float(u[2]),
             armed=int(armed_cmd),
+            session=self.session_id,
         )
         answer = StepAnswer(t_usec, self.armed, act, u, armed_cmd, fresh)
         self._last = answer
@@ -188,6 +203,8 @@ class VehicleCore:
         comes one step period (the last one) later with the command just sent."""
         if self.t_vehicle_usec is not None:
             self.estimator.predict_ahead(self.u_last, self._step_usec * 1e-6)
+        if self._rebuild_pending and self.vehicle_time_s() - self._rebuilt_s >= REBUILD_MIN_INTERVAL_S:
+            self._rebuild()
 
     def guard(self, u: Array) -> Array:
         """The output guard (guard_command), counted and announced when it changed anything."""
@@ -198,7 +215,24 @@ class VehicleCore:
         return safe
 
     def _estimate(self, step: SensorStep, prev: int | None) -> None:
+        was_init = not self.estimator.needs_init
         out: EstimateOutcome = self.estimator.estimate(step, prev, self.u_last)
+        t_s = step.time_usec * 1e-6
+        self.sensor_ages.observe(
+            t_s,
+            {
+                "gyro": bool(np.all(np.isfinite(step.gyro_rad_s))),
+                "depth": math.isfinite(step.depth_m),
+                "attitude": step.attitude_rad is not None,
+                "dvl": step.dvl_m_s is not None,
+            },
+        )
+        if not was_init and not self.estimator.needs_init:
+            self.convergence.reset(t_s)  # (re)initialised at this step: the window starts again
+        if out.updated:
+            self.convergence.observe(t_s, self.ekf.std(), healthy=True)
+        elif out.failure is not None:
+            self.convergence.reset(None)
         res = out.residual
         if res is not None:
             active = self.armed and self.tick.mode in _ENGAGED and res.speed_m_s >= FIN_MIN_SPEED_M_S
@@ -209,7 +243,7 @@ class VehicleCore:
             if not self.fs.estimator:
                 self.fs.estimator = True
                 self.report.say(mav.MAV_SEVERITY_CRITICAL, f"failsafe: estimator unhealthy: {out.failure}"[:50])
-        elif out.updated and self.fs.estimator:
+        elif out.updated and self.fs.estimator and self.convergence.settled:  # re-initialised AND converged
             self.fs.estimator = False
             self.ctrl.reset(self.u_last)
             self.report.say(mav.MAV_SEVERITY_NOTICE, "failsafe cleared: estimator healthy")
@@ -252,8 +286,9 @@ class VehicleCore:
         if arm == self.armed:
             self._take_ownership(by)
             return ArmOutcome(mav.MAV_RESULT_ACCEPTED)
-        if arm and not force and (not self.link_up or self.estimator.needs_init or self.fs.estimator):
-            self.report.say(mav.MAV_SEVERITY_WARNING, "arming refused: vehicle link or EKF not ready")
+        failed = self.prearm_failure() if arm and not force else None
+        if failed is not None:
+            self.report.say(mav.MAV_SEVERITY_WARNING, failed)
             return ArmOutcome(mav.MAV_RESULT_TEMPORARILY_REJECTED)
         self.armed = arm
         if arm:  # the command in force: what was sent, at least the trim thrust of the estimated speed (as in-process)
@@ -273,6 +308,13 @@ class VehicleCore:
             answer = self._answer(None, last.time_usec)
         self._take_ownership(by)
         return ArmOutcome(mav.MAV_RESULT_ACCEPTED, answer)
+
+    def prearm_failure(self) -> str | None:
+        """The first failed pre-arm check ("PreArm: ..."), or None: vehicle link up, every sensor fresh (vehicle
+        time), the estimator initialised, converged (estimation/readiness.py) and not in failsafe."""
+        stale = self.sensor_ages.stale(self.vehicle_time_s()) if self.link_up else None
+        converged = self.convergence.converged and not self.fs.estimator
+        return prearm_failure(self.link_up and not self.fs.link, stale, not self.estimator.needs_init, converged)
 
     def _take_ownership(self, by: tuple[int, int]) -> None:
         """An accepted arm command: its sender owns the vehicle while armed; others' timed setpoints go."""
@@ -356,10 +398,22 @@ class VehicleCore:
     def set_param(self, name: str, value: float) -> None:
         """Set one parameter (raises ParamError, naming why, if refused); a controller parameter that changed
         rebuilds the controller, resumed bumplessly from the command last applied."""
-        old_kind = self.params.kind
+        if name in STRUCTURAL_PARAMS and self.armed and value != self.params[name]:
+            raise ParamError(f"{name} only while disarmed")
         changed = self.params[name] != self.params.set(name, value)
         if changed and name in CONTROLLER_PARAMS:
-            self.ctrl = self._build(self.params)
-            self.ctrl.reset(self.u_last)
-            if self.params.kind != old_kind:
-                self.report.say(mav.MAV_SEVERITY_INFO, f"controller {self.params.kind.value} engaged")
+            self._rebuild_pending = True
+            if not self.armed:
+                self._rebuild()  # nothing is flying: at once
+
+    def _rebuild(self) -> None:
+        """Build the controller the parameters now select and swap it in (at a tick boundary: called between
+        steps, after the answer is sent), resumed bumplessly from the command last applied."""
+        old_kind, self._built_kind = self._built_kind, self.params.kind
+        self.ctrl = self._build(self.params)
+        self.ctrl.reset(self.u_last)
+        self._rebuild_pending = False
+        self._rebuilt_s = self.vehicle_time_s()
+        self.count.rebuilds += 1
+        if self._built_kind != old_kind:
+            self.report.say(mav.MAV_SEVERITY_INFO, f"controller {self.params.kind.value} engaged")
