@@ -41,6 +41,10 @@ from messages.mav import Message
 LINK_DOWN_WALL_S = 2.0
 """No sensor frame for this wall time on a link that cannot tell (UDP): the vehicle link is lost."""
 HELLO_PERIOD_S = 0.2
+GCS_READS_PER_PASS = 32
+"""Ground-station datagrams read per loop pass (each pass also polls the vehicle link, up to 2 ms): no input
+stream can starve the step; the rest waits in the socket (the kernel drops what overflows), passes that hit
+the budget are counted (`gcs_budget_hits`)."""
 _SENSOR_TYPES = frozenset({"ATTITUDE", "REMUS_DVL", "HIL_SENSOR"})
 
 
@@ -149,7 +153,9 @@ class Autopilot:
             spin = self.cfg.vehicle_spin_s if time.monotonic() - self._sensor_wall < SPIN_IDLE_S else 0.0
             for m in self.link.poll(0.002, spin):
                 self.on_vehicle(m)
-            for m in self.gcs.poll(0.0):
+            msgs, more = self.gcs.poll_budget(GCS_READS_PER_PASS)  # the vehicle's step first: a bounded share
+            self.core.count.gcs_budget_hits += more
+            for m in msgs:
                 self.on_gcs(m)
             self.housekeeping(time.monotonic())
             self._notifier.ping()  # rate-limited; a hung loop stops pinging and systemd restarts the service

@@ -571,6 +571,7 @@ class Connection:
         datagram = isinstance(self._conn, mavutil.mavudp | mavutil.mavmcast)
         self.codec = Codec(source_system, source_component, stream=not datagram)
         self._tlog: IO[bytes] | None = None
+        self._exhausted = False
         self._tlog_vehicle = tlog_clock == "vehicle"
         self._tlog_epoch_us = int(time.time() * 1e6)
         self._vehicle_us = 0
@@ -643,9 +644,22 @@ class Connection:
     ) -> None:
         self.close()
 
-    def _drain(self) -> list[Message]:
+    def poll_budget(self, max_reads: int) -> tuple[list[Message], bool]:
+        """Without waiting: the messages of at most `max_reads` reads (datagrams, or stream chunks), and True
+        when the budget ran out (more may be waiting: it stays in the socket for the next call, where the
+        kernel drops what no longer fits). For a loop whose own work must come first."""
+        self._exhausted = False
+        out = self._drain(max_reads)
+        return out, self._exhausted
+
+    def _drain(self, limit: int | None = None) -> list[Message]:
         out: list[Message] = []
+        reads = 0
         while True:
+            if limit is not None and reads >= limit:
+                self._exhausted = True
+                break
+            reads += 1
             try:
                 data = self._conn.recv(_MAX_READ)
             except OSError:  # link reset (tcp): pymavlink reconnects on the next read/write

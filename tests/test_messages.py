@@ -376,3 +376,28 @@ def test_pymavlink_tools_read_remus_messages_with_the_dialect(
     cmd = [sys.executable, "-m", "messages.with_dialect", "mavlogdump.py", "--types", "REMUS_MPC_STATUS"]
     out = subprocess.run([*cmd, str(tmp_path / "ap.tlog")], check=True, capture_output=True, text=True, timeout=60)
     assert "REMUS_MPC_STATUS {" in out.stdout and "solve_time_us" in out.stdout
+
+
+def test_poll_budget_reads_at_most_its_budget_and_leaves_the_rest_waiting() -> None:
+    port = free_udp_port()
+    rx = mav.Connection(f"udpin:127.0.0.1:{port}", 1, 1)
+    tx = mav.Connection(f"udpout:127.0.0.1:{port}", 255, 190)
+    try:
+        for i in range(10):
+            tx.send(
+                mav.message(
+                    "HEARTBEAT", type=6, autopilot=8, base_mode=0, custom_mode=i, system_status=4, mavlink_version=3
+                )
+            )
+        got: list[mav.Message] = []
+        for _ in range(200):  # loopback delivery is immediate, but not synchronous with sendto
+            if got:
+                break
+            got, more = rx.poll_budget(4)
+        assert len(got) == 4 and more
+        rest, more = rx.poll_budget(100)
+        assert len(got) + len(rest) == 10 and not more
+        assert [int(m.custom_mode) for m in got + rest] == list(range(10))
+    finally:
+        rx.close()
+        tx.close()

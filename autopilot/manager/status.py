@@ -57,6 +57,8 @@ class Counters:
     """Inbound messages whose handling raised (dropped; a bug, but never a crash)."""
     actuator_guard: int = 0
     """REMUS_ACTUATOR commands clipped to the limits or with a non-finite value replaced by neutral."""
+    gcs_budget_hits: int = 0
+    """Loop passes that left ground-station input waiting (the per-pass read budget was used up)."""
     rebuilds: int = 0
     """Controller rebuilds after parameter changes (armed: at most one per REBUILD_MIN_INTERVAL_S)."""
     status: deque[str] = field(default_factory=lambda: deque(maxlen=STATUS_HISTORY))
