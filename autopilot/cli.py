@@ -34,7 +34,8 @@ failsafes (each announced by STATUSTEXT, cleared with another when the cause goe
                     hold the speed reference, pitch and yaw rate references zero; next setpoint clears it
   sensors stale     --realtime only: no HIL_SENSOR for FS_SENS_TIMEOUT s (wall clock); in lockstep the
                     vehicle waits for us, so there is nothing to command
-  estimator         EKF unhealthy: neutral fins, zero thrust, EKF re-initialised from the next ATTITUDE/DVL
+  estimator         EKF unhealthy: neutral fins, zero thrust, EKF re-initialised from the next ATTITUDE/DVL;
+                    cleared only once the filter has converged again (1 s of vehicle time, as the pre-arm check)
   vehicle link      Zenoh peer token gone, or no sensor frame for 2 s: reported (CRITICAL), HELLO re-sent
 
 signing (--signing-key FILE, --vehicle-signing-key FILE): MAVLink 2 signing of the link, key file mode 600,
@@ -89,7 +90,7 @@ def build_parser() -> argparse.ArgumentParser:
         "--controller",
         choices=[Kind.LPV_MPC.value, Kind.PID.value],  # the NMPC is a benchmark peer (sitl run --in-process)
         default=Kind.LPV_MPC.value,
-        help="controller above the engage speed (default lpv-mpc; parameter CTRL_KIND switches it at run time)",
+        help="controller above the engage speed (default lpv-mpc; parameter CTRL_KIND switches it while disarmed)",
     )
     p.add_argument("--vehicle-file", default=None, help="vehicle TOML (default: the built-in REMUS 100)")
     p.add_argument("--ballast-n", type=cliargs.number_type(-100.0, 100.0), default=None, help="W - B override (N)")
