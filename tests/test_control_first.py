@@ -110,3 +110,24 @@ def test_a_parameter_flood_rebuilds_the_controller_at_most_once_per_interval() -
     done = app.core.count.rebuilds - rebuilds
     assert 1 <= done <= seconds / REBUILD_MIN_INTERVAL_S + 1
     assert app.core.params["MPC_Q_U"] == 1.0 + (int(seconds * STEPS_PER_S) * 20 - 1) % 7
+
+
+def test_a_second_vehicle_with_our_system_id_on_the_gcs_link_is_warned_about_once() -> None:
+    app, gcs, _link = _core()
+    twin = mav.Codec(1, 1)  # another autopilot with system id 1
+    hb = mav.message(
+        "HEARTBEAT", type=mav.MAV_TYPE_SUBMARINE, autopilot=3, base_mode=0, custom_mode=0, system_status=4,
+        mavlink_version=3,
+    )  # fmt: skip
+    for _ in range(3):
+        for m in mav.Codec(2, 2).decode(twin.encode(hb)):
+            app.on_gcs(m)
+    assert app.core.count.twin_heartbeats == 3
+    assert sum("another vehicle uses sysid 1" in t for t in _texts(gcs)) == 1
+    gcs_hb = mav.message(
+        "HEARTBEAT", type=mav.MAV_TYPE_GCS, autopilot=8, base_mode=0, custom_mode=0, system_status=4,
+        mavlink_version=3,
+    )  # fmt: skip
+    for m in mav.Codec(2, 2).decode(mav.Codec(1, 190).encode(gcs_hb)):
+        app.on_gcs(m)  # a ground station that happens to use id 1 is not a vehicle
+    assert app.core.count.twin_heartbeats == 3

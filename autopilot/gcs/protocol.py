@@ -49,6 +49,7 @@ class GroundStation:
         self._send_answer = send_answer
         self._link_warning = link_warning
         self._heard = False
+        self._twin_warned = False
         self._handlers: dict[str, Callable[[Message], None]] = {
             "COMMAND_LONG": self._on_command,
             "SET_ATTITUDE_TARGET": self._on_setpoint,
@@ -66,6 +67,8 @@ class GroundStation:
             self._heard = True
             if self._link_warning:
                 self.status.say(mav.MAV_SEVERITY_WARNING, self._link_warning)
+        if kind == "HEARTBEAT" and mav.source(m)[0] == self.sysid and int(m.type) != mav.MAV_TYPE_GCS:
+            self._another_vehicle_with_our_id(m)
         handler = self._handlers.get(kind)
         if handler is None:
             return
@@ -80,6 +83,15 @@ class GroundStation:
         except Exception as exc:  # a malformed message must never stop the loop: count, report, drop
             self.core.count.handler_errors += 1
             self.status.reject(f"{kind} dropped: {type(exc).__name__}"[:50])
+
+    def _another_vehicle_with_our_id(self, m: Message) -> None:
+        """A vehicle's HEARTBEAT with our system id on the GCS link: two autopilots answer as one; counted, and
+        warned about once (CRITICAL: a ground station cannot tell whose telemetry and ACKs it gets)."""
+        self.core.count.twin_heartbeats += 1
+        if not self._twin_warned:
+            self._twin_warned = True
+            sysid, compid = mav.source(m)
+            self.status.say(mav.MAV_SEVERITY_CRITICAL, f"another vehicle uses sysid {sysid} (comp {compid})"[:50])
 
     def _from_owner(self, m: Message, kind: str) -> bool:
         """While armed only the GCS that armed may command, send setpoints or write parameters; any GCS may ask

@@ -57,6 +57,8 @@ class Counters:
     """Inbound messages whose handling raised (dropped; a bug, but never a crash)."""
     actuator_guard: int = 0
     """REMUS_ACTUATOR commands clipped to the limits or with a non-finite value replaced by neutral."""
+    twin_heartbeats: int = 0
+    """Vehicle HEARTBEATs with our system id heard on the GCS link (another autopilot with our id)."""
     gcs_budget_hits: int = 0
     """Loop passes that left ground-station input waiting (the per-pass read budget was used up)."""
     rebuilds: int = 0
