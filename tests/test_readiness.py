@@ -79,3 +79,17 @@ def test_settled_needs_the_whole_window_even_at_the_initialisation_step() -> Non
     for k in range(1, 7):
         c.observe(3.0 + 0.01 * k, GOOD_STD, healthy=True)
     assert c.settled
+
+
+def test_a_held_vehicle_needs_a_good_attitude_but_not_yet_a_velocity() -> None:
+    c = Convergence()
+    c.reset(0.0)
+    no_dvl_yet = GOOD_STD.copy()
+    no_dvl_yet[:3] = 0.5  # the DVL comes at 5 Hz: not in step 0
+    c.observe(0.0, no_dvl_yet, healthy=True)
+    assert c.converged and not c.settled
+    bad_attitude = no_dvl_yet.copy()
+    bad_attitude[8] = 1.0
+    c.reset(0.0)
+    c.observe(0.0, bad_attitude, healthy=True)
+    assert not c.converged

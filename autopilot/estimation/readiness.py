@@ -29,20 +29,22 @@ SENSOR_MAX_AGE_S = {"gyro": 0.1, "attitude": 0.1, "depth": 0.1, "dvl": 1.0}
 class Convergence:
     """Tracks how long (vehicle time) the filter has been healthy with small enough standard deviations.
 
-    ``converged`` is True once the criteria have held for ``window_s``, or while they hold and vehicle time has
-    not moved since the initialisation (a lockstep vehicle held at one step until armed: the estimate is exactly
-    the sensors of that step, nothing can have drifted)."""
+    ``converged`` is True once the criteria have held for ``window_s``, or, while vehicle time has not moved
+    since the initialisation (a lockstep vehicle held at one step until armed: the estimate is exactly the
+    sensors of that step, nothing can have drifted), once the filter is healthy with a small attitude
+    uncertainty (the velocity may not be observed yet: the DVL comes at 5 Hz)."""
 
     window_s: float = CONVERGE_WINDOW_S
     held_s: float = 0.0
     """How long the criteria have held (vehicle s)."""
     ok_now: bool = False
+    attitude_ok: bool = False
     _init_t_s: float | None = None
     _last_t_s: float | None = None
 
     def reset(self, t_s: float | None) -> None:
         """The filter was (re)initialised at vehicle time ``t_s`` (None: not yet)."""
-        self.held_s, self.ok_now = 0.0, False
+        self.held_s, self.ok_now, self.attitude_ok = 0.0, False, False
         self._init_t_s = self._last_t_s = t_s
 
     def observe(self, t_s: float, std: NDArray[np.float64], healthy: bool) -> None:
@@ -51,13 +53,13 @@ class Convergence:
             self._init_t_s = t_s
         dt = 0.0 if self._last_t_s is None else max(0.0, t_s - self._last_t_s)
         self._last_t_s = t_s
-        self.ok_now = bool(
+        self.attitude_ok = bool(
             healthy
             and np.all(np.isfinite(std))
-            and float(np.max(std[U : W + 1])) <= MAX_VELOCITY_STD_M_S
             and float(np.max(std[PHI : THETA + 1])) <= MAX_ROLL_PITCH_STD_RAD
             and float(std[PSI]) <= MAX_YAW_STD_RAD
         )
+        self.ok_now = self.attitude_ok and float(np.max(std[U : W + 1])) <= MAX_VELOCITY_STD_M_S
         self.held_s = self.held_s + dt if self.ok_now else 0.0
 
     @property
@@ -67,11 +69,9 @@ class Convergence:
 
     @property
     def converged(self) -> bool:
-        """Settled, or good while vehicle time has not moved since the initialisation (pre-arm)."""
-        if not self.ok_now:
-            return False
+        """Settled, or the attitude good while vehicle time has not moved since the initialisation (pre-arm)."""
         held_still = self._init_t_s is not None and self._last_t_s == self._init_t_s
-        return self.held_s >= self.window_s or held_still
+        return self.settled or (held_still and self.attitude_ok)
 
 
 @dataclass
@@ -79,15 +79,19 @@ class SensorAges:
     """Vehicle time of the last valid sample of each sensor; `stale(t_s)` names the first one too old."""
 
     last_t_s: dict[str, float] = field(default_factory=dict)
+    first_t_s: float | None = None
+    """The first step seen: a sensor not heard yet is stale only once its age limit has passed since then."""
 
     def observe(self, t_s: float, valid: dict[str, bool]) -> None:
+        if self.first_t_s is None:
+            self.first_t_s = t_s
         for name, ok in valid.items():
             if ok:
                 self.last_t_s[name] = t_s
 
     def stale(self, t_s: float) -> str | None:
         for name, max_age in SENSOR_MAX_AGE_S.items():
-            last = self.last_t_s.get(name)
+            last = self.last_t_s.get(name, self.first_t_s)
             if last is None or t_s - last > max_age + 1e-9:
                 return name
         return None
