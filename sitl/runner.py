@@ -8,7 +8,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from autopilot.control.base import Array, Limits, Supervisor
+from autopilot.control.base import Array, Disturbance, Limits, Supervisor
 from autopilot.control.factory import Kind, build_controller, limits_of
 from autopilot.model.dynamics import derivative, saturate
 from autopilot.model.integrate import rk4_step
@@ -83,6 +83,9 @@ def run_in_process(
     refs = scenario.references(t_grid)
     current = np.array(scenario.current_ned_m_s)
     cur = current if np.any(current != 0.0) else None
+    # The runner feeds back the true state, so it hands the controller the true current too (a perfect
+    # estimator); the lumped biases are left to the controller (LPV-MPC's observer, the PID's integrators).
+    disturbance = Disturbance(current_ned_m_s=current.copy())
     x = np.array(scenario.x0, dtype=float)
     u_prev = np.array([0.0, 0.0, _trim_thrust(plant_vehicle, float(x[0]))])
     ctrl.reset(u_prev)
@@ -95,7 +98,7 @@ def run_in_process(
     for k in range(n):
         measured, ref = x + noise[k], refs[k]  # the sensor model, not the controller: outside the timing
         t0 = time.perf_counter_ns()
-        tick = ctrl.step(measured, ref)
+        tick = ctrl.step(measured, ref, disturbance)
         tick_us = (time.perf_counter_ns() - t0) / 1e3
         log.record(float(t_grid[k]), x, refs[k], tick, tick_us)
         Uk = saturate(tick.u, plant_vehicle)

@@ -1,4 +1,5 @@
-"""The quasi-LPV model equals the plant: A(x) x + B(x) U == derivative(x, U) for |u| >= 0.2 m/s."""
+"""The quasi-LPV model equals the plant: A(x) x + B(x) U + e(x, d) == derivative(x, U, current) + [b; 0] for
+|u| >= 0.2 m/s, in still water (e = 0) and in an ocean current with lumped biases b."""
 
 from __future__ import annotations
 
@@ -9,7 +10,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from autopilot.model.dynamics import derivative
-from autopilot.model.lpv import U_SCHED_MIN, RemusLpv
+from autopilot.model.lpv import ND, U_SCHED_MIN, RemusLpv
 from autopilot.model.vehicle import load_vehicle
 
 VEH = load_vehicle()
@@ -54,16 +55,51 @@ def test_factorisation_is_exact(
     model = RemusLpv(veh)
     x = np.array([u, v, w, p, q, r, phi, theta, psi, 0.0, 0.0, 0.0])
     Uin = np.array([ds, dr, thrust])
-    A, B = model.matrices(x)
+    A, B, e = model.matrices(x)
+    assert not np.any(e)
     lhs = A @ x[:9] + B @ Uin
     rhs = derivative(x, Uin, veh)[:9]
+    assert np.allclose(lhs, rhs, rtol=1e-12, atol=1e-11), lhs - rhs
+
+
+current = st.floats(-0.5, 0.5)
+bias = st.lists(st.floats(-0.2, 0.2), min_size=6, max_size=6)
+
+
+@settings(max_examples=500)
+@given(
+    speed,
+    st.tuples(vel, vel, rate, rate, rate),
+    st.tuples(st.floats(-math.pi, math.pi), st.floats(-1.4, 1.4), st.floats(-math.pi, math.pi)),
+    st.tuples(st.floats(-0.3, 0.3), st.floats(-0.3, 0.3), st.floats(-5.0, 15.0)),
+    st.tuples(current, current, st.floats(-0.1, 0.1)),
+    bias,
+    st.sampled_from([0.0, 7.0, -6.63]),
+)
+def test_factorisation_is_exact_in_a_current_with_biases(
+    u: float,
+    vw_pqr: tuple[float, ...],
+    angles: tuple[float, float, float],
+    inputs: tuple[float, float, float],
+    current_ned: tuple[float, float, float],
+    b: list[float],
+    ballast: float,
+) -> None:
+    veh = VEH.with_ballast(ballast)
+    model = RemusLpv(veh)
+    x = np.array([u, *vw_pqr, *angles, 0.0, 0.0, 0.0])
+    Uin, c = np.array(inputs), np.array(current_ned)
+    d = np.concatenate([c, b])
+    A, B, e = model.matrices(x, d)
+    lhs = A @ x[:9] + B @ Uin + e
+    rhs = derivative(x, Uin, veh, c)[:9] + np.concatenate([b, np.zeros(3)])
     assert np.allclose(lhs, rhs, rtol=1e-12, atol=1e-11), lhs - rhs
 
 
 def test_input_columns_are_in_plant_order() -> None:
     x = np.zeros(9)
     x[0] = 1.5
-    _, B = MODEL.matrices(x)
+    _, B, _ = MODEL.matrices(x)
     # Stern plane (col 0) acts in heave/pitch, rudder (col 1) in sway/yaw, thrust (col 2) in surge/roll.
     assert B[4, 0] < 0.0 and B[5, 0] == 0.0
     assert B[5, 1] < 0.0 and B[4, 1] == 0.0
@@ -75,12 +111,15 @@ def test_schedule_is_forward_euler_of_the_model() -> None:
     x0 = np.array([1.5, 0.01, -0.02, 0.05, 0.03, -0.04, 0.1, 0.05, 0.3])
     u_prev = np.array([0.05, -0.02, 4.0])
     du = np.tile([0.01, 0.005, 0.1], (N, 1))
-    Ad, Bd = np.zeros((N, 9, 9)), np.zeros((N, 9, 3))
-    MODEL.schedule(x0, u_prev, du, dt, Ad, Bd)
+    Ad, Bd, Ed = np.zeros((N, 9, 9)), np.zeros((N, 9, 3)), np.zeros((N, 9))
+    d = np.array([0.2, -0.1, 0.0, 0.01, 0.0, -0.02, 0.0, 0.003, -0.004])
+    assert d.size == ND
+    MODEL.schedule(x0, u_prev, du, dt, d, Ad, Bd, Ed)
     x, u = x0.copy(), u_prev.copy()
     for i in range(N):
-        A, B = MODEL.matrices(x)
+        A, B, e = MODEL.matrices(x, d)
         assert np.allclose(Ad[i], np.eye(9) + A * dt)
         assert np.allclose(Bd[i], B * dt)
+        assert np.allclose(Ed[i], e * dt)
         u = u + du[i]
-        x = Ad[i] @ x + Bd[i] @ u
+        x = Ad[i] @ x + Bd[i] @ u + Ed[i]

@@ -43,9 +43,14 @@ class ToyModel:
 
     nx = 3
     nu = 2
+    nd = 0
+    bias_rows = ()
 
-    def schedule(self, x0: Array, u_prev: Array, du_plan: Array, dt: float, Ad: Array, Bd: Array) -> None:
+    def schedule(
+        self, x0: Array, u_prev: Array, du_plan: Array, dt: float, d: Array, Ad: Array, Bd: Array, Ed: Array
+    ) -> None:
         x, u = x0.copy(), u_prev.copy()
+        Ed[:] = 0.0
         for i in range(Ad.shape[0]):
             Ad[i] = np.eye(3) + toy_A(x) * dt  # eq. 18 at the state predicted for k+i
             Bd[i] = B_TOY * dt
@@ -71,9 +76,15 @@ class LtiModel:
         self.Ad = 0.97 * M / max(abs(np.linalg.eigvals(M)))
         self.Bd = 0.1 * rng.normal(size=(nx, nu))
 
-    def schedule(self, x0: Array, u_prev: Array, du_plan: Array, dt: float, Ad: Array, Bd: Array) -> None:
+    nd = 0
+    bias_rows = ()
+
+    def schedule(
+        self, x0: Array, u_prev: Array, du_plan: Array, dt: float, d: Array, Ad: Array, Bd: Array, Ed: Array
+    ) -> None:
         Ad[:] = self.Ad
         Bd[:] = self.Bd
+        Ed[:] = 0.0
 
 
 def toy_settings(**overrides: Any) -> MpcSettings:
@@ -151,13 +162,17 @@ def random_stages(N: int, nx: int, nu: int, seed: int) -> tuple[Array, Array]:
     return np.eye(nx) + 0.1 * rng.normal(size=(N, nx, nx)), 0.1 * rng.normal(size=(N, nx, nu))
 
 
-def rollout(Ad: Array, Bd: Array, tracked: tuple[int, ...], x_aug: Array, dU: Array) -> Array:
-    """Y = [C̃ x̃_{k+1}; …; C̃ x̃_{k+N}] by stepping the augmented model (eq. 22) forward."""
-    N, _, nu = Bd.shape
+def rollout(
+    Ad: Array, Bd: Array, tracked: tuple[int, ...], x_aug: Array, dU: Array, Ed: Array | None = None
+) -> Array:
+    """Y = [C̃ x̃_{k+1}; …; C̃ x̃_{k+N}] by stepping the augmented model (eq. 22, plus the affine Ed) forward."""
+    N, nx, nu = Bd.shape
     x, ys = x_aug, []
     for i in range(N):
         At, Bt = augmented(Ad[i], Bd[i])
         x = At @ x + Bt @ dU[i * nu : (i + 1) * nu]
+        if Ed is not None:
+            x = x + np.concatenate([Ed[i], np.zeros(nu)])
         ys.append(x[list(tracked)])
     return np.concatenate(ys)
 
@@ -175,13 +190,15 @@ def test_kernel_equals_reference_equals_rollout(
     if diagonal_q:
         Q = np.diag(np.diag(Q))
     x_aug, r = rng.normal(size=nx + nu), rng.normal(size=(N, p))
+    Ed = 0.1 * rng.normal(size=(N, nx))
 
-    ref = condense_reference(Ad, Bd, tracked, Q, S, R, x_aug, r)
+    ref = condense_reference(Ad, Bd, tracked, Q, S, R, x_aug, r, Ed)
     qp = CondensedQp(N, nx, nu, tracked, Q, S, R)
-    c0 = qp.build(Ad, Bd, x_aug, r)
+    c0 = qp.build(Ad, Bd, Ed, x_aug, r)
     for name in ("Gamma", "H", "f"):
         np.testing.assert_allclose(getattr(qp, name), getattr(ref, name), rtol=0, atol=1e-10, err_msg=name)
-    np.testing.assert_allclose(qp.y_free, ref.Phi @ x_aug, rtol=0, atol=1e-10)
+    y_E = rollout(Ad, Bd, tracked, np.zeros(nx + nu), np.zeros(N * nu), Ed)
+    np.testing.assert_allclose(qp.y_free, ref.Phi @ x_aug + y_E, rtol=0, atol=1e-10)
     assert c0 == pytest.approx(ref.c0, rel=1e-12)
 
     zero = np.zeros(N * nu)
@@ -192,7 +209,7 @@ def test_kernel_equals_reference_equals_rollout(
 
     # J of eq. 21 from the rollout equals the condensed quadratic ½ΔUᵀHΔU + fᵀΔU + c0.
     dU = rng.normal(size=N * nu)
-    e = (r.reshape(-1) - rollout(Ad, Bd, tracked, x_aug, dU)).reshape(N, p)
+    e = (r.reshape(-1) - rollout(Ad, Bd, tracked, x_aug, dU, Ed)).reshape(N, p)
     J = 0.5 * e[-1] @ S @ e[-1] + 0.5 * sum(ei @ Q @ ei for ei in e[:-1])
     J += 0.5 * sum(d @ R @ d for d in dU.reshape(N, nu))
     assert 0.5 * dU @ qp.H @ dU + qp.f @ dU + c0 == pytest.approx(J, rel=1e-10)

@@ -50,8 +50,13 @@ def _state(values: list[float]) -> np.ndarray:
 def test_casadi_dynamics_equal_plant(vehicle: Vehicle, f_sym: Any, xs: list[float], us: list[float]) -> None:
     f = f_sym
     x, U = _state(xs), np.array(us) * np.array([0.24, 0.24, 20.0])
-    got = np.asarray(f(x[:9], U)).reshape(-1)
+    got = np.asarray(f(x[:9], U, np.zeros(9))).reshape(-1)
     want = derivative(x, U, vehicle)[:9]
+    np.testing.assert_allclose(got, want, rtol=0.0, atol=1e-10 * (1.0 + np.max(np.abs(want))))
+    # In a current, with lumped biases: the LPV model's disturbance d = [current NED, biases].
+    c, b = np.array(us) * 0.3, np.array(xs[:6]) * 0.1
+    got = np.asarray(f(x[:9], U, np.concatenate([c, b]))).reshape(-1)
+    want = derivative(x, U, vehicle, c)[:9] + np.concatenate([b, np.zeros(3)])
     np.testing.assert_allclose(got, want, rtol=0.0, atol=1e-10 * (1.0 + np.max(np.abs(want))))
 
 
@@ -71,6 +76,8 @@ def test_nlp_is_eq21_on_euler_shooting_and_respects_limits(vehicle: Vehicle) -> 
     lo, hi, dmax = np.array(s.u_min), np.array(s.u_max), np.array(s.du_max)
     for _ in range(30):
         out = nmpc.step(x, ref)
+        dist = np.zeros(9)
+        dist[3:] = nmpc.bias  # the observer's estimate the tick predicted with (it updates first)
         assert out.status.name in ("OK", "INACCURATE") and not out.fallback
         assert np.all(np.abs(out.u - u_prev) <= dmax * (1 + 1e-9))
         assert np.all(out.u >= lo) and np.all(out.u <= hi)
@@ -79,7 +86,7 @@ def test_nlp_is_eq21_on_euler_shooting_and_respects_limits(vehicle: Vehicle) -> 
         xi, ul, J = x[:9], u_prev, 0.0
         for i in range(s.horizon):
             ui, xn = plan[i, :3], plan[i, 3:]
-            np.testing.assert_allclose(xn, xi + s.dt_s * np.asarray(f(xi, ui)).reshape(-1), atol=1e-6)
+            np.testing.assert_allclose(xn, xi + s.dt_s * np.asarray(f(xi, ui, dist)).reshape(-1), atol=1e-6)
             du = ui - ul
             assert np.all(np.abs(du) <= dmax + 1e-8)
             e = ref - xn[list(TRACKED)]

@@ -1,7 +1,8 @@
 """The controller interface shared by LPV-MPC and PID, and the start-from-rest supervisor.
 
-A controller takes the estimated 12-state x and the reference r = [u m/s, q rad/s, r rad/s] once per tick
-and returns a :class:`Tick`: the command to apply, always finite, within the actuator limits and within the
+A controller takes the estimated 12-state x, the reference r = [u m/s, q rad/s, r rad/s] and what the
+estimator knows about the disturbances (:class:`Disturbance`: the ocean current, optionally lumped biases) once
+per tick and returns a :class:`Tick`: the command to apply, always finite, within the actuator limits and within the
 per-tick rate limits, plus what the tick did (for telemetry and logs). ``reset(u_prev)`` makes the next tick
 start from the command last applied to the vehicle (bumpless transfer).
 """
@@ -40,6 +41,21 @@ class Status(enum.IntEnum):
     NOT_RUN = 4
 
 
+@dataclass(slots=True)
+class Disturbance:
+    """What the estimator knows beyond the state, for a model-based controller to predict with.
+
+    The lumped biases are what the model gets wrong (coefficient errors, a ballast error, a current the
+    estimator has not separated out), as accelerations of the body velocities; a controller that is not given
+    them estimates its own (LPV-MPC's observer) or has integral action (PID).
+    """
+
+    current_ned_m_s: Array
+    """Ocean current (3,) in NED (m/s), constant in space."""
+    bias: Array | None = None
+    """Lumped body-acceleration biases (6,) on [du/dt dv/dt dw/dt dp/dt dq/dt dr/dt] (m/s², rad/s²), or None."""
+
+
 @dataclass(slots=True)  # not frozen: a frozen dataclass's __init__ costs ~1 µs more, per tick
 class Tick:
     u: Array  # applied command [stern rad, rudder rad, thrust N]
@@ -58,7 +74,7 @@ class Controller(Protocol):
 
     def reset(self, u_prev: Array) -> None: ...
 
-    def step(self, x: Array, ref: Array) -> Tick: ...
+    def step(self, x: Array, ref: Array, disturbance: Disturbance | None = None) -> Tick: ...
 
 
 @dataclass(frozen=True)
@@ -103,7 +119,7 @@ class Supervisor:
         self._active = self.startup
         self.startup.reset(self._u_last)
 
-    def step(self, x: Array, ref: Array) -> Tick:
+    def step(self, x: Array, ref: Array, disturbance: Disturbance | None = None) -> Tick:
         speed = float(x[U])
         want = self._active
         if self._active is self.startup and speed >= self.engage_speed:
@@ -114,6 +130,6 @@ class Supervisor:
             want.reset(self._u_last)
             self._active = want
             self.switches += 1
-        tick = self._active.step(x, ref)
+        tick = self._active.step(x, ref, disturbance)
         self._u_last = tick.u
         return tick

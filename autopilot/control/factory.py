@@ -7,11 +7,13 @@ import enum
 import math
 from typing import Any
 
-from autopilot.control.base import Array, Controller, Limits, Mode, Status, Supervisor, Tick
+import numpy as np
+
+from autopilot.control.base import Array, Controller, Disturbance, Limits, Mode, Status, Supervisor, Tick
 from autopilot.control.mpc import Backend, LpvMpc, MpcSettings
 from autopilot.control.pid import Pid, PidGains, PidSettings
 from autopilot.control.qp import SolveStatus
-from autopilot.model.lpv import RemusLpv
+from autopilot.model.lpv import BIAS, CURRENT, ND, RemusLpv
 from autopilot.model.state import TRACKED
 from autopilot.model.vehicle import Vehicle
 
@@ -28,11 +30,33 @@ ENGAGE_SPEED_M_S = 0.5
 _STATUS = {SolveStatus.OK: Status.OK, SolveStatus.INACCURATE: Status.INACCURATE, SolveStatus.FAILED: Status.FAILED}
 
 
-def limits_of(vehicle: Vehicle, du_max: tuple[float, float, float] | None = None) -> Limits:
-    """Actuator limits from the vehicle file; per-tick increments default to the paper's (1.6 deg, 1.6 deg, 0.48 N)."""
+DU_MAX_TABLE_1 = (math.radians(1.6), math.radians(1.6), 0.48)
+"""the paper's per-tick increment limits (rad, rad, N)"""
+
+
+def actuator_du_max(vehicle: Vehicle, du_max: tuple[float, ...], dt_s: float) -> tuple[float, float, float]:
+    """Per-tick increment limits the actuators can follow: for each fin the tighter of the configured limit and
+    the slew rate times the sample time (a larger command increment would only be slewed by the servo, so the
+    prediction would not be what happens); thrust keeps the configured limit (its lag is not a rate limit)."""
+    fin_step = math.radians(vehicle.limits.fin_rate_max_deg_s) * dt_s
+    return (min(du_max[0], fin_step), min(du_max[1], fin_step), du_max[2])
+
+
+def limits_of(vehicle: Vehicle, du_max: tuple[float, float, float] | None = None, dt_s: float = 0.01) -> Limits:
+    """Actuator limits from the vehicle file; per-tick increments default to the paper's (1.6 deg, 1.6 deg, 0.48 N),
+    tightened to what the fins can slew in dt_s (actuator_du_max)."""
     f = vehicle.limits.fin_max_rad
-    d = du_max if du_max is not None else (math.radians(1.6), math.radians(1.6), 0.48)
+    d = actuator_du_max(vehicle, du_max if du_max is not None else DU_MAX_TABLE_1, dt_s)
     return Limits(u_min=(-f, -f, vehicle.limits.thrust_min_n), u_max=(f, f, vehicle.limits.thrust_max_n), du_max=d)
+
+
+def disturbance_vector(disturbance: Disturbance | None, out: Array) -> Array | None:
+    """The REMUS LPV model's d (lpv.ND,): current, then biases (zeros when not given); None without one."""
+    if disturbance is None:
+        return None
+    out[CURRENT] = disturbance.current_ned_m_s
+    out[BIAS] = 0.0 if disturbance.bias is None else disturbance.bias
+    return out
 
 
 class MpcController:
@@ -42,12 +66,13 @@ class MpcController:
 
     def __init__(self, mpc: LpvMpc) -> None:
         self.mpc = mpc
+        self._d = np.zeros(ND)
 
     def reset(self, u_prev: Array) -> None:
         self.mpc.reset(u_prev)
 
-    def step(self, x: Array, ref: Array) -> Tick:
-        out = self.mpc.step(x[:9], ref)
+    def step(self, x: Array, ref: Array, disturbance: Disturbance | None = None) -> Tick:
+        out = self.mpc.step(x[:9], ref, disturbance=disturbance_vector(disturbance, self._d))
         status = Status.DEADLINE_OVERRUN if out.overrun else _STATUS[out.status]
         return Tick(
             u=out.u,
@@ -63,7 +88,8 @@ class MpcController:
 
 
 def mpc_settings(vehicle: Vehicle, overrides: dict[str, Any] | None = None) -> MpcSettings:
-    """MpcSettings with the vehicle's limits and the paper's Table 1, then ``overrides`` (field: value).
+    """MpcSettings with the vehicle's limits and the paper's Table 1, then ``overrides`` (field: value); the fin
+    increments are then tightened to what the fins can slew in one sample (actuator_du_max).
 
     ``backend`` may be given as a string ("gi", "daqp", "osqp", "analytic"). Unknown keys raise ValueError.
     """
@@ -79,7 +105,8 @@ def mpc_settings(vehicle: Vehicle, overrides: dict[str, Any] | None = None) -> M
             except KeyError as exc:
                 raise ValueError(f"backend: unknown QP backend {value!r}") from exc
         kw[key] = tuple(value) if isinstance(value, list) else value
-    return MpcSettings(**kw)
+    s = MpcSettings(**kw)
+    return dataclasses.replace(s, du_max=actuator_du_max(vehicle, s.du_max, s.dt_s))
 
 
 def pid_settings(overrides: dict[str, Any] | None = None) -> PidSettings:
@@ -123,7 +150,7 @@ def build_controller(
         raise ValueError(f"unknown controller override(s) {sorted(unknown)}; use [controller.mpc] / [controller.pid]")
     engage = float(ov.get("engage_speed_m_s", engage_speed))
     mpc_s = mpc_settings(vehicle, ov.get("mpc"))
-    lim = limits_of(vehicle, (mpc_s.du_max[0], mpc_s.du_max[1], mpc_s.du_max[2]))
+    lim = limits_of(vehicle, (mpc_s.du_max[0], mpc_s.du_max[1], mpc_s.du_max[2]), mpc_s.dt_s)
     pid_s = pid_settings(ov.get("pid"))
     main: Controller
     if kind is Kind.LPV_MPC:

@@ -49,7 +49,9 @@ _CLIP_FRACTION = 1e-3
 
 
 class LpvModel(Protocol):
-    """A quasi-LPV plant x_{k+1} = Ad(ρ_k) x_k + Bd(ρ_k) u_k whose scheduling ρ comes from its own prediction."""
+    """A quasi-LPV plant x_{k+1} = Ad(ρ_k) x_k + Bd(ρ_k) u_k + Ed(ρ_k, d) whose scheduling ρ comes from its own
+    prediction; d (nd,) is a measured or estimated disturbance (for REMUS: the ocean current and lumped
+    body-acceleration biases) that enters through the affine term Ed."""
 
     @property
     def nx(self) -> int: ...
@@ -57,10 +59,24 @@ class LpvModel(Protocol):
     @property
     def nu(self) -> int: ...
 
-    def schedule(self, x0: Array, u_prev: Array, du_plan: Array, dt: float, Ad: Array, Bd: Array) -> None:
-        """Fill Ad (N,nx,nx), Bd (N,nx,nu) in place with the forward-Euler discretised model (Ad = I + A dt,
-        Bd = B dt, paper eq. 18) evaluated along the scheduling trajectory obtained by propagating x0 with
-        inputs u_prev + cumsum(du_plan) through the model itself. Stage i uses the state predicted for k+i."""
+    @property
+    def nd(self) -> int:
+        """Length of the disturbance vector d."""
+        ...
+
+    @property
+    def bias_rows(self) -> tuple[int, ...]:
+        """State rows whose derivative carries an additive bias, which are the last len(bias_rows) entries of d
+        (Ed's rows there include bias dt): what the controller's disturbance observer estimates."""
+        ...
+
+    def schedule(
+        self, x0: Array, u_prev: Array, du_plan: Array, dt: float, d: Array, Ad: Array, Bd: Array, Ed: Array
+    ) -> None:
+        """Fill Ad (N,nx,nx), Bd (N,nx,nu), Ed (N,nx) in place with the forward-Euler discretised model (Ad = I
+        + A dt, Bd = B dt, Ed = e dt, paper eq. 18 plus the affine term) evaluated along the scheduling
+        trajectory obtained by propagating x0 with inputs u_prev + cumsum(du_plan) through the model itself.
+        Stage i uses the state predicted for k+i; stage 0 depends on x0 and d only."""
         ...
 
 
@@ -125,6 +141,10 @@ class MpcSettings:
     """OSQP absolute and relative tolerance."""
     osqp_max_iter: int = 200
     """OSQP iteration cap (ADMM needs hundreds on heavily saturated problems; then the fallback applies)."""
+    observer_tau_s: float | None = 0.5
+    """Time constant (s) of the lumped-disturbance observer: it estimates the biases on the model's bias_rows
+    from what the model failed to predict one tick ago, and adds them to the disturbance the caller gives, so
+    that a model error leaves no steady tracking error (offset-free MPC). None switches it off."""
 
     def __post_init__(self) -> None:
         if self.dt_s <= 0.0 or not math.isfinite(self.dt_s):
@@ -135,6 +155,8 @@ class MpcSettings:
             raise ValueError(f"schedule_iterations must be at least 1, got {self.schedule_iterations}")
         if self.deadline_us is not None and not self.deadline_us > 0.0:
             raise ValueError(f"deadline_us must be positive or None, got {self.deadline_us}")
+        if self.observer_tau_s is not None and not (math.isfinite(self.observer_tau_s) and self.observer_tau_s > 0):
+            raise ValueError(f"observer_tau_s must be positive or None, got {self.observer_tau_s}")
         if not self.osqp_eps > 0.0 or self.osqp_max_iter < 1:
             raise ValueError(f"osqp_eps and osqp_max_iter must be positive, got {self.osqp_eps}, {self.osqp_max_iter}")
         nu = len(self.u_min)
@@ -188,11 +210,21 @@ class Condensed:
 
 
 def condense_reference(
-    Ad: Array, Bd: Array, tracked: Sequence[int], Q: Array, S: Array, R: Array, x_aug: Array, r: Array
+    Ad: Array,
+    Bd: Array,
+    tracked: Sequence[int],
+    Q: Array,
+    S: Array,
+    R: Array,
+    x_aug: Array,
+    r: Array,
+    Ed: Array | None = None,
 ) -> Condensed:
     """Plain-numpy condensing, literally eq. 28 (explicit Â, B̂) then eq. 30: the reference for the kernel.
 
-    Ad (N,nx,nx), Bd (N,nx,m), x_aug = x̃_k (nx+m), r = r_{k+1..k+N} (N,p).
+    Ad (N,nx,nx), Bd (N,nx,m), x_aug = x̃_k (nx+m), r = r_{k+1..k+N} (N,p). The affine terms Ed (N,nx) (None =
+    zero) add the forced-free offset y_E = Σ C̃ Ã…[Ed_j; 0] to the prediction, which the QP sees through f and c0
+    as if it were part of r: Y = Φ x̃_k + y_E + Γ ΔU; ``Condensed.Phi`` stays the linear map of x̃_k.
     """
     N, nx, nu = Bd.shape
     nt = nx + nu
@@ -213,9 +245,15 @@ def condense_reference(
     C_bar = np.kron(np.eye(N), C_tilde).astype(np.float64)
     Phi = C_bar @ A_hat.reshape(N * nt, nt)
     Gamma = C_bar @ B_hat.reshape(N * nt, N * nu)
+    y_E = np.zeros(N * len(tracked))
+    if Ed is not None:
+        xe = np.zeros(nt)  # the response to the affine terms alone: x̃_{i+1} = Ã_i x̃_i + [Ed_i; 0], x̃_0 = 0
+        for i in range(N):
+            xe = stages[i][0] @ xe + np.concatenate([Ed[i], np.zeros(nu)])
+            y_E[i * len(tracked) : (i + 1) * len(tracked)] = xe[list(tracked)]
     Q_bar = scipy.linalg.block_diag(*([Q] * (N - 1) + [S]))
     R_bar = np.kron(np.eye(N), R)
-    e_free = Phi @ x_aug - r.reshape(-1)
+    e_free = Phi @ x_aug + y_E - r.reshape(-1)
     return Condensed(
         Phi=Phi,
         Gamma=Gamma,
@@ -232,6 +270,7 @@ def condense_reference(
 def condense_kernel(
     Ad: Array,
     Bd: Array,
+    Ed: Array,
     tracked: IntArray,
     Q_stage: Array,
     Q_diag: bool,
@@ -246,14 +285,15 @@ def condense_kernel(
     QG: Array,
     xf: Array,
 ) -> float:
-    """Fill Γ, H, f and the free response y_free = Φ x̃_k in place (eqs. 27-30) and return c0; Z (2,nx,Nm),
+    """Fill Γ, H, f and the free response y_free = Φ x̃_k + y_E in place (eqs. 27-30; y_E the response to the
+    model's affine terms Ed (N,nx)) and return c0; Z (2,nx,Nm),
     QG (Np,Nm), xf (2,nx) are scratch. Q_diag: every Q_stage[i] is diagonal (skips the Q̄Γ product). Only the
     block lower triangle of Γ is written: its strictly upper blocks (j > i) must be zero on entry and stay so.
 
     Forward recursion on the x-rows of the products in B̂ (eq. 28), Z_i = [G_i0 … G_ii]:
         Z_i = Ad_i Z_{i-1} + [Bd_i … Bd_i],  G_ii = Bd_i,
     because Ã_{k+i}[G; I] = [Ad_i G + Bd_i; I] (eq. 22); Γ_ij = C G_ij. The free response (ΔU = 0, u held at
-    u_{k-1}) is stepped directly, x_{i+1} = Ad_i x_i + Bd_i u_{k-1}, instead of forming Φ's state block (the
+    u_{k-1}) is stepped directly, x_{i+1} = Ad_i x_i + Bd_i u_{k-1} + Ed_i, instead of forming Φ's state block (the
     products Ad_i…Ad_0): the tick needs only Φ x̃_k. O(N²) stage products, no matrix powers; inner loops run
     along contiguous rows.
     """
@@ -272,7 +312,7 @@ def condense_kernel(
                 s += Ad[i, row, k] * xo[k]
             for b in range(nu):
                 s += Bd[i, row, b] * u_prev[b]
-            xn[row] = s
+            xn[row] = s + Ed[i, row]
         last = i == N - 1  # the last Z_i is read only in the tracked rows
         for rr in range(p if last else nx):
             row = tracked[rr] if last else rr
@@ -377,11 +417,11 @@ class CondensedQp:
         self.buffers: tuple[Array, ...] = (self.Gamma, self.H, self.f, self.y_free, *scratch)
         """condense_kernel's output and scratch arguments: Γ, H, f, y_free, Z, QG, xf."""
 
-    def build(self, Ad: Array, Bd: Array, x_aug: Array, r: Array) -> float:
-        """Fill Γ, H, f, y_free for stages Ad (N,nx,nx), Bd (N,nx,m), x̃_k and r (N,p); return c0 (see
-        Condensed)."""
+    def build(self, Ad: Array, Bd: Array, Ed: Array, x_aug: Array, r: Array) -> float:
+        """Fill Γ, H, f, y_free for stages Ad (N,nx,nx), Bd (N,nx,m), affine terms Ed (N,nx), x̃_k and r (N,p);
+        return c0 (see Condensed)."""
         kernel: Any = condense_kernel  # its argument groups are star-unpacked
-        return float(kernel(Ad, Bd, *self.weights, x_aug, r, *self.buffers))
+        return float(kernel(Ad, Bd, Ed, *self.weights, x_aug, r, *self.buffers))
 
 
 # ----------------------------------------------------------------------------------------------------------
@@ -433,13 +473,15 @@ class TickBuffers:
     (``CompiledLpvModel.bind_compiled_tick``) takes few arguments: a compiled call costs ~60 ns per array argument.
     The named attributes are views into the groups."""
 
-    def __init__(self, horizon: int, nx: int, nu: int, qp: CondensedQp) -> None:
+    def __init__(self, horizon: int, nx: int, nu: int, qp: CondensedQp, nd: int = 0) -> None:
         N, m = horizon, horizon * nu
         self.qp = qp
         self.x_aug = np.zeros(nx + nu)  # x̃_k = [x_k; u_{k-1}] (eq. 22)
         self.r = np.zeros((N, qp.y_free.size // N))
+        self.dist = np.zeros(nd)  # the disturbance d the model predicts with (given + observed bias)
         self.Ad = np.zeros((N, nx, nx))
         self.Bd = np.zeros((N, nx, nu))
+        self.Ed = np.zeros((N, nx))
         self.plans = np.zeros((3, N, nu))
         self.plan, self.shifted, self.guess = self.plans  # ΔU held; the last one shifted (schedule, warm start,
         # fallback); the plan the model is scheduled along
@@ -504,10 +546,19 @@ class LpvMpc:
         self._solver = solver if solver is not None else make_solver(settings, nu)
         self._gi_iter_limit = gi_iter_limit(N * nu)
         self._qp = CondensedQp(N, nx, nu, tracked, Q, S, R)
-        self._b = b = TickBuffers(N, nx, nu, self._qp)
+        nd, bias_rows = model.nd, tuple(model.bias_rows)
+        if len(bias_rows) > nd or not all(0 <= i < nx for i in bias_rows):
+            raise ValueError(f"bias_rows must be at most nd = {nd} state indices, got {bias_rows}")
+        self._b = b = TickBuffers(N, nx, nu, self._qp, nd)
         compiled = solver is None and settings.backend is Backend.GI and isinstance(model, CompiledLpvModel)
         self._compiled = model.bind_compiled_tick(b) if compiled else None  # type: ignore[attr-defined]
-        self._nx, self._nu = nx, nu
+        self._nx, self._nu, self._nd = nx, nu, nd
+        # Lumped-disturbance observer: the biases on bias_rows (the last entries of d), the one-tick-ahead
+        # prediction of the state it compares with, and whether that prediction is valid.
+        self._bias_rows = np.array(bias_rows, dtype=np.int64)
+        self._bias = np.zeros(len(bias_rows))
+        self._x_pred = np.zeros(nx)
+        self._has_pred = False
         self._x = b.x_aug[:nx]
         self._u_prev = b.x_aug[nx:]
         self._guess_flat = b.guess.reshape(-1)
@@ -531,6 +582,11 @@ class LpvMpc:
         """u_{k-1}: the last applied command (a copy)."""
         return self._u_prev.copy()
 
+    @property
+    def bias(self) -> Array:
+        """The observer's estimate of the biases on the model's bias_rows (a copy; zeros when it is off)."""
+        return self._bias.copy()
+
     def reset(self, u_prev: Array) -> None:
         """Bumpless transfer: take over from the last applied command (clipped into the limits); clear the plan."""
         u = np.asarray(u_prev, dtype=np.float64)
@@ -539,12 +595,25 @@ class LpvMpc:
         self._u_prev[:] = np.clip(u, self._b.u_min, self._b.u_max)
         self._b.plan[:] = 0.0
         self._b.ints[I_HAS_PLAN] = 0
+        self._bias[:] = 0.0
+        self._has_pred = False
 
-    def step(self, x: Array, ref: Array, *, with_plan: bool = False) -> MpcOutput:
-        """One tick from the state x (nx,) towards ref: (p,) held over the horizon or (N, p) r_{k+1..k+N}."""
+    def step(self, x: Array, ref: Array, *, disturbance: Array | None = None, with_plan: bool = False) -> MpcOutput:
+        """One tick from the state x (nx,) towards ref: (p,) held over the horizon or (N, p) r_{k+1..k+N}.
+
+        ``disturbance``: d (nd,) for the model (for REMUS: the estimated ocean current and any biases the
+        estimator knows), None = zeros; the observer's biases are added to its last entries."""
         b, s = self._b, self.settings
         self._x[:] = x
         b.r[:] = ref
+        if disturbance is None:
+            b.dist[:] = 0.0
+        else:
+            b.dist[:] = disturbance
+        if s.observer_tau_s is not None:
+            if self._has_pred:
+                observe_bias(self._x, self._x_pred, self._bias, self._bias_rows, s.dt_s / s.observer_tau_s, s.dt_s)
+            b.dist[self._nd - self._bias.size :] += self._bias
         tick, deadline = self._compiled, s.deadline_us
         build_ns = 0
         if tick is not None:
@@ -564,6 +633,9 @@ class LpvMpc:
         self.failures += status is not SolveStatus.OK
         self.overruns += overrun
         self.fallbacks += fallback
+        if s.observer_tau_s is not None:
+            predict_next(b.Ad[0], b.Bd[0], b.Ed[0], self._x, b.u_out, self._x_pred)
+            self._has_pred = True
         ints = b.ints.tolist()
         self.clipped += ints[I_CLIPPED]
         return MpcOutput(
@@ -590,8 +662,8 @@ class LpvMpc:
         status = SolveStatus.FAILED
         for _ in range(s.schedule_iterations):
             t0 = time.perf_counter_ns()
-            self._model.schedule(self._x, self._u_prev, b.guess, s.dt_s, b.Ad, b.Bd)
-            b.floats[F_C0] = qp.build(b.Ad, b.Bd, b.x_aug, b.r)
+            self._model.schedule(self._x, self._u_prev, b.guess, s.dt_s, b.dist, b.Ad, b.Bd, b.Ed)
+            b.floats[F_C0] = qp.build(b.Ad, b.Bd, b.Ed, b.x_aug, b.r)
             t1 = time.perf_counter_ns()
             result = self._solver.solve(qp.H, qp.f, b.lb_box, b.ub_box, b.lb_cum, b.ub_cum, warm)
             t2 = time.perf_counter_ns()
@@ -608,6 +680,31 @@ class LpvMpc:
             self._guess_flat[:] = result.x  # re-schedule along this plan on the next pass
             warm = self._guess_flat
         return status, solved, build_ns, solve_ns
+
+
+@njit(cache=True)
+def observe_bias(x: Array, x_pred: Array, bias: Array, rows: IntArray, alpha: float, dt: float) -> None:
+    """One step of the lumped-disturbance observer: bias += alpha (x − x_pred)[rows] / dt, the part of the
+    state's derivative that the model (with the bias it used) did not predict, filtered with gain alpha = dt/τ:
+    a constant model error is matched exactly in steady state. Skipped when the residual is not finite."""
+    for j in range(rows.size):
+        if not math.isfinite(x[rows[j]] - x_pred[rows[j]]):
+            return
+    for j in range(rows.size):
+        bias[j] += alpha * (x[rows[j]] - x_pred[rows[j]]) / dt
+
+
+@njit(cache=True)
+def predict_next(Ad0: Array, Bd0: Array, Ed0: Array, x: Array, u: Array, x_pred: Array) -> None:
+    """x_pred = Ad_0 x + Bd_0 u + Ed_0: the model's next state under the command just applied (stage 0 of the
+    schedule depends on x and the disturbance only, not on the plan)."""
+    for a in range(x.size):
+        acc = Ed0[a]
+        for k in range(x.size):
+            acc += Ad0[a, k] * x[k]
+        for k in range(u.size):
+            acc += Bd0[a, k] * u[k]
+        x_pred[a] = acc
 
 
 @njit(cache=True)

@@ -1,7 +1,10 @@
 """Nonlinear MPC peer of the LPV-MPC (issue 6): the same plant, cost, horizon and constraints, solved by IPOPT.
 
-The REMUS 9-state dynamics (still water) are written symbolically in CasADi, term by term from
-:mod:`autopilot.model.dynamics` (property-tested equal to ``dynamics.derivative[:9]`` to 1e-10). The optimal
+The REMUS 9-state dynamics are written symbolically in CasADi, term by term from :mod:`autopilot.model.dynamics`,
+with the same disturbance d as the LPV model (:mod:`autopilot.model.lpv`: ocean current, lumped body-acceleration
+biases; property-tested equal to ``dynamics.derivative[:9] + [b; 0]`` to 1e-10). It gets the same disturbance
+information as the LPV-MPC: the estimator's current and biases, plus the same lumped-disturbance observer
+(``MpcSettings.observer_tau_s``) on its own model's one-tick prediction error. The optimal
 control problem is the one :class:`autopilot.control.mpc.LpvMpc` condenses, without the quasi-LPV approximation:
 
     min  ½ e_Nᵀ S e_N + ½ Σ_{i=1}^{N-1} e_iᵀ Q e_i + ½ Σ_{i=0}^{N-1} Δu_iᵀ R Δu_i          (paper eq. 21)
@@ -25,9 +28,10 @@ import casadi as ca
 import numpy as np
 from numpy.typing import NDArray
 
-from autopilot.control.base import Mode, Status, Tick
+from autopilot.control.base import Disturbance, Mode, Status, Tick
 from autopilot.control.mpc import MpcSettings
 from autopilot.model.dynamics import mass_matrix_inv
+from autopilot.model.lpv import BIAS, BIAS_ROWS, CURRENT, ND
 from autopilot.model.state import NX_LPV, TRACKED
 from autopilot.model.vehicle import Vehicle
 
@@ -41,20 +45,28 @@ _INACCURATE = {"Solved_To_Acceptable_Level", "Maximum_Iterations_Exceeded", "Max
 
 
 def casadi_dynamics(vehicle: Vehicle) -> ca.Function:
-    """CasADi function f(x (9), U (3)) -> dx/dt (9): ``dynamics.derivative(x, U, vehicle)[:9]``, still water.
+    """CasADi function f(x (9), U (3), d (lpv.ND)) -> dx/dt (9): ``dynamics.derivative(x, U, vehicle, d[0:3])[:9]``
+    plus the biases d[3:9] on the body accelerations.
 
-    Mirrors ``dynamics.hydrostatics``, ``dynamics.forces`` (no current: relative = absolute velocities) and
-    ``dynamics.derivative`` term by term; M^-1 is the same cached numeric matrix.
+    Mirrors ``dynamics.hydrostatics``, ``dynamics.forces`` (hydrodynamics on the velocity relative to the
+    current) and ``dynamics.derivative`` term by term; M^-1 is the same cached numeric matrix.
     """
     x = ca.SX.sym("x", NX_LPV)
     U = ca.SX.sym("U", NU)
-    u, v, w, p, q, r, phi, theta = (x[i] for i in range(8))
+    d = ca.SX.sym("d", ND)
+    u, v, w, p, q, r, phi, theta, psi = (x[i] for i in range(9))
     ds, dr, xprop = U[0], U[1], U[2]
     ms, c, h = vehicle.mass, vehicle.centres, vehicle.hydro
     m, Ixx, Iyy, Izz = ms.mass_kg, ms.ixx_kg_m2, ms.iyy_kg_m2, ms.izz_kg_m2
     xg, yg, zg = c.xg_m, c.yg_m, c.zg_m
     W, B = ms.weight_n, ms.buoyancy_n
     cf, sf, ct, st = ca.cos(phi), ca.sin(phi), ca.cos(theta), ca.sin(theta)
+    cp, sp = ca.cos(psi), ca.sin(psi)
+    # Relative velocity nu_r = nu - J1^T v_c (dynamics.J1, irrotational current).
+    cn, ce, cd = d[0], d[1], d[2]
+    ur = u - (cp * ct * cn + sp * ct * ce - st * cd)
+    vr = v - ((-sp * cf + cp * st * sf) * cn + (cp * cf + sf * st * sp) * ce + ct * sf * cd)
+    wr = w - ((sp * sf + cp * cf * st) * cn + (-cp * sf + st * sp * cf) * ce + ct * cf * cd)
     # Hydrostatics (Prestero eq. 3.6).
     XHS = -(W - B) * st
     YHS = (W - B) * ct * sf
@@ -62,7 +74,7 @@ def casadi_dynamics(vehicle: Vehicle) -> ca.Function:
     KHS = -(yg * W - c.yb_m * B) * ct * cf - (zg * W - c.zb_m * B) * ct * sf
     MHS = -(zg * W - c.zb_m * B) * st - (xg * W - c.xb_m * B) * ct * cf
     NHS = -(-xg * W + c.xb_m * B) * ct * sf - (yg * W - c.yb_m * B) * st
-    uu = u * u
+    uu = ur * ur
     wq = w * q
     # Rigid body (Prestero eq. 3.4), acceleration terms in M.
     X_rb = -m * wq + m * v * r + m * xg * (q * q + r * r) - m * yg * p * q - m * zg * p * r
@@ -71,18 +83,18 @@ def casadi_dynamics(vehicle: Vehicle) -> ca.Function:
     K_rb = -(Izz - Iyy) * q * r - m * (yg * (v * p - u * q) - zg * (u * r - w * p))
     M_rb = -(Ixx - Izz) * r * p - m * (zg * (wq - v * r) - xg * (v * p - u * q))
     N_rb = -(Iyy - Ixx) * p * q - m * (xg * (u * r - w * p) - yg * (wq - v * r))
-    # Hydrodynamics (Prestero eqs. 3.30-3.35).
+    # Hydrodynamics (Prestero eqs. 3.30-3.35), relative velocities.
     fabs = ca.fabs
-    X_h = h.X_uu * u * fabs(u) + h.X_wq * w * q + h.X_qq * q * q + h.X_vr * v * r + h.X_rr * r * r
-    Y_h = h.Y_vv * v * fabs(v) + h.Y_rr * r * fabs(r) + h.Y_ur * u * r + h.Y_wp * w * p + h.Y_pq * p * q
-    Y_h += h.Y_uv * u * v
-    Z_h = h.Z_ww * w * fabs(w) + h.Z_qq * q * fabs(q) + h.Z_uq * u * q + h.Z_vp * v * p + h.Z_rp * r * p
-    Z_h += h.Z_uw * u * w
+    X_h = h.X_uu * ur * fabs(ur) + h.X_wq * wr * q + h.X_qq * q * q + h.X_vr * vr * r + h.X_rr * r * r
+    Y_h = h.Y_vv * vr * fabs(vr) + h.Y_rr * r * fabs(r) + h.Y_ur * ur * r + h.Y_wp * wr * p + h.Y_pq * p * q
+    Y_h += h.Y_uv * ur * vr
+    Z_h = h.Z_ww * wr * fabs(wr) + h.Z_qq * q * fabs(q) + h.Z_uq * ur * q + h.Z_vp * vr * p + h.Z_rp * r * p
+    Z_h += h.Z_uw * ur * wr
     K_h = h.K_pp * p * fabs(p)
-    M_h = h.M_ww * w * fabs(w) + h.M_qq * q * fabs(q) + h.M_uq * u * q + h.M_vp * v * p + h.M_rp * r * p
-    M_h += h.M_uw * u * w
-    N_h = h.N_vv * v * fabs(v) + h.N_rr * r * fabs(r) + h.N_ur * u * r + h.N_wp * w * p + h.N_pq * p * q
-    N_h += h.N_uv * u * v
+    M_h = h.M_ww * wr * fabs(wr) + h.M_qq * q * fabs(q) + h.M_uq * ur * q + h.M_vp * vr * p + h.M_rp * r * p
+    M_h += h.M_uw * ur * wr
+    N_h = h.N_vv * vr * fabs(vr) + h.N_rr * r * fabs(r) + h.N_ur * ur * r + h.N_wp * wr * p + h.N_pq * p * q
+    N_h += h.N_uv * ur * vr
     # Control inputs g(u) U.
     K_prop = vehicle.propeller.torque_per_thrust_m * xprop
     tau = ca.vertcat(
@@ -93,11 +105,11 @@ def casadi_dynamics(vehicle: Vehicle) -> ca.Function:
         M_rb + MHS + M_h + h.M_uuds * uu * ds,
         N_rb + NHS + N_h + h.N_uudr * uu * dr,
     )
-    nu_dot = ca.DM(np.asarray(mass_matrix_inv(vehicle))) @ tau
+    nu_dot = ca.DM(np.asarray(mass_matrix_inv(vehicle))) @ tau + d[BIAS.start : BIAS.stop]
     # Euler-angle rates J2 [p q r] (Fossen eq. 2.28).
     tt = ca.tan(theta)
     eta_dot = ca.vertcat(p + sf * tt * q + cf * tt * r, cf * q - sf * r, sf / ct * q + cf / ct * r)
-    return ca.Function("remus_f", [x, U], [ca.vertcat(nu_dot, eta_dot)], ["x", "U"], ["x_dot"])
+    return ca.Function("remus_f", [x, U, d], [ca.vertcat(nu_dot, eta_dot)], ["x", "U", "d"], ["x_dot"])
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -134,10 +146,11 @@ class Nmpc:
         self.options = options if options is not None else NmpcOptions()
         N, dt, nx = settings.horizon, settings.dt_s, NX_LPV
         Q, S, R = (ca.DM(M) for M in settings.weights())
-        f = casadi_dynamics(vehicle)
+        f = self._f = casadi_dynamics(vehicle)
         w = ca.SX.sym("w", N * (NU + nx))
-        par = ca.SX.sym("par", nx + NU + len(TRACKED))  # x_k, u_{k-1}, reference
-        x_k, u_prev, ref = par[:nx], par[nx : nx + NU], par[nx + NU :]
+        par = ca.SX.sym("par", nx + NU + len(TRACKED) + ND)  # x_k, u_{k-1}, reference, disturbance
+        n_ref = nx + NU + len(TRACKED)
+        x_k, u_prev, ref, dist = par[:nx], par[nx : nx + NU], par[nx + NU : n_ref], par[n_ref:]
         x_i, u_last = x_k, u_prev
         cost = ca.SX(0.0)
         g = []
@@ -146,7 +159,7 @@ class Nmpc:
             u_i, x_next = w[base : base + NU], w[base + NU : base + NU + nx]
             du = u_i - u_last
             cost += 0.5 * ca.dot(du, R @ du)
-            g += [x_i + dt * f(x_i, u_i) - x_next, du]  # shooting gap (Euler), increment
+            g += [x_i + dt * f(x_i, u_i, dist) - x_next, du]  # shooting gap (Euler), increment
             e = ref - ca.vertcat(*(x_next[t] for t in TRACKED))
             cost += 0.5 * ca.dot(e, (S if i == N - 1 else Q) @ e)
             x_i, u_last = x_next, u_i
@@ -175,8 +188,16 @@ class Nmpc:
         self._lam_g = np.zeros(N * (nx + NU))
         self._has_plan = False
         self._u_prev = np.zeros(NU)
+        # The LPV-MPC's lumped-disturbance observer (autopilot.control.mpc.observe_bias) on this model.
+        self._bias = np.zeros(len(BIAS_ROWS))
+        self._x_pred: Array | None = None
         self.failures = 0
         self.fallbacks = 0
+
+    @property
+    def bias(self) -> Array:
+        """The observer's bias estimate (6,) (a copy)."""
+        return self._bias.copy()
 
     def reset(self, u_prev: Array) -> None:
         """Bumpless transfer from the last applied command (clipped into the limits); drop the warm start."""
@@ -185,6 +206,8 @@ class Nmpc:
             raise ValueError(f"u_prev must be {NU} finite values, got {u_prev!r}")
         self._u_prev = np.clip(u, self._u_min, self._u_max)
         self._has_plan = False
+        self._bias[:] = 0.0
+        self._x_pred = None
 
     def _initial_guess(self, x: Array) -> None:
         """Cold start: hold the last command and the current state over the horizon; zero multipliers."""
@@ -200,14 +223,23 @@ class Nmpc:
             stages = arr.reshape(-1, width)
             stages[:-1] = stages[1:].copy()
 
-    def step(self, x: Array, ref: Array) -> NmpcOutput:
-        """One tick from the state x (≥ 9 entries) towards ref = [u m/s, q rad/s, r rad/s] held over the horizon."""
+    def step(self, x: Array, ref: Array, disturbance: Array | None = None) -> NmpcOutput:
+        """One tick from the state x (≥ 9 entries) towards ref = [u m/s, q rad/s, r rad/s] held over the horizon;
+        ``disturbance``: d (lpv.ND,) as for the LPV-MPC (None = zeros), the observer's biases added."""
         x9 = np.asarray(x[:NX_LPV], dtype=np.float64)
+        d = np.zeros(ND) if disturbance is None else np.array(disturbance, dtype=np.float64)
+        tau = self.settings.observer_tau_s
+        if tau is not None:
+            if self._x_pred is not None:
+                resid = (x9 - self._x_pred)[list(BIAS_ROWS)] / self.settings.dt_s
+                if np.all(np.isfinite(resid)):
+                    self._bias += self.settings.dt_s / tau * resid
+            d[BIAS] += self._bias
         if self._has_plan:
             self._shift()
         else:
             self._initial_guess(x9)
-        par = np.concatenate([x9, self._u_prev, np.asarray(ref, dtype=np.float64)])
+        par = np.concatenate([x9, self._u_prev, np.asarray(ref, dtype=np.float64), d])
         t0 = time.perf_counter_ns()
         sol = self._solver(
             x0=self._w,
@@ -244,6 +276,8 @@ class Nmpc:
         # The last line of defence, as LpvMpc's: rate limit, then absolute limits.
         u = np.clip(np.clip(want, self._u_prev - self._du_max, self._u_prev + self._du_max), self._u_min, self._u_max)
         self._u_prev = u.copy()
+        if tau is not None:
+            self._x_pred = x9 + self.settings.dt_s * np.asarray(self._f(x9, u, d)).reshape(-1)
         return NmpcOutput(
             u=u,
             status=status,
@@ -265,8 +299,13 @@ class NmpcController:
     def reset(self, u_prev: Array) -> None:
         self.nmpc.reset(u_prev)
 
-    def step(self, x: Array, ref: Array) -> Tick:
-        out = self.nmpc.step(x, ref)
+    def step(self, x: Array, ref: Array, disturbance: Disturbance | None = None) -> Tick:
+        d = None
+        if disturbance is not None:
+            d = np.zeros(ND)
+            d[CURRENT] = disturbance.current_ned_m_s
+            d[BIAS] = 0.0 if disturbance.bias is None else disturbance.bias
+        out = self.nmpc.step(x, ref, d)
         return Tick(
             u=out.u,
             mode=Mode.NMPC,

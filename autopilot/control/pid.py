@@ -17,7 +17,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from autopilot.control.base import Array, Limits, Mode, Tick
+from autopilot.control.base import Array, Disturbance, Limits, Mode, Tick
 from autopilot.model.state import Q, R, U
 
 _MEAS = (U, Q, R)
@@ -86,7 +86,8 @@ class Pid:
         self._u_last = np.array(u_prev, dtype=float)
         self._fresh = True
 
-    def step(self, x: Array, ref: Array) -> Tick:
+    def step(self, x: Array, ref: Array, disturbance: Disturbance | None = None) -> Tick:
+        """One tick; ``disturbance`` is not used (the integrators take out a constant one)."""
         s = self.settings
         y = np.array([x[_MEAS[i]] for i in _LOOP_OF_INPUT])
         r = np.array([ref[i] for i in _LOOP_OF_INPUT])
