@@ -13,6 +13,7 @@ from autopilot.control.base import Array, Controller, Disturbance, Limits, Mode,
 from autopilot.control.mpc import Backend, LpvMpc, MpcSettings
 from autopilot.control.pid import Pid, PidGains, PidSettings
 from autopilot.control.qp import SolveStatus
+from autopilot.model.actuators import ActuatorModel
 from autopilot.model.lpv import BIAS, CURRENT, ND, RemusLpv
 from autopilot.model.state import TRACKED
 from autopilot.model.vehicle import Vehicle
@@ -38,7 +39,7 @@ def actuator_du_max(vehicle: Vehicle, du_max: tuple[float, ...], dt_s: float) ->
     """Per-tick increment limits the actuators can follow: for each fin the tighter of the configured limit and
     the slew rate times the sample time (a larger command increment would only be slewed by the servo, so the
     prediction would not be what happens); thrust keeps the configured limit (its lag is not a rate limit)."""
-    fin_step = math.radians(vehicle.limits.fin_rate_max_deg_s) * dt_s
+    fin_step = ActuatorModel.of(vehicle).fin_step_rad(dt_s)
     return (min(du_max[0], fin_step), min(du_max[1], fin_step), du_max[2])
 
 
