@@ -56,7 +56,9 @@ for N in (10, 50, 100):
     Ad = np.zeros((N, nx, nx))
     Bd = np.zeros((N, nx, nu))
     Ed = np.zeros((N, 9))
-    mpc._model.schedule(np.r_[1.5, np.zeros(8)], np.array([0, 0, 3.0]), np.zeros((N, nu)), 0.01, np.zeros(9), Ad, Bd, Ed)
+    mpc._model.schedule(
+        np.r_[1.5, np.zeros(8)], np.array([0, 0, 3.0]), np.zeros((N, nu)), 0.01, np.zeros(9), Ad, Bd, Ed
+    )
     # pattern with all Ad/Bd entries (dense blocks) so the sparsity never changes
     ad_pos = []  # (data index) filled later
     for i in range(N):

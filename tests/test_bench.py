@@ -91,7 +91,10 @@ def test_gc_pauses_records_a_collection() -> None:
 
 
 def _mpc(vehicle: Vehicle, horizon: int, backend: Backend = Backend.DAQP) -> LpvMpc:
-    mpc = LpvMpc(RemusLpv(vehicle), mpc_settings(vehicle, {"horizon": horizon, "backend": backend}), TRACKED)
+    # Observer off: _inputs' states are synthetic, not a trajectory of the vehicle, so the disturbance observer
+    # would read them as large biases and drive the QP into its limits (OSQP then stops early at some N).
+    settings = mpc_settings(vehicle, {"horizon": horizon, "backend": backend, "observer_tau_s": None})
+    mpc = LpvMpc(RemusLpv(vehicle), settings, TRACKED)
     mpc.reset(np.array([0.0, 0.0, 4.0]))
     return mpc
 

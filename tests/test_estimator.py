@@ -13,7 +13,7 @@ import pytest
 from autopilot.estimation.ekf import EkfSettings, Estimator, Sensor, _trace_if_finite
 from autopilot.model.plant_jit import JitPlant
 from autopilot.model.state import NX, PSI, THETA, Q, R, U, W, Z
-from autopilot.model.vehicle import load_vehicle
+from autopilot.model.vehicle import Vehicle, load_vehicle
 from sitl.sensors import SensorSettings, SensorSuite
 
 VEH = load_vehicle()
@@ -347,3 +347,80 @@ def test_fin_monitor_reports_a_persistent_gyro_residual_once() -> None:
     assert fins.residual[0] == 0.0 and fins.residual[1] > FIN_RESIDUAL_LIMIT_RAD_S[1]
     assert fins.observe(math.nan, 0.05, DT, True) is None  # a non-finite residual resets the hold timers
     assert fins.observe(0.0, 0.05, DT, False) is None
+
+
+def _mismatched_plant(seed: int, buoyancy_error: float) -> Vehicle:
+    """The neutral vehicle with every hydrodynamic coefficient scaled in [0.8, 1.2] and B scaled by 1 + error."""
+    nominal = load_vehicle().with_ballast(0.0)
+    rng = np.random.default_rng(seed)
+    v = nominal.scaled({f.name: float(rng.uniform(0.8, 1.2)) for f in dataclasses.fields(nominal.hydro)})
+    return dataclasses.replace(v, mass=dataclasses.replace(v.mass, buoyancy_n=v.mass.buoyancy_n * (1 + buoyancy_error)))
+
+
+_MANOEUVRES = """
+name = "ekf-model-error"
+duration_s = 20.0
+[initial]
+u_m_s = 1.6
+[reference.u_m_s]
+offset = 1.6
+[reference.q_deg_s]
+sines = [{ t0_s = 2.0, t1_s = 8.0, amplitude = 2.0, period_s = 6.0 }]
+[reference.r_deg_s]
+table = [{ t_s = 0.0, value = 0.0 }, { t_s = 10.0, value = 0.0 }, { t_s = 12.0, value = 4.0 }, { t_s = 20.0, value = 4.0 }]
+"""
+
+
+@pytest.mark.parametrize(
+    ("seed", "buoyancy_error", "current"), [(1, 0.05, (0.0, 0.3, 0.0)), (2, -0.05, (0.3, 0.0, 0.0))]
+)
+def test_model_error_keeps_the_filter_healthy_ungated_and_below_the_gyro_noise(
+    seed: int, buoyancy_error: float, current: tuple[float, float, float]
+) -> None:
+    """±20 % coefficients, ±5 % buoyancy and a 0.3 m/s current the filter is not told about, in closed loop
+    (LPV-MPC on the estimate, the estimator's current and biases): healthy, no good measurement gated, q and r
+    errors well below the raw gyro noise, and no fin-fault alarm from the gyro residual."""
+    from autopilot.app import FinMonitor
+    from autopilot.control.base import Disturbance
+    from autopilot.control.factory import Kind, build_controller
+    from autopilot.model.actuators import ActuatorModel
+    from autopilot.model.plant import Plant
+    from sitl.scenario import parse_scenario
+
+    nominal = load_vehicle().with_ballast(0.0)
+    sc = parse_scenario(_MANOEUVRES)
+    plant = Plant(_mismatched_plant(seed, buoyancy_error), np.array(current))
+    state = plant.initial(np.array(sc.x0))
+    est = Estimator(nominal, x0=state.x.copy())
+    ctrl = build_controller(Kind.LPV_MPC, nominal)
+    actuators, modelled = ActuatorModel.of(nominal), state.actuators.copy()
+    command = modelled.copy()
+    ctrl.reset(command)
+    sensors, fins = SensorSuite(SensorSettings(), seed), FinMonitor()
+    n = round(sc.duration_s / DT)
+    refs = sc.references(np.arange(n) * DT)
+    err, faults = np.zeros((n, NX)), []
+    for k in range(n):
+        f = sensors.sample(k * DT, state.x)
+        if k > 0:
+            modelled = actuators.step(modelled, command, DT)  # the EKF predicts with the modelled actual inputs
+            est.predict(modelled, DT)
+            prior = est.x
+            residual = (float(f.gyro_rad_s[1] - prior[Q]), float(f.gyro_rad_s[2] - prior[R]))
+            faults.append(fins.observe(*residual, DT, prior[U] >= 0.5))
+        meas: dict[Sensor, float | np.ndarray] = {Sensor.GYRO: f.gyro_rad_s, Sensor.ATTITUDE: f.attitude_rad}
+        if f.dvl_m_s is not None:
+            meas[Sensor.DVL] = f.dvl_m_s
+        if f.depth_m is not None:
+            meas[Sensor.DEPTH] = f.depth_m
+        est.update(meas)
+        err[k] = est.x - state.x
+        command = ctrl.step(est.x, refs[k], Disturbance(est.current_ned, est.bias)).u
+        state = plant.step(state, command, DT)
+    assert est.healthy, est.reason
+    outliers = {s.value: est.stats(s).outliers for s in Sensor}
+    assert sum(outliers.values()) <= 2, outliers  # of ~6 100 measurements (the 1e-4 gate's false alarms: ~0.6)
+    rms = _rms(err[100:])
+    assert rms[Q] < 0.3 * GYRO_SIGMA and rms[R] < 0.3 * GYRO_SIGMA, np.degrees(rms[Q : R + 1])
+    assert not [t for t in faults if t is not None]
+    assert np.allclose(est.current_ned[:2], current[:2], atol=0.05)

@@ -162,11 +162,9 @@ def random_stages(N: int, nx: int, nu: int, seed: int) -> tuple[Array, Array]:
     return np.eye(nx) + 0.1 * rng.normal(size=(N, nx, nx)), 0.1 * rng.normal(size=(N, nx, nu))
 
 
-def rollout(
-    Ad: Array, Bd: Array, tracked: tuple[int, ...], x_aug: Array, dU: Array, Ed: Array | None = None
-) -> Array:
+def rollout(Ad: Array, Bd: Array, tracked: tuple[int, ...], x_aug: Array, dU: Array, Ed: Array | None = None) -> Array:
     """Y = [C̃ x̃_{k+1}; …; C̃ x̃_{k+N}] by stepping the augmented model (eq. 22, plus the affine Ed) forward."""
-    N, nx, nu = Bd.shape
+    N, _, nu = Bd.shape
     x, ys = x_aug, []
     for i in range(N):
         At, Bt = augmented(Ad[i], Bd[i])

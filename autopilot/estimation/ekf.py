@@ -1,8 +1,10 @@
 """Extended Kalman filter over the full 12-state plant, on filterpy's ExtendedKalmanFilter.
 
 State x = [u v w p q r phi theta psi x y z] (body FRD m/s and rad/s, ZYX Euler rad, NED m; see autopilot.model.state).
-Process model: the vehicle model itself (JitPlant, still water) driven by the applied inputs U, one RK4 step per
-predict, with transition Jacobian F = I + (df/dx) dt and additive white process noise Q = diag(q) dt.
+Process model: the vehicle model itself (JitPlant) in the estimated horizontal ocean current, driven by the applied
+inputs U (the modelled actual actuator positions), one RK4 step per predict, plus estimated lumped biases on the
+six body accelerations (what the model gets wrong: coefficient errors, a ballast error), with transition Jacobian
+F = I + (df/dx) dt and additive white process noise Q = diag(q) dt.
 Measurements, each with its own R and a chi-square innovation gate:
 
     gyro -> [p q r],  AHRS -> [phi theta psi] (wrapped residual),  DVL -> [u v w],  depth -> z.
@@ -35,7 +37,9 @@ from autopilot.model.plant_jit import JitPlant, rk4_into, rk4_linearised_into
 from autopilot.model.state import NU_IN, NX, PHI, PSI, THETA, P, U, X, Y, Z
 from autopilot.model.vehicle import Vehicle
 
-NA = NX + 2  # filter state: the plant's 12, then the horizontal ocean current [north, east] (m/s)
+NC = NX  # first index of the horizontal ocean current [north, east] (m/s) in the filter state
+NB = NX + 2  # first index of the six body-acceleration biases [u v w p q r] (m/s^2, rad/s^2)
+NA = NX + 8  # filter state: the plant's 12, the current (2), the biases (6)
 _DC = 1e-4  # current step of the finite-difference Jacobian (m/s)
 
 Array = NDArray[np.float64]
@@ -66,15 +70,23 @@ class EkfSettings:
     #   ~ (q dt R)^(1/4) = (5e-4 * 0.01 * 4e-4)^(1/4) = 6.7e-3 rad/s, a third of the raw gyro noise (the AHRS
     #   brings the measured figure to ~0.25); the rates may still wander sqrt(5e-4) = 0.022 rad/s in 1 s from
     #   the model.
-    # - Velocities and rates: the model is the vehicle's own, driven by the applied inputs, so it is trusted
+    # - Rates: the model is the vehicle's own, driven by the applied inputs, so it is trusted
     #   (small PSDs): that is what lets the filter average the gyro noise down to ~0.05 sigma. Through the process
     #   pair the rate-estimate error adds to the controller's own error in quadrature, so it sets how close a
     #   noisy run comes to a noise-free one (q: 1.44x with these values, 1.62x with 5x larger ones). An
     #   ocean current would be a persistent acceleration error of a still-water model (with small PSDs the DVL
     #   pings fall out of the gate and the filter diverges), so the filter ESTIMATES the horizontal current as
     #   two extra random-walk states (q_current) and predicts with it; the public state stays the 12-state x.
+    # - Model error (coefficients +-20 %, buoyancy +-5 %) is a persistent acceleration error of the same kind,
+    #   and a large one (a 5 % buoyancy error is ~15 N, ~0.3 m/s^2 in heave): with only the small PSDs above the
+    #   filter trusts a wrong model, its rate errors exceed the raw gyro noise and it gates good measurements.
+    #   So it also estimates lumped biases on the six body accelerations as random walks (q_bias_*): they
+    #   absorb the steady part of the model error, and the controller predicts with them (offset-free MPC).
+    #   What they cannot follow between two DVL pings (0.2 s) is the velocity PSD: at 2e-6 a 5 % buoyancy error
+    #   gated a quarter of the good pings; 3e-4 gates none (DVL noise 0.01 m/s against a 0.008 m/s spread over
+    #   0.2 s), and the rates, which the gyro and the trusted rate model carry, stay at ~0.2 of the gyro noise.
     # - Angles and positions are exact integrals of the rates and velocities: small PSDs.
-    q_velocity_m2_s3: float = 2e-6
+    q_velocity_m2_s3: float = 3e-4
     """PSD of the noise on du/dt, dv/dt, dw/dt (m^2/s^3)."""
     q_rate_rad2_s3: float = 1e-6
     """PSD of the noise on dp/dt, dq/dt, dr/dt (rad^2/s^3)."""
@@ -84,6 +96,14 @@ class EkfSettings:
     """PSD of the noise on the NED position rates (m^2/s)."""
     q_current_m2_s3: float = 1e-5
     """PSD of the random walk of the estimated horizontal ocean current (m^2/s^3)."""
+    q_bias_linear_m2_s5: float = 1e-4
+    """PSD of the random walk of the lumped biases on du/dt, dv/dt, dw/dt (m^2/s^5)."""
+    q_bias_angular_rad2_s5: float = 1e-5
+    """PSD of the random walk of the lumped biases on dp/dt, dq/dt, dr/dt (rad^2/s^5)."""
+    std0_bias_linear_m_s2: float = 0.3
+    """Initial standard deviation of each linear-acceleration bias (m/s^2)."""
+    std0_bias_angular_rad_s2: float = 0.1
+    """Initial standard deviation of each angular-acceleration bias (rad/s^2)."""
     std0_current_m_s: float = 0.3
     """Initial standard deviation of each horizontal current component (m/s)."""
 
@@ -118,16 +138,19 @@ class EkfSettings:
             raise ValueError(f"gate_probability must be < 1, got {self.gate_probability}")
 
     def process_psd(self) -> Array:
-        """Diagonal of the continuous process-noise PSD (14,): the 12 states, then current north, east."""
+        """Diagonal of the continuous process-noise PSD (NA,): the 12 states, current north, east, the biases."""
         q = (self.q_velocity_m2_s3, self.q_rate_rad2_s3, self.q_angle_rad2_s, self.q_position_m2_s)
-        return np.concatenate([np.repeat(np.array(q), 3), [self.q_current_m2_s3] * 2])
+        qb = (self.q_bias_linear_m2_s5, self.q_bias_angular_rad2_s5)
+        return np.concatenate([np.repeat(np.array(q), 3), [self.q_current_m2_s3] * 2, np.repeat(np.array(qb), 3)])
 
     def std0(self) -> Array:
-        """Initial standard deviations (14,): the 12 states, then current north, east."""
+        """Initial standard deviations (NA,): the 12 states, current north, east, the biases."""
         v, r, a = self.std0_velocity_m_s, self.std0_rate_rad_s, self.std0_roll_pitch_rad
         pos = self.std0_position_m
         c = self.std0_current_m_s
-        return np.array([v, v, v, r, r, r, a, a, self.std0_yaw_rad, pos, pos, self.std0_depth_m, c, c])
+        bl, ba = self.std0_bias_linear_m_s2, self.std0_bias_angular_rad_s2
+        std = [v, v, v, r, r, r, a, a, self.std0_yaw_rad, pos, pos, self.std0_depth_m, c, c]
+        return np.array(std + [bl] * 3 + [ba] * 3)
 
 
 class Sensor(enum.Enum):
@@ -387,7 +410,7 @@ class Estimator:
         if x.shape != (NX,) or not np.all(np.isfinite(x)):
             raise ValueError(f"x0 must be a finite (12,) vector, got shape {x.shape}")
         x[PSI] = wrap_pi(float(x[PSI]))
-        self._ekf.x = np.concatenate([x, np.zeros(2)])
+        self._ekf.x = np.concatenate([x, np.zeros(NA - NX)])
         self._ekf.P = np.diag(np.square(self.settings.std0()))
         self._stats = {sensor: UpdateStats() for sensor in Sensor}
         self._slot_stats = tuple(self._stats[ch.sensor] for ch in self._order)
@@ -447,14 +470,17 @@ class Estimator:
         x12 = np.ascontiguousarray(x[:NX])
         # The model's current: the known one if given, else the estimated horizontal current (states 12, 13).
         c = self._c
-        c[0], c[1], c[2] = c_known[0] + x[NX], c_known[1] + x[NX + 1], c_known[2] + 0.0
+        c[0], c[1], c[2] = c_known[0] + x[NC], c_known[1] + x[NC + 1], c_known[2] + 0.0
         x12_next, Phi12, Phi = self._x12_next, self._Phi12, self._Phi
         params, Minv = self._plant.params, self._plant.Minv
         if not rk4_linearised_into(x12, Ua, params, Minv, c, dt, x12_next, Phi12):
             return False
         x_next = np.empty(NA)  # becomes the state: a new array every time
         x_next[:NX], x_next[NX:] = x12_next, x[NX:]
-        Phi[:NX, :NX] = Phi12  # the rows of the current keep [0 I]
+        # The biases act on the body accelerations over the step: + b dt on u..r (their dt^2 effect on the
+        # angles and positions is left out, as the Jacobian's). Their Jacobian block dt I is set once (init).
+        x_next[U : U + 6] += x[NB:NA] * dt
+        Phi[:NX, :NX] = Phi12  # the rows of the current and of the biases keep [0 I]
         # d x_next / d current by central differences of the compiled RK4 step (4 small kernel calls).
         hi, lo, c4 = self._hi, self._lo, self._c4
         np.add(c, self._dc4, out=c4)
@@ -466,6 +492,7 @@ class Estimator:
         if dt != self._Q_dt:
             self._Q_dt = dt
             self._Q = np.diag(self._psd * dt)
+            Phi[U : U + 6, NB:NA] = dt * np.eye(6)
         ekf.x_next, ekf.F, ekf.Q = x_next, Phi, self._Q
         ekf.predict()
         ekf.P = 0.5 * (ekf.P + ekf.P.T)  # keep P symmetric against rounding drift
@@ -568,7 +595,13 @@ class Estimator:
     @property
     def current_ned(self) -> Array:
         """Estimated ocean current [north, east, 0] (m/s)."""
-        return np.array([self._ekf.x[NX], self._ekf.x[NX + 1], 0.0])
+        return np.array([self._ekf.x[NC], self._ekf.x[NC + 1], 0.0])
+
+    @property
+    def bias(self) -> Array:
+        """Estimated lumped biases (6,) on [du/dt dv/dt dw/dt dp/dt dq/dt dr/dt] (m/s^2, rad/s^2), a copy: the model
+        error the filter has absorbed, for the controller to predict with (``autopilot.control.base.Disturbance``)."""
+        return np.array(self._ekf.x[NB:NA], dtype=np.float64)
 
     def std(self) -> Array:
         """Standard deviations sqrt(diag P) (12,), in state units."""

@@ -5,19 +5,21 @@ For x = [u v w p q r phi theta psi] and U = [delta_s delta_r X_prop] (the plant'
     x_dot = A(x) x + B(x) U + e(x, d),   A = [[M^-1 A1(x)], [0  J2(phi, theta)  0]],   B = [[M^-1 B1(u)], [0]]
                                         e = [[M^-1 e1(x, v_c) + b], [0]]                              (eqs. 13-14)
 
-equals the plant's derivative in an ocean current v_c, plus the lumped disturbance b, to rounding error
-wherever |u| >= U_SCHED_MIN (property-tested against ``dynamics.derivative``). The disturbance vector
-d = [v_c (3, NED m/s), b (6, body accelerations on u v w p q r, m/s^2 and rad/s^2)] (``ND`` entries) is what
-makes the MPC offset-free: the EKF or the MPC's observer estimates it. The paper's model has neither (e = 0).
-The current enters through the relative velocity nu_r = nu - [J1^T v_c, 0] of every hydrodynamic term: each
-term keeps its column of the still-water factorisation, its coefficient is evaluated with the relative
+equals the plant's derivative in an ocean current v_c, plus the lumped disturbance b, to rounding error wherever
+|u| >= U_SCHED_MIN (property-tested against ``dynamics.derivative``). Every bilinear term of the force sums is
+assigned to the column of one of its velocity factors; terms with no velocity in them (hydrostatics: functions of
+phi and theta only) go into the u column divided by u, as the paper does. Why u: it is the one state that stays
+away from zero in operation (the fins lose all authority as u -> 0, so the MPC only runs above an engage speed),
+whereas v, w, p, q, r and the angles cross zero routinely and would put a pole in A. Below U_SCHED_MIN the
+divisor is clamped, so A stays finite (and the factorisation is then only approximate) in predictions that dip
+there.
+
+The disturbance d = [v_c (3, NED m/s), b (6, body accelerations on u v w p q r, m/s^2 and rad/s^2)] (``ND``
+entries) is what makes the MPC offset-free: the estimator and the MPC's observer estimate it; the paper's model
+has neither (e = 0). The current enters through the relative velocity nu_r = nu - [J1^T v_c, 0] of every
+hydrodynamic term: each term keeps its still-water column, its coefficient is evaluated with the relative
 velocities, and what the column's own state does not carry (the current component of a relative-velocity
-factor) is the affine term e1. With v_c = 0 and b = 0, A and B are exactly the still-water ones and e = 0. Every bilinear term of the force sums is assigned to the column of one of its
-velocity factors; terms with no velocity in them (hydrostatics: functions of phi and theta only) go into the
-u column divided by u, as the paper does. Why u: it is the one state that stays away from zero in operation
-(the fins lose all authority as u -> 0, so the MPC only runs above an engage speed), whereas v, w, p, q, r and
-the angles cross zero routinely and would put a pole in A. Below U_SCHED_MIN the divisor is clamped, so A stays
-finite (and the factorisation is then only approximate) in predictions that dip there.
+factor) is the affine term e1. With v_c = 0 and b = 0, A and B are exactly the still-water ones and e = 0.
 
 The paper's printed A11..A22 and B1 are NOT used: B1's columns are in [delta_r, delta_s] order against its own
 eq. 16, and several entries disagree with eq. 9 and with the thesis. This file is derived term by term from
