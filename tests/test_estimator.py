@@ -367,7 +367,7 @@ offset = 1.6
 [reference.q_deg_s]
 sines = [{ t0_s = 2.0, t1_s = 8.0, amplitude = 2.0, period_s = 6.0 }]
 [reference.r_deg_s]
-table = [{ t_s = 0.0, value = 0.0 }, { t_s = 10.0, value = 0.0 }, { t_s = 12.0, value = 4.0 }, { t_s = 20.0, value = 4.0 }]
+table = [{ t_s = 10.0, value = 0.0 }, { t_s = 12.0, value = 4.0 }]
 """
 
 

@@ -1,0 +1,139 @@
+"""Offset-free, actuator-aware LPV-MPC (issue 12), in-process on the actuator-model plant.
+
+A constant ocean current, a ballast error or a ±20 % coefficient mismatch leaves no steady tracking error: the
+current enters the prediction (relative velocity in the quasi-LPV model), the lumped body-acceleration biases
+are estimated by the controller's observer. The fin increments never exceed what the fins can slew in a tick.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from autopilot.control.base import Array, Disturbance, Supervisor, Tick
+from autopilot.control.factory import Kind, actuator_du_max, build_controller, mpc_settings
+from autopilot.model.actuators import ActuatorModel
+from autopilot.model.vehicle import Vehicle, load_vehicle
+from sitl.runner import run_in_process
+from sitl.scenario import Scenario, parse_scenario
+
+NOMINAL = load_vehicle().with_ballast(0.0)
+
+# Constant references after a gentle 5 s ramp into a steady turn (or a straight run).
+_TEXT = """
+name = "constant"
+duration_s = 30.0
+[initial]
+u_m_s = 1.5
+[reference.u_m_s]
+offset = 1.5
+[reference.r_deg_s]
+table = [{{ t_s = 0.0, value = 0.0 }}, {{ t_s = 5.0, value = {r_deg_s} }}]
+"""
+
+
+def constant_scenario(r_deg_s: float, current_ned: tuple[float, float, float] = (0.0, 0.0, 0.0)) -> Scenario:
+    sc = parse_scenario(_TEXT.format(r_deg_s=r_deg_s))
+    return dataclasses.replace(sc, current_ned_m_s=current_ned)
+
+
+class Untold:
+    """The controller without the disturbance information (the current is then only seen by the observer)."""
+
+    def __init__(self, inner: Supervisor) -> None:
+        self.inner = inner
+        self.mode = inner.mode
+
+    def reset(self, u_prev: Array) -> None:
+        self.inner.reset(u_prev)
+
+    def step(self, x: Array, ref: Array, disturbance: Disturbance | None = None) -> Tick:
+        return self.inner.step(x, ref, None)
+
+
+def steady_error(
+    scenario: Scenario, plant: Vehicle, observer_tau_s: float | None = 0.5, told: bool = True
+) -> tuple[float, float, float]:
+    """Mean tracking error [u m/s, q deg/s, r deg/s] over the last 5 s, the controller on the nominal model."""
+    sup = build_controller(Kind.LPV_MPC, NOMINAL, {"mpc": {"observer_tau_s": observer_tau_s}})
+    ctrl = sup if told else Untold(sup)
+    res = run_in_process(
+        scenario,
+        Kind.LPV_MPC,
+        vehicle=NOMINAL,
+        plant_vehicle=plant,
+        controller=ctrl,  # type: ignore[arg-type]  # Untold has the Supervisor's interface
+        progress=False,
+    )
+    e = (res.log.refs - res.log.states[:, [0, 4, 5]])[-500:].mean(axis=0)
+    return float(e[0]), math.degrees(float(e[1])), math.degrees(float(e[2]))
+
+
+def mismatched_plant(seed: int) -> Vehicle:
+    """Every hydrodynamic coefficient scaled by a factor drawn from [0.8, 1.2]."""
+    rng = np.random.default_rng(seed)
+    names = [f.name for f in dataclasses.fields(NOMINAL.hydro)]
+    return NOMINAL.scaled({n: float(rng.uniform(0.8, 1.2)) for n in names})
+
+
+def assert_offset_free(err: tuple[float, float, float]) -> None:
+    assert abs(err[0]) < 2e-3, err  # m/s
+    assert abs(err[1]) < 2e-3 and abs(err[2]) < 2e-3, err  # deg/s
+
+
+def test_known_current_leaves_no_steady_error() -> None:
+    assert_offset_free(steady_error(constant_scenario(0.0, (0.0, 0.3, 0.0)), NOMINAL, observer_tau_s=None))
+
+
+def test_untold_current_is_taken_out_by_the_observer() -> None:
+    # Slower: the untold current excites a slow roll oscillation (period ~40 s) that the biases follow.
+    sc = dataclasses.replace(constant_scenario(0.0, (0.2, -0.2, 0.0)), duration_s=60.0)
+    assert_offset_free(steady_error(sc, NOMINAL, told=False))
+
+
+def test_ballast_error_leaves_no_steady_error() -> None:
+    plant = NOMINAL.with_ballast(5.0)
+    sc = constant_scenario(3.0)
+    without = steady_error(sc, plant, observer_tau_s=None)
+    assert abs(without[1]) > 1e-2  # the model error shows as a pitch-rate offset without the observer
+    assert_offset_free(steady_error(sc, plant))
+
+
+def test_coefficient_mismatch_leaves_no_steady_error() -> None:
+    plant = mismatched_plant(3)
+    sc = constant_scenario(3.0)
+    without = steady_error(sc, plant, observer_tau_s=None)
+    assert abs(without[2]) > 3e-2  # a yaw-rate offset without the observer
+    assert_offset_free(steady_error(sc, plant))
+
+
+@settings(max_examples=50, deadline=None)
+@given(st.floats(1.0, 200.0), st.floats(1e-3, 0.1), st.lists(st.floats(1e-4, 0.1), min_size=3, max_size=3))
+def test_increment_limit_is_the_tighter_of_du_max_and_rate_times_ts(
+    rate_deg_s: float, dt_s: float, du: list[float]
+) -> None:
+    veh = dataclasses.replace(NOMINAL, limits=dataclasses.replace(NOMINAL.limits, fin_rate_max_deg_s=rate_deg_s))
+    got = actuator_du_max(veh, tuple(du), dt_s)
+    step = math.radians(rate_deg_s) * dt_s
+    assert got == (min(du[0], step), min(du[1], step), du[2])
+
+
+def test_commanded_fin_increments_never_exceed_rate_times_ts() -> None:
+    s = mpc_settings(NOMINAL)
+    step = ActuatorModel.of(NOMINAL).fin_step_rad(s.dt_s)
+    assert s.du_max[0] == s.du_max[1] == pytest.approx(step)  # 30 deg/s x 10 ms = 0.3 deg < Table 1's 1.6 deg
+    # Yaw- and pitch-rate steps that saturate the increments: the commands (and so the fins) move <= rate x Ts.
+    sc = parse_scenario(
+        'name = "steps"\nduration_s = 6.0\n[initial]\nu_m_s = 1.5\n[reference.u_m_s]\noffset = 1.5\n'
+        "[reference.q_deg_s]\nsteps = [{ t_s = 1.0, amplitude = 3.0 }]\n"
+        "[reference.r_deg_s]\nsteps = [{ t_s = 1.0, amplitude = -5.0 }, { t_s = 3.5, amplitude = 10.0 }]\n"
+    )
+    res = run_in_process(sc, Kind.LPV_MPC, vehicle=NOMINAL, progress=False)
+    du = np.abs(np.diff(res.log.inputs[:, :2], axis=0))
+    assert du.max() == pytest.approx(step, rel=1e-6)  # the limit is reached, and never exceeded
+    assert np.all(du <= step * (1.0 + 1e-9))
