@@ -123,3 +123,28 @@ def test_schedule_is_forward_euler_of_the_model() -> None:
         assert np.allclose(Ed[i], e * dt)
         u = u + du[i]
         x = Ad[i] @ x + Bd[i] @ u + Ed[i]
+
+
+def test_thrust_lag_state_is_the_actuator_model_and_euler_of_the_plant() -> None:
+    """With thrust_lag the 10th state is the actual thrust: T+ = T + alpha (T_cmd - T) as the actuator model steps
+    it, and the 9 states step by forward Euler of the plant driven by T+ (what the plant holds over the step)."""
+    from autopilot.model.actuators import ActuatorModel
+
+    model = RemusLpv(VEH, thrust_lag=True)
+    assert model.nx == 10 and RemusLpv(VEH).nx == 9
+    N, dt = 4, 0.01
+    x = np.array([1.5, 0.01, -0.02, 0.05, 0.03, -0.04, 0.1, 0.05, 0.3, 2.5])
+    u_prev = np.array([0.05, -0.02, 4.0])
+    du = np.tile([0.001, 0.002, 0.3], (N, 1))
+    d = np.array([0.1, 0.2, 0.0, 0.01, 0.0, -0.02, 0.0, 0.003, -0.004])
+    Ad, Bd, Ed = np.zeros((N, 10, 10)), np.zeros((N, 10, 3)), np.zeros((N, 10))
+    model.schedule(x, u_prev, du, dt, d, Ad, Bd, Ed)
+    act = ActuatorModel.of(VEH)
+    u = u_prev.copy()
+    for i in range(N):
+        u = u + du[i]
+        held = act.step(np.array([u[0], u[1], x[9]]), u, dt)  # fins within their step: they follow at once
+        A, B, e = MODEL.matrices(x[:9], d)
+        want = np.r_[x[:9] + dt * (A @ x[:9] + B @ held + e), held[2]]
+        x = Ad[i] @ x + Bd[i] @ u + Ed[i]
+        np.testing.assert_allclose(x, want, rtol=1e-12, atol=1e-12)

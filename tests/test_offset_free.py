@@ -57,10 +57,15 @@ class Untold:
 
 
 def steady_error(
-    scenario: Scenario, plant: Vehicle, observer_tau_s: float | None = 0.5, told: bool = True
+    scenario: Scenario,
+    plant: Vehicle,
+    observer_tau_s: float | None = 0.5,
+    told: bool = True,
+    thrust_lag: bool = False,
 ) -> tuple[float, float, float]:
     """Mean tracking error [u m/s, q deg/s, r deg/s] over the last 5 s, the controller on the nominal model."""
-    sup = build_controller(Kind.LPV_MPC, NOMINAL, {"mpc": {"observer_tau_s": observer_tau_s}})
+    mpc = {"observer_tau_s": observer_tau_s, "thrust_lag": thrust_lag}
+    sup = build_controller(Kind.LPV_MPC, NOMINAL, {"mpc": mpc})
     ctrl = sup if told else Untold(sup)
     res = run_in_process(
         scenario,
@@ -110,6 +115,12 @@ def test_coefficient_mismatch_leaves_no_steady_error() -> None:
     without = steady_error(sc, plant, observer_tau_s=None)
     assert abs(without[2]) > 3e-2  # a yaw-rate offset without the observer
     assert_offset_free(steady_error(sc, plant))
+
+
+def test_the_lag_aware_prediction_is_offset_free_too() -> None:
+    # A straight run: in a turn the current turns in the body frame, and nothing is steady.
+    sc = constant_scenario(0.0, (0.0, 0.2, 0.0))
+    assert_offset_free(steady_error(sc, mismatched_plant(4).with_ballast(3.0), thrust_lag=True))
 
 
 @settings(max_examples=50, deadline=None)

@@ -14,7 +14,7 @@ from autopilot.control.mpc import Backend, LpvMpc, MpcSettings
 from autopilot.control.pid import Pid, PidGains, PidSettings
 from autopilot.control.qp import SolveStatus
 from autopilot.model.actuators import ActuatorModel
-from autopilot.model.lpv import BIAS, CURRENT, ND, RemusLpv
+from autopilot.model.lpv import BIAS, CURRENT, ND, THRUST_STATE, RemusLpv
 from autopilot.model.state import TRACKED
 from autopilot.model.vehicle import Vehicle
 
@@ -61,19 +61,34 @@ def disturbance_vector(disturbance: Disturbance | None, out: Array) -> Array | N
 
 
 class MpcController:
-    """LpvMpc behind the Controller interface."""
+    """LpvMpc behind the Controller interface.
+
+    With a model that predicts the thrust lag (``RemusLpv(..., thrust_lag=True)``, nx = 10) the controller keeps
+    the actual thrust as the actuator model (``autopilot.model.actuators``) takes it from the commands it sent,
+    and hands it to the prediction as the 10th state.
+    """
 
     mode = Mode.LPV_MPC
 
-    def __init__(self, mpc: LpvMpc) -> None:
+    def __init__(self, mpc: LpvMpc, actuators: ActuatorModel | None = None) -> None:
         self.mpc = mpc
         self._d = np.zeros(ND)
+        self._actuators = actuators
+        self._x = np.zeros(mpc.nx)
+        self._actual = np.zeros(3)
 
     def reset(self, u_prev: Array) -> None:
         self.mpc.reset(u_prev)
+        self._actual = np.array(u_prev, dtype=np.float64)  # a hand-over starts from a settled thrust
 
     def step(self, x: Array, ref: Array, disturbance: Disturbance | None = None) -> Tick:
-        out = self.mpc.step(x[:9], ref, disturbance=disturbance_vector(disturbance, self._d))
+        xm = self._x
+        xm[:9] = x[:9]
+        if xm.size > 9:
+            xm[THRUST_STATE] = self._actual[2]
+        out = self.mpc.step(xm, ref, disturbance=disturbance_vector(disturbance, self._d))
+        if self._actuators is not None:
+            self._actual = self._actuators.step(self._actual, out.u, self.mpc.settings.dt_s)
         status = Status.DEADLINE_OVERRUN if out.overrun else _STATUS[out.status]
         return Tick(
             u=out.u,
@@ -155,7 +170,8 @@ def build_controller(
     pid_s = pid_settings(ov.get("pid"))
     main: Controller
     if kind is Kind.LPV_MPC:
-        main = MpcController(LpvMpc(RemusLpv(vehicle), mpc_s, TRACKED))
+        model = RemusLpv(vehicle, thrust_lag=mpc_s.thrust_lag)
+        main = MpcController(LpvMpc(model, mpc_s, TRACKED), ActuatorModel.of(vehicle))
     elif kind is Kind.NMPC:
         main = _nmpc_controller(vehicle, mpc_s)
     else:

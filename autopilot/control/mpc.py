@@ -141,6 +141,11 @@ class MpcSettings:
     """OSQP absolute and relative tolerance."""
     osqp_max_iter: int = 200
     """OSQP iteration cap (ADMM needs hundreds on heavily saturated problems; then the fallback applies)."""
+    thrust_lag: bool = False
+    """Predict the thrust through the vehicle's first-order lag (a model with the actual thrust as an extra state;
+    REMUS: ``RemusLpv(..., thrust_lag=True)``, built so by ``autopilot.control.factory``). Off by default: with
+    N = 10 at 10 ms the horizon equals the REMUS lag (0.1 s), and the lag-aware prediction sees half the thrust
+    effect over it, so with the same weights the speed loop is softer (docs/control.md)."""
     observer_tau_s: float | None = 0.5
     """Time constant (s) of the lumped-disturbance observer: it estimates the biases on the model's bias_rows
     from what the model failed to predict one tick ago, and adds them to the disturbance the caller gives, so
@@ -576,6 +581,11 @@ class LpvMpc:
         the generic path, so that every solve goes through the wrapper."""
         self._solver = wrap(self._solver)
         self._compiled = None
+
+    @property
+    def nx(self) -> int:
+        """The model's state dimension (what step takes)."""
+        return self._nx
 
     @property
     def u_prev(self) -> Array:

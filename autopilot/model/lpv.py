@@ -57,6 +57,7 @@ Array = NDArray[np.float64]
 IntArray = NDArray[np.int64]
 
 U_SCHED_MIN = 0.2  # m/s: the factorisation is exact for |u| >= this
+THRUST_STATE = 9  # index of the actual thrust (N) in the prediction state when the model has the thrust lag
 ND = 9  # disturbance vector d: ocean current [north, east, down] (m/s), then 6 body-acceleration biases
 CURRENT = slice(0, 3)
 BIAS = slice(3, 9)
@@ -234,19 +235,23 @@ def _schedule(
     A1: Array,
     B1: Array,
     e1: Array,
+    thrust_tau: float,
     Ad: Array,
     Bd: Array,
     Ed: Array,
 ) -> None:  # pragma: no cover - compiled
-    n_h = Ad.shape[0]
+    n_h, nx = Ad.shape[0], Ad.shape[1]
     x = x0.copy()
-    xn = np.empty(9)
+    xn = np.empty(nx)
     u = u_prev.copy()
+    # With nx = 10 the last state is the actual thrust T behind its first-order lag (autopilot.model.actuators):
+    # T+ = T + alpha (T_cmd - T), the exact ZOH step, and the plant holds T+ over the step.
+    alpha = 1.0 - np.exp(-dt / thrust_tau) if thrust_tau > 0.0 else 1.0
     for i in range(n_h):
         # A(x), B(x) with explicit loops: these 6x6 by 6x9 products are too small for BLAS calls to pay.
         _a1_b1(x, k, d, A1, B1, e1)
-        for a in range(9):
-            for b in range(9):
+        for a in range(nx):
+            for b in range(nx):
                 Ad[i, a, b] = 0.0
             for b in range(3):
                 Bd[i, a, b] = 0.0
@@ -270,11 +275,19 @@ def _schedule(
         # Forward Euler (eqs. 17-18): Ad = I + A dt, Bd = B dt.
         for a in range(9):
             Ad[i, a, a] += 1.0
+        if nx == 10:
+            # The thrust column of Bd acts on T+ = (1 - alpha) T + alpha T_cmd.
+            for a in range(9):
+                bt = Bd[i, a, 2]
+                Ad[i, a, 9] = (1.0 - alpha) * bt
+                Bd[i, a, 2] = alpha * bt
+            Ad[i, 9, 9] = 1.0 - alpha
+            Bd[i, 9, 2] = alpha
         for b in range(3):
             u[b] += du_plan[i, b]
-        for a in range(9):
+        for a in range(nx):
             s = 0.0
-            for b in range(9):
+            for b in range(nx):
                 s += Ad[i, a, b] * x[b]
             for b in range(3):
                 s += Bd[i, a, b] * u[b]
@@ -283,15 +296,22 @@ def _schedule(
 
 
 class RemusLpv:
-    """The REMUS 100 quasi-LPV model for the MPC (implements ``autopilot.control.mpc.LpvModel``)."""
+    """The REMUS 100 quasi-LPV model for the MPC (implements ``autopilot.control.mpc.LpvModel``).
 
-    nx = 9
+    ``thrust_lag``: predict the thrust through the vehicle file's first-order lag (a 10th state, the actual
+    thrust T in N, after the 9 of the module docstring; the controller supplies it, ``THRUST_STATE``); without it
+    (or with a zero time constant) the prediction has the 9 states and the thrust acts at once.
+    """
+
     nu = 3
     nd = ND
     bias_rows = BIAS_ROWS
 
-    def __init__(self, vehicle: Vehicle) -> None:
+    def __init__(self, vehicle: Vehicle, thrust_lag: bool = False) -> None:
         self.vehicle = vehicle
+        tau = vehicle.limits.thrust_time_constant_s
+        self.thrust_tau_s = tau if thrust_lag and tau > 0.0 else 0.0
+        self.nx = 10 if self.thrust_tau_s > 0.0 else 9
         self._k = pack_params(vehicle)
         self._Minv = np.ascontiguousarray(mass_matrix_inv(vehicle), dtype=np.float64)
         self._A1 = np.zeros((6, 9))
@@ -313,7 +333,7 @@ class RemusLpv:
         """Fill Ad (N,9,9), Bd (N,9,3), Ed (N,9) along the trajectory predicted with u_prev + cumsum(du_plan)
         under the disturbance d (ND,)."""
         _schedule(
-            np.ascontiguousarray(x0[:9], dtype=np.float64),
+            np.ascontiguousarray(x0[: self.nx], dtype=np.float64),
             np.ascontiguousarray(u_prev, dtype=np.float64),
             np.ascontiguousarray(du_plan, dtype=np.float64),
             float(dt),
@@ -323,6 +343,7 @@ class RemusLpv:
             self._A1,
             self._B1,
             self._e1,
+            self.thrust_tau_s,
             Ad,
             Bd,
             Ed,
@@ -330,7 +351,7 @@ class RemusLpv:
 
     def bind_compiled_tick(self, b: TickBuffers) -> Callable[[float, int, int, bool], None]:
         """One LPV-MPC tick in one compiled call on the buffers b (autopilot.control.mpc.CompiledLpvModel)."""
-        model: tuple[Any, ...] = (self._k, self._Minv, self._A1, self._B1, self._e1)
+        model: tuple[Any, ...] = (self._k, self._Minv, self._A1, self._B1, self._e1, self.thrust_tau_s)
         tick: tuple[Any, ...] = (
             b.x_aug,
             b.r,
@@ -356,6 +377,7 @@ def _compiled_tick(
     A1: Array,
     B1: Array,
     e1: Array,
+    thrust_tau: float,
     x_aug: Array,
     r: Array,
     dist: Array,
@@ -394,7 +416,7 @@ def _compiled_tick(
     prepare_tick(plans, u_prev, vec_nu, lb_cum, ub_cum)
     solved = False
     for _ in range(iterations):
-        _schedule(x_aug[:nx], u_prev, guess, dt, dist, k, Minv, A1, B1, e1, Ad, Bd, Ed)
+        _schedule(x_aug[:nx], u_prev, guess, dt, dist, k, Minv, A1, B1, e1, thrust_tau, Ad, Bd, Ed)
         floats[F_C0] = condense_kernel(
             Ad, Bd, Ed, tracked, Q_stage, Q_diag, R, x_aug, r, Gamma, H, f, y_free, Z, QG, xf
         )  # fmt: skip
