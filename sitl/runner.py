@@ -87,7 +87,7 @@ def run_in_process(
     # estimator); the lumped biases are left to the controller (LPV-MPC's observer, the PID's integrators).
     disturbance = Disturbance(current_ned_m_s=np.array(scenario.current_ned_m_s, dtype=float))
     ctrl.reset(u_prev)
-    log = RunLog(n, DT_S, u_initial=u_prev.copy())
+    log = RunLog(n, DT_S, u_initial=u_prev.copy(), actual_initial=u_prev.copy())
     bar = Progress(kind.value, n, progress and scenario.duration_s > 5.0)
     rng = np.random.default_rng(scenario.seed)
     noise = np.zeros((n, 12))
