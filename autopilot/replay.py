@@ -23,7 +23,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from autopilot.control.base import Array, Supervisor
+from autopilot.control.base import Array, Disturbance, Supervisor
 from autopilot.control.factory import Kind, build_controller
 from autopilot.model.plant import Plant
 from autopilot.model.state import NX
@@ -120,9 +120,10 @@ def closed_loop(data: ScenarioData, controller: Supervisor, ticks: int | None = 
     state = plant.initial(data.x0)
     controller.reset(state.actuators.copy())  # the command in force at t = 0: fins centred, thrust at trim
     out.u0 = state.actuators.copy()
+    disturbance = Disturbance(current_ned_m_s=np.array(data.current_ned_m_s, dtype=np.float64))  # as the runner
     for k in range(n):
         t0 = time.perf_counter_ns()
-        tick = controller.step(state.x, data.refs[k])
+        tick = controller.step(state.x, data.refs[k], disturbance)
         out.tick_us[k] = (time.perf_counter_ns() - t0) / 1e3
         out.states[k], out.inputs[k], out.active[k] = state.x, tick.u, tick.active_constraints
         state = plant.step(state, tick.u, dt)

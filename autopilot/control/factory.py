@@ -43,11 +43,10 @@ def actuator_du_max(vehicle: Vehicle, du_max: tuple[float, ...], dt_s: float) ->
     return (min(du_max[0], fin_step), min(du_max[1], fin_step), du_max[2])
 
 
-def limits_of(vehicle: Vehicle, du_max: tuple[float, float, float] | None = None, dt_s: float = 0.01) -> Limits:
-    """Actuator limits from the vehicle file; per-tick increments default to the paper's (1.6 deg, 1.6 deg, 0.48 N),
-    tightened to what the fins can slew in dt_s (actuator_du_max)."""
+def limits_of(vehicle: Vehicle, du_max: tuple[float, float, float] | None = None) -> Limits:
+    """Actuator limits from the vehicle file; per-tick increments default to the paper's (1.6 deg, 1.6 deg, 0.48 N)."""
     f = vehicle.limits.fin_max_rad
-    d = actuator_du_max(vehicle, du_max if du_max is not None else DU_MAX_TABLE_1, dt_s)
+    d = du_max if du_max is not None else DU_MAX_TABLE_1
     return Limits(u_min=(-f, -f, vehicle.limits.thrust_min_n), u_max=(f, f, vehicle.limits.thrust_max_n), du_max=d)
 
 
@@ -103,9 +102,12 @@ class MpcController:
         )
 
 
-def mpc_settings(vehicle: Vehicle, overrides: dict[str, Any] | None = None) -> MpcSettings:
-    """MpcSettings with the vehicle's limits and the paper's Table 1, then ``overrides`` (field: value); the fin
-    increments are then tightened to what the fins can slew in one sample (actuator_du_max).
+def mpc_settings(
+    vehicle: Vehicle, overrides: dict[str, Any] | None = None, actuator_increments: bool = True
+) -> MpcSettings:
+    """MpcSettings with the vehicle's limits and the paper's Table 1, then ``overrides`` (field: value); with
+    ``actuator_increments`` the fin increments are then tightened to what the fins can slew in one sample
+    (actuator_du_max), so that the MPC never plans a move the servo cannot make.
 
     ``backend`` may be given as a string ("gi", "daqp", "osqp", "analytic"). Unknown keys raise ValueError.
     """
@@ -122,6 +124,8 @@ def mpc_settings(vehicle: Vehicle, overrides: dict[str, Any] | None = None) -> M
                 raise ValueError(f"backend: unknown QP backend {value!r}") from exc
         kw[key] = tuple(value) if isinstance(value, list) else value
     s = MpcSettings(**kw)
+    if not actuator_increments:
+        return s
     return dataclasses.replace(s, du_max=actuator_du_max(vehicle, s.du_max, s.dt_s))
 
 
@@ -166,7 +170,10 @@ def build_controller(
         raise ValueError(f"unknown controller override(s) {sorted(unknown)}; use [controller.mpc] / [controller.pid]")
     engage = float(ov.get("engage_speed_m_s", engage_speed))
     mpc_s = mpc_settings(vehicle, ov.get("mpc"))
-    lim = limits_of(vehicle, (mpc_s.du_max[0], mpc_s.du_max[1], mpc_s.du_max[2]), mpc_s.dt_s)
+    # The PID keeps the configured per-tick limits (its tuning is the plant side's); the tightening to the fin
+    # slew is the MPC's, so that its prediction is what the fins do.
+    configured = mpc_settings(vehicle, ov.get("mpc"), actuator_increments=False).du_max
+    lim = limits_of(vehicle, (configured[0], configured[1], configured[2]))
     pid_s = pid_settings(ov.get("pid"))
     main: Controller
     if kind is Kind.LPV_MPC:
