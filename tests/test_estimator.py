@@ -337,8 +337,8 @@ def test_sensor_keys_survive_a_pickle_round_trip() -> None:
 
 
 def test_fin_monitor_reports_a_persistent_gyro_residual_once() -> None:
-    # The autopilot's consumer of the EKF's one-step gyro residual (autopilot.app.FinMonitor).
-    from autopilot.app import FIN_FAULT_HOLD_S, FIN_RESIDUAL_LIMIT_RAD_S, FIN_SETTLE_S, FinMonitor
+    # The autopilot's consumer of the EKF's one-step gyro residual (autopilot.estimation.fins.FinMonitor).
+    from autopilot.estimation.fins import FIN_FAULT_HOLD_S, FIN_RESIDUAL_LIMIT_RAD_S, FIN_SETTLE_S, FinMonitor
 
     fins = FinMonitor()
     steps = round((FIN_SETTLE_S + FIN_FAULT_HOLD_S + 1.5) / DT)
@@ -380,7 +380,7 @@ def test_model_error_keeps_the_filter_healthy_ungated_and_below_the_gyro_noise(
     """±20 % coefficients, ±5 % buoyancy and a 0.3 m/s current the filter is not told about, in closed loop
     (LPV-MPC on the estimate, the estimator's current and biases): healthy, no good measurement gated, q and r
     errors well below the raw gyro noise, and no fin-fault alarm from the gyro residual."""
-    from autopilot.app import FinMonitor
+    from autopilot.estimation.fins import FinMonitor
     from autopilot.control.base import Disturbance
     from autopilot.control.factory import Kind, build_controller
     from autopilot.model.actuators import ActuatorModel
