@@ -380,9 +380,9 @@ def test_model_error_keeps_the_filter_healthy_ungated_and_below_the_gyro_noise(
     """±20 % coefficients, ±5 % buoyancy and a 0.3 m/s current the filter is not told about, in closed loop
     (LPV-MPC on the estimate, the estimator's current and biases): healthy, no good measurement gated, q and r
     errors well below the raw gyro noise, and no fin-fault alarm from the gyro residual."""
-    from autopilot.estimation.fins import FinMonitor
     from autopilot.control.base import Disturbance
     from autopilot.control.factory import Kind, build_controller
+    from autopilot.estimation.fins import FinMonitor
     from autopilot.model.actuators import ActuatorModel
     from autopilot.model.plant import Plant
     from sitl.scenario import parse_scenario
