@@ -118,7 +118,8 @@ def mpc_settings(
     with ``actuator_increments`` the fin increments are then tightened to what the fins can slew in one sample
     (actuator_du_max), so that the MPC never plans a move the servo cannot make.
 
-    ``backend`` may be given as a string ("gi", "daqp", "osqp", "analytic"). Unknown keys raise ValueError.
+    ``backend`` may be given as a string ("auto", "gi", "riccati", "daqp", "osqp", "analytic"). Unknown keys
+    raise ValueError.
     """
     lim = limits_of(vehicle)
     kw: dict[str, Any] = {"u_min": lim.u_min, "u_max": lim.u_max, **TUNED_MPC}
