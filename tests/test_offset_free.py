@@ -148,3 +148,22 @@ def test_commanded_fin_increments_never_exceed_rate_times_ts() -> None:
     du = np.abs(np.diff(res.log.inputs[:, :2], axis=0))
     assert du.max() == pytest.approx(step, rel=1e-6)  # the limit is reached, and never exceeded
     assert np.all(du <= step * (1.0 + 1e-9))
+
+
+def test_stagewise_backend_predicts_with_the_disturbance_as_the_condensed_one() -> None:
+    """The Riccati backend has no affine terms: it tracks r − y_E instead, the same problem (same plan as GI)."""
+    from autopilot.control.mpc import Backend, LpvMpc
+    from autopilot.model.lpv import RemusLpv
+    from autopilot.model.state import TRACKED
+
+    x = np.array([1.4, 0.02, -0.01, 0.0, 0.01, 0.02, 0.02, 0.05, 0.3])
+    d = np.array([0.2, -0.25, 0.0, 0.02, 0.01, -0.03, 0.001, 0.004, -0.006])
+    ref = np.array([1.5, 0.02, -0.03])
+    plans = []
+    for backend in (Backend.GI, Backend.RICCATI):
+        mpc = LpvMpc(RemusLpv(NOMINAL), mpc_settings(NOMINAL, {"backend": backend, "observer_tau_s": None}), TRACKED)
+        mpc.reset(np.array([0.01, -0.01, 4.0]))
+        plans.append(mpc.step(x, ref, disturbance=d, with_plan=True).plan)
+    assert plans[0] is not None and plans[1] is not None
+    np.testing.assert_allclose(plans[1], plans[0], atol=1e-7)
+    assert np.max(np.abs(plans[0])) > 1e-4  # a plan that moves, not zeros on both sides

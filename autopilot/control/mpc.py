@@ -706,9 +706,7 @@ class LpvMpc:
                 # problem without them, tracking r − y_E, is the same problem.
                 affine_response(b.Ad, b.Ed, self._tracked, b.r, self._r_eff)
                 t1 = time.perf_counter_ns()
-                result = stagewise.solve(
-                    b.Ad, b.Bd, b.x_aug, self._r_eff, b.lb_box, b.ub_box, b.lb_cum, b.ub_cum, warm
-                )
+                result = stagewise.solve(b.Ad, b.Bd, b.x_aug, self._r_eff, b.lb_box, b.ub_box, b.lb_cum, b.ub_cum, warm)
             else:
                 b.floats[F_C0] = qp.build(b.Ad, b.Bd, b.Ed, b.x_aug, b.r)
                 t1 = time.perf_counter_ns()

@@ -307,6 +307,8 @@ class RemusLpv:
     (or with a zero time constant) the prediction has the 9 states and the thrust acts at once.
     """
 
+    nx: int = 9
+    """State dimension: 9, or 10 with the thrust lag (set per instance)."""
     nu = 3
     nd = ND
     bias_rows = BIAS_ROWS
