@@ -29,16 +29,11 @@ from autopilot.links.vehicle import open_vehicle_link
 from autopilot.model.plant_jit import JitPlant
 from autopilot.model.vehicle import load_vehicle
 from messages import mav
-from sitl.procrun import command, run_processes, setpoint, stop_process
+from sitl.frames import step_frames
+from sitl.procrun import free_port, run_processes, stop_process
 from sitl.scenario import load_scenario
 from sitl.sensors import SensorSuite
-from sitl.vehicle_sim import step_frames
-
-
-def free_port(kind: int = socket.SOCK_DGRAM) -> int:
-    with socket.socket(socket.AF_INET, kind) as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
+from sitl.setpoints import command, setpoint
 
 
 def lockstep_speed(link: str, seconds: float, busy_poll: bool | None = None) -> dict[str, float]:
