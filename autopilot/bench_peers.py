@@ -28,7 +28,7 @@ from typing import Any
 import numpy as np
 
 from autopilot.control.factory import mpc_settings
-from autopilot.control.mpc import Backend, LpvMpc
+from autopilot.control.mpc import Backend, LpvMpc, affine_response
 from autopilot.control.qp import DaqpSolver, GiSolver, QpResult, QpSolver, SolveStatus, cumulative_matrix
 from autopilot.control.riccati import RiccatiSolver
 from autopilot.model.lpv import RemusLpv
@@ -73,13 +73,15 @@ class _Capture:
         result = self.inner.solve(H, f, lb_box, ub_box, lb_cum, ub_cum, warm)
         if self.on:
             b = self.mpc._b  # the tick's stage data, as the controller scheduled it (the bench's own view)
+            r_eff = np.zeros_like(b.r)  # a stage-wise solver tracks r − y_E (the disturbance's affine terms)
+            affine_response(b.Ad, b.Ed, np.array(TRACKED, dtype=np.int64), b.r, r_eff)
             self.problems.append(
                 Problem(
                     H.copy(),
                     f.copy(),
                     (lb_box.copy(), ub_box.copy(), lb_cum.copy(), ub_cum.copy()),
                     None if warm is None else warm.copy(),
-                    (b.Ad.copy(), b.Bd.copy(), b.x_aug.copy(), b.r.copy()),
+                    (b.Ad.copy(), b.Bd.copy(), b.x_aug.copy(), r_eff),
                     result.active_constraints > 0,
                 )
             )
