@@ -2,17 +2,17 @@
 
 from __future__ import annotations
 
-import sys
 import time
 from dataclasses import dataclass
 
 import numpy as np
 
-from autopilot.control.base import Array, Limits, Supervisor
+from autopilot.control.base import Array, Disturbance, Limits, Supervisor
 from autopilot.control.factory import Kind, build_controller, limits_of
 from autopilot.model.plant import Plant
 from autopilot.model.vehicle import Vehicle, load_vehicle
 from sitl.log import RunLog
+from sitl.progress import ProgressBar
 from sitl.scenario import Scenario
 
 DT_S = 0.01
@@ -30,29 +30,6 @@ class RunResult:
 def scenario_vehicle(scenario: Scenario, vehicle: Vehicle | None = None) -> Vehicle:
     v = vehicle if vehicle is not None else load_vehicle(scenario.vehicle_file)
     return v.with_ballast(scenario.ballast_n) if scenario.ballast_n is not None else v
-
-
-class Progress:
-    """A one-line progress bar on stderr (only on a terminal, only for runs longer than a few seconds)."""
-
-    def __init__(self, label: str, total: int, enabled: bool) -> None:
-        self.label, self.total = label, total
-        self.enabled = enabled and sys.stderr.isatty()
-        self._last = -1
-
-    def update(self, k: int) -> None:
-        if not self.enabled:
-            return
-        pct = (100 * k) // self.total
-        if pct != self._last:
-            self._last = pct
-            bar = "#" * (pct // 4)
-            sys.stderr.write(f"\r{self.label:<10} [{bar:<25}] {pct:3d}%")
-            sys.stderr.flush()
-
-    def close(self) -> None:
-        if self.enabled:
-            sys.stderr.write("\n")
 
 
 def run_in_process(
@@ -83,9 +60,12 @@ def run_in_process(
     plant = Plant(plant_vehicle, np.array(scenario.current_ned_m_s, dtype=float))
     state = plant.initial(np.array(scenario.x0, dtype=float))
     u_prev = state.actuators.copy()  # the command in force at t = 0: fins centred, thrust at trim
+    # The runner feeds back the true state, so it hands the controller the true current too (a perfect
+    # estimator); the lumped biases are left to the controller (LPV-MPC's observer, the PID's integrators).
+    disturbance = Disturbance(current_ned_m_s=np.array(scenario.current_ned_m_s, dtype=float))
     ctrl.reset(u_prev)
     log = RunLog(n, DT_S, u_initial=u_prev.copy(), actual_initial=u_prev.copy())
-    bar = Progress(kind.value, n, progress and scenario.duration_s > 5.0)
+    bar = ProgressBar(kind.value, n, progress and scenario.duration_s > 5.0)
     rng = np.random.default_rng(scenario.seed)
     noise = np.zeros((n, 12))
     if feedback_noise is not None:
@@ -94,7 +74,7 @@ def run_in_process(
         x = state.x
         measured, ref = x + noise[k], refs[k]  # the sensor model, not the controller: outside the timing
         t0 = time.perf_counter_ns()
-        tick = ctrl.step(measured, ref)
+        tick = ctrl.step(measured, ref, disturbance)
         tick_us = (time.perf_counter_ns() - t0) / 1e3
         state = plant.step(state, tick.u, DT_S)
         log.record(float(t_grid[k]), x, refs[k], tick, tick_us, state.actuators)

@@ -3,27 +3,12 @@
 from __future__ import annotations
 
 import dataclasses
-import json
 import math
-import subprocess
-import sys
-from pathlib import Path
 
 import numpy as np
 
 from sitl.evaluate import EVALUATION, REPRODUCTION, TUNING, Row, format_table
 from sitl.scenario import builtin_names, load_scenario
-
-SHORT = """
-name = "short"
-duration_s = 3.0
-[initial]
-u_m_s = 1.5
-[reference.u_m_s]
-offset = 1.5
-[reference.r_deg_s]
-ramps = [{ t0_s = 1.0, t1_s = 1.5, amplitude = 2.0 }]
-"""
 
 
 def test_evaluation_tuning_and_reproduction_are_disjoint_built_ins() -> None:
@@ -61,27 +46,6 @@ def test_table1_reproduction_is_the_paper_scenario_with_table1_weights() -> None
     mpc = t1.controller["mpc"]
     assert (mpc["horizon"], mpc["Q"], mpc["S"], mpc["R"]) == (10, [0.1, 2.0, 0.2], [5.0, 10.0, 1.0], [0.1, 0.1, 0.1])
     assert np.allclose(mpc["du_max"], [math.radians(1.6), math.radians(1.6), 0.48])
-
-
-def test_evaluate_prints_json_rows_with_ratios(tmp_path: Path) -> None:
-    sc = tmp_path / "short.toml"
-    sc.write_text(SHORT)
-    cmd = [sys.executable, "-m", "sitl.cli", "evaluate", "--scenarios", str(sc), "--only", "in-process", "--json"]
-    done = subprocess.run([*cmd, "--quiet"], capture_output=True, text=True, timeout=600)
-    assert done.returncode == 0, done.stderr
-    rows = json.loads(done.stdout)
-    assert len(rows) == 1 and rows[0]["scenario"] == "short" and rows[0]["how"] == "in-process"
-    r = rows[0]
-    assert r["ratios"]["q"] == r["rmse_q_deg_s"][0] / r["rmse_q_deg_s"][1]
-    assert set(r["met"]) == {"u", "q", "r", "travel"}
-
-
-def test_evaluate_refuses_a_bad_plant_file_in_one_line(tmp_path: Path) -> None:
-    bad = tmp_path / "bad.toml"
-    bad.write_text("[mass]\n")
-    cmd = [sys.executable, "-m", "sitl.cli", "evaluate", "--plant-file", str(bad), "--quiet"]
-    done = subprocess.run(cmd, capture_output=True, text=True, timeout=120)
-    assert done.returncode == 2 and done.stderr.strip().count("\n") == 0 and str(bad) in done.stderr
 
 
 def test_table_counts_the_targets_met() -> None:

@@ -7,11 +7,14 @@ import enum
 import math
 from typing import Any
 
-from autopilot.control.base import Array, Controller, Limits, Mode, Status, Supervisor, Tick
+import numpy as np
+
+from autopilot.control.base import Array, Controller, Disturbance, Limits, Mode, Status, Supervisor, Tick
 from autopilot.control.mpc import Backend, LpvMpc, MpcSettings
 from autopilot.control.pid import Pid, PidGains, PidSettings
 from autopilot.control.qp import SolveStatus
-from autopilot.model.lpv import RemusLpv
+from autopilot.model.actuators import ActuatorModel
+from autopilot.model.lpv import BIAS, CURRENT, ND, THRUST_STATE, RemusLpv
 from autopilot.model.state import TRACKED
 from autopilot.model.vehicle import Vehicle
 
@@ -28,26 +31,63 @@ ENGAGE_SPEED_M_S = 0.5
 _STATUS = {SolveStatus.OK: Status.OK, SolveStatus.INACCURATE: Status.INACCURATE, SolveStatus.FAILED: Status.FAILED}
 
 
+DU_MAX_TABLE_1 = (math.radians(1.6), math.radians(1.6), 0.48)
+"""the paper's per-tick increment limits (rad, rad, N)"""
+
+
+def actuator_du_max(vehicle: Vehicle, du_max: tuple[float, ...], dt_s: float) -> tuple[float, float, float]:
+    """Per-tick increment limits the actuators can follow: for each fin the tighter of the configured limit and
+    the slew rate times the sample time (a larger command increment would only be slewed by the servo, so the
+    prediction would not be what happens); thrust keeps the configured limit (its lag is not a rate limit)."""
+    fin_step = ActuatorModel.of(vehicle).fin_step_rad(dt_s)
+    return (min(du_max[0], fin_step), min(du_max[1], fin_step), du_max[2])
+
+
 def limits_of(vehicle: Vehicle, du_max: tuple[float, float, float] | None = None) -> Limits:
     """Actuator limits from the vehicle file; per-tick increments default to the paper's (1.6 deg, 1.6 deg, 0.48 N)."""
     f = vehicle.limits.fin_max_rad
-    d = du_max if du_max is not None else (math.radians(1.6), math.radians(1.6), 0.48)
+    d = du_max if du_max is not None else DU_MAX_TABLE_1
     return Limits(u_min=(-f, -f, vehicle.limits.thrust_min_n), u_max=(f, f, vehicle.limits.thrust_max_n), du_max=d)
 
 
+def disturbance_vector(disturbance: Disturbance | None, out: Array) -> Array | None:
+    """The REMUS LPV model's d (lpv.ND,): current, then biases (zeros when not given); None without one."""
+    if disturbance is None:
+        return None
+    out[CURRENT] = disturbance.current_ned_m_s
+    out[BIAS] = 0.0 if disturbance.bias is None else disturbance.bias
+    return out
+
+
 class MpcController:
-    """LpvMpc behind the Controller interface."""
+    """LpvMpc behind the Controller interface.
+
+    With a model that predicts the thrust lag (``RemusLpv(..., thrust_lag=True)``, nx = 10) the controller keeps
+    the actual thrust as the actuator model (``autopilot.model.actuators``) takes it from the commands it sent,
+    and hands it to the prediction as the 10th state.
+    """
 
     mode = Mode.LPV_MPC
 
-    def __init__(self, mpc: LpvMpc) -> None:
+    def __init__(self, mpc: LpvMpc, actuators: ActuatorModel | None = None) -> None:
         self.mpc = mpc
+        self._d = np.zeros(ND)
+        self._actuators = actuators
+        self._x = np.zeros(mpc.nx)
+        self._actual = np.zeros(3)
 
     def reset(self, u_prev: Array) -> None:
         self.mpc.reset(u_prev)
+        self._actual = np.array(u_prev, dtype=np.float64)  # a hand-over starts from a settled thrust
 
-    def step(self, x: Array, ref: Array) -> Tick:
-        out = self.mpc.step(x[:9], ref)
+    def step(self, x: Array, ref: Array, disturbance: Disturbance | None = None) -> Tick:
+        xm = self._x
+        xm[:9] = x[:9]
+        if xm.size > 9:
+            xm[THRUST_STATE] = self._actual[2]
+        out = self.mpc.step(xm, ref, disturbance=disturbance_vector(disturbance, self._d))
+        if self._actuators is not None:
+            self._actual = self._actuators.step(self._actual, out.u, self.mpc.settings.dt_s)
         status = Status.DEADLINE_OVERRUN if out.overrun else _STATUS[out.status]
         return Tick(
             u=out.u,
@@ -63,16 +103,21 @@ class MpcController:
 
 
 TUNED_MPC: dict[str, tuple[float, float, float]] = {
-    "Q": (0.1, 2.0, 0.2),
-    "S": (5.0, 10.0, 1.0),
-    "R": (0.1, 0.1, 0.1),
+    "Q": (0.1599, 2.0, 0.2621),
+    "S": (8.088, 7.393, 0.9987),
+    "R": (0.1583, 0.08313, 0.0344),
 }
-"""The product's LPV-MPC weights (diagonals), chosen by scripts/tune.py on the tuning scenarios (docs/tuning.md);
-the paper's Table 1 values are MpcSettings' own defaults and the scenario paper_table1."""
+"""The product's LPV-MPC weights (diagonals), chosen by scripts/tune.py on the tuning scenarios with the same
+budget as the PID's gains (docs/evaluation.md); the paper's Table 1 values are MpcSettings' own defaults and the
+scenario paper_table1."""
 
 
-def mpc_settings(vehicle: Vehicle, overrides: dict[str, Any] | None = None) -> MpcSettings:
-    """MpcSettings with the vehicle's limits and the tuned weights TUNED_MPC, then ``overrides`` (field: value).
+def mpc_settings(
+    vehicle: Vehicle, overrides: dict[str, Any] | None = None, actuator_increments: bool = True
+) -> MpcSettings:
+    """MpcSettings with the vehicle's limits and the tuned weights TUNED_MPC, then ``overrides`` (field: value);
+    with ``actuator_increments`` the fin increments are then tightened to what the fins can slew in one sample
+    (actuator_du_max), so that the MPC never plans a move the servo cannot make.
 
     ``backend`` may be given as a string ("auto", "gi", "riccati", "daqp", "osqp", "analytic"). Unknown keys
     raise ValueError.
@@ -89,7 +134,10 @@ def mpc_settings(vehicle: Vehicle, overrides: dict[str, Any] | None = None) -> M
             except KeyError as exc:
                 raise ValueError(f"backend: unknown QP backend {value!r}") from exc
         kw[key] = tuple(value) if isinstance(value, list) else value
-    return MpcSettings(**kw)
+    s = MpcSettings(**kw)
+    if not actuator_increments:
+        return s
+    return dataclasses.replace(s, du_max=actuator_du_max(vehicle, s.du_max, s.dt_s))
 
 
 def pid_settings(overrides: dict[str, Any] | None = None) -> PidSettings:
@@ -133,11 +181,15 @@ def build_controller(
         raise ValueError(f"unknown controller override(s) {sorted(unknown)}; use [controller.mpc] / [controller.pid]")
     engage = float(ov.get("engage_speed_m_s", engage_speed))
     mpc_s = mpc_settings(vehicle, ov.get("mpc"))
-    lim = limits_of(vehicle, (mpc_s.du_max[0], mpc_s.du_max[1], mpc_s.du_max[2]))
+    # The PID keeps the configured per-tick limits (its tuning is the plant side's); the tightening to the fin
+    # slew is the MPC's, so that its prediction is what the fins do.
+    configured = mpc_settings(vehicle, ov.get("mpc"), actuator_increments=False).du_max
+    lim = limits_of(vehicle, (configured[0], configured[1], configured[2]))
     pid_s = pid_settings(ov.get("pid"))
     main: Controller
     if kind is Kind.LPV_MPC:
-        main = MpcController(LpvMpc(RemusLpv(vehicle), mpc_s, TRACKED))
+        model = RemusLpv(vehicle, thrust_lag=mpc_s.thrust_lag)
+        main = MpcController(LpvMpc(model, mpc_s, TRACKED), ActuatorModel.of(vehicle))
     elif kind is Kind.NMPC:
         main = _nmpc_controller(vehicle, mpc_s)
     else:

@@ -24,7 +24,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-from autopilot.control.base import Mode, Supervisor, Tick
+from autopilot.control.base import Disturbance, Mode, Supervisor, Tick
 from autopilot.estimation.ekf import Estimator
 from autopilot.estimation.fins import FIN_MIN_SPEED_M_S, FinMonitor
 from autopilot.estimation.readiness import Convergence, SensorAges, prearm_failure
@@ -172,7 +172,8 @@ class VehicleCore:
             ref = self.ref.copy()
             if self.fs.setpoint:
                 ref[1:] = 0.0
-            tick = self.ctrl.step(self.ekf.x, ref)
+            ekf = self.ekf
+            tick = self.ctrl.step(ekf.x, ref, Disturbance(ekf.current_ned, ekf.bias))  # offset-free MPC
             self.tick = tick
             if tick.fallback:
                 self.count.fallbacks += 1
