@@ -5,21 +5,25 @@ controller rebuilds rate-limited. The core runs in this process on fake links; t
 from __future__ import annotations
 
 import pytest
-from test_fuzz import _core as _cached_core
-from test_fuzz import _FakeGcs, _FakeLink, _sensor_step
 
 from autopilot.app import Autopilot
 from autopilot.estimation.readiness import CONVERGE_WINDOW_S
 from autopilot.manager.core import REBUILD_MIN_INTERVAL_S
 from messages import mav
-from sitl.procrun import command
+from sitl.setpoints import command
+from tests.support.fakes import FakeGcs as _FakeGcs
+from tests.support.fakes import FakeLink as _FakeLink
+from tests.support.fakes import make_core
+from tests.support.fakes import sensor_step as _sensor_step
 
 STEPS_PER_S = 100
 
 
 def _core() -> tuple[Autopilot, _FakeGcs, _FakeLink]:
-    """A fresh autopilot on fake links (test_fuzz's helper is cached: one core shared by its tests)."""
-    return _cached_core.__wrapped__()
+    """A fresh autopilot on fake links."""
+    core = make_core()
+    core[0].warm_up()
+    return core
 
 
 def _steps(app: Autopilot, k0: int, n: int) -> int:

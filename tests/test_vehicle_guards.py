@@ -14,9 +14,12 @@ import pytest
 from autopilot.model.vehicle import load_vehicle
 from messages import mav
 from messages.mav import Message
+from sitl.frames import DT_USEC
 from sitl.guards import ActuatorTimeout, SessionGuard
+from sitl.lockstep import SimConfig
 from sitl.sensors import SensorSettings
-from sitl.vehicle_sim import DT_USEC, SimConfig, TruthLog, VehicleSim
+from sitl.truth_log import TruthLog
+from sitl.vehicle_sim import VehicleSim
 
 THRUST_N = 8.0
 
@@ -136,8 +139,8 @@ def test_only_the_first_autopilot_session_commands_the_vehicle(
 ) -> None:
     owner, intruder = Autopilot(0x1111, THRUST_N), Autopilot(0x2222, -THRUST_N)
     sim = simulate([owner, intruder], 40, realtime)
-    assert sim.k == 40
-    assert sim.state.actuators[2] > 0.5 * THRUST_N  # the owner's thrust, never the intruder's
+    assert sim.sim.k == 40
+    assert sim.sim.state.actuators[2] > 0.5 * THRUST_N  # the owner's thrust, never the intruder's
     assert sim.stats.foreign_frames >= 40
     lines = [ln for ln in capsys.readouterr().err.splitlines() if "second autopilot" in ln]
     assert len(lines) == 1 and "0x00002222" in lines[0] and "0x00001111" in lines[0]
@@ -148,14 +151,14 @@ def test_realtime_actuators_go_neutral_when_the_commands_stop() -> None:
     sim = simulate([ap], 100, realtime=True)
     timeout_steps = round(sim.cfg.actuator_timeout_s / 0.01)
     assert sim.stats.actuator_timeouts == 1
-    last = sim.timeout.fresh_k
+    last = sim.sim.timeout.fresh_k
     assert last is not None and 28 <= last <= 31  # the step the last command arrived in
     assert sim.stats.timeout_steps == 100 - last - timeout_steps  # neutral from the timeout to the end
-    assert abs(sim.state.actuators[2]) < 0.5  # thrust decayed toward zero (the model's lag, no jump)
+    assert abs(sim.sim.state.actuators[2]) < 0.5  # thrust decayed toward zero (the model's lag, no jump)
 
 
 def test_realtime_actuators_hold_a_command_for_less_than_the_timeout() -> None:
     ap = Autopilot(0x1111, THRUST_N, last_step=30)
     sim = simulate([ap], 31 + round(0.9 * 0.25 / 0.01), realtime=True)
     assert sim.stats.actuator_timeouts == 0
-    assert sim.state.actuators[2] > 0.5 * THRUST_N
+    assert sim.sim.state.actuators[2] > 0.5 * THRUST_N
