@@ -21,7 +21,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from autopilot.control.base import Array, Limits, Mode, Tick
+from autopilot.control.base import Array, Disturbance, Limits, Mode, Tick
 from autopilot.model.state import Q, R, U
 
 _MEAS = (U, Q, R)
@@ -103,7 +103,8 @@ class Pid:
         u = max(u_m_s, s.schedule_min_speed_m_s) if np.isfinite(u_m_s) else s.schedule_speed_m_s
         return float((s.schedule_speed_m_s / u) ** 2)
 
-    def step(self, x: Array, ref: Array) -> Tick:
+    def step(self, x: Array, ref: Array, disturbance: Disturbance | None = None) -> Tick:
+        """One tick; ``disturbance`` is not used (the integrators take out a constant one)."""
         s = self.settings
         y = np.array([x[_MEAS[i]] for i in _LOOP_OF_INPUT])
         r = np.array([ref[i] for i in _LOOP_OF_INPUT])
