@@ -152,8 +152,9 @@ def test_riccati_controller_replays_the_gi_controller(horizon: int) -> None:
         assert a.plan is not None and b.plan is not None
         assert a.status is SolveStatus.OK and not a.fallback
         scale = 1.0 + float(np.max(np.abs(b.plan)))
-        np.testing.assert_allclose(a.plan, b.plan, atol=1e-6 * scale)
-        np.testing.assert_allclose(a.u, b.u, atol=1e-6 * scale)
+        # An interior point stops ~1e-6 inside a bound the active set sits on (measured up to 1.01e-6).
+        np.testing.assert_allclose(a.plan, b.plan, atol=3e-6 * scale)
+        np.testing.assert_allclose(a.u, b.u, atol=3e-6 * scale)
         assert a.cost == pytest.approx(b.cost, rel=1e-6, abs=1e-9)
         active += b.active_constraints > 0
         for mpc in mpcs:  # the same u_{k-1} for the next tick (the two differ by rounding otherwise)
