@@ -41,6 +41,10 @@ from messages.mav import Message
 LINK_DOWN_WALL_S = 2.0
 """No sensor frame for this wall time on a link that cannot tell (UDP): the vehicle link is lost."""
 HELLO_PERIOD_S = 0.2
+GCS_READS_PER_PASS = 32
+"""Ground-station datagrams read per loop pass (each pass also polls the vehicle link, up to 2 ms): no input
+stream can starve the step; the rest waits in the socket (the kernel drops what overflows), passes that hit
+the budget are counted (`gcs_budget_hits`)."""
 _SENSOR_TYPES = frozenset({"ATTITUDE", "REMUS_DVL", "HIL_SENSOR"})
 
 
@@ -69,6 +73,9 @@ class AppConfig:
     """Sent by STATUSTEXT WARNING at start and to the first GCS heard (e.g. an unsigned link open to the network)."""
     vehicle_spin_s: float = 0.0
     """Lockstep only: busy-poll the vehicle link up to this long before sleeping (0: never; costs a core)."""
+    session_id: int = 0
+    """Random non-zero id of this process on the vehicle link (the `session` of REMUS_SIM_CONTROL and
+    REMUS_ACTUATOR: the vehicle follows one autopilot session); 0: not given."""
 
 
 def controller_builder(cfg: AppConfig) -> Callable[[ParamTable], Supervisor]:
@@ -100,6 +107,7 @@ class Autopilot:
         self.cfg, self.gcs, self.link = cfg, gcs, link
         self.status = StatusReporter(gcs.send, time.monotonic)
         self.core = VehicleCore(cfg.vehicle, cfg.params, self.status, controller_builder(cfg))
+        self.core.session_id = cfg.session_id
         self.status.history = self.core.count.status  # one history: the core's counters keep it
         self.station = GroundStation(
             self.core,
@@ -145,7 +153,9 @@ class Autopilot:
             spin = self.cfg.vehicle_spin_s if time.monotonic() - self._sensor_wall < SPIN_IDLE_S else 0.0
             for m in self.link.poll(0.002, spin):
                 self.on_vehicle(m)
-            for m in self.gcs.poll(0.0):
+            msgs, more = self.gcs.poll_budget(GCS_READS_PER_PASS)  # the vehicle's step first: a bounded share
+            self.core.count.gcs_budget_hits += more
+            for m in msgs:
                 self.on_gcs(m)
             self.housekeeping(time.monotonic())
             self._notifier.ping()  # rate-limited; a hung loop stops pinging and systemd restarts the service
@@ -197,6 +207,7 @@ class Autopilot:
                 step=t // wire.STEP_USEC,
                 command=mav.REMUS_SIM_COMMAND_HELLO,
                 seq=self._hello_seq,
+                session=self.cfg.session_id,
             )
         )
         self._hello_seq += 1

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import secrets
 import sys
 
 from autopilot import cliargs
@@ -38,7 +39,8 @@ failsafes (each announced by STATUSTEXT, cleared with another when the cause goe
   sensors stale     --realtime only: no HIL_SENSOR for FS_SENS_TIMEOUT s (wall clock); in lockstep the
                     vehicle waits for us, so there is nothing to command
   estimator         EKF unhealthy: neutral fins, zero thrust, EKF re-initialised from the next ATTITUDE/DVL;
-                    then SURFACE, latched until another mode is chosen
+                    cleared only once the filter has converged again (1 s of vehicle time, as the pre-arm check); with
+                    FS_EST_ACTION = 1 then SURFACE, latched until another mode is chosen
   vehicle link      Zenoh peer token gone, or no sensor frame for 2 s: reported (CRITICAL), HELLO re-sent
 
 signing (--signing-key FILE, --vehicle-signing-key FILE): MAVLink 2 signing of the link, key file mode 600,
@@ -93,7 +95,7 @@ def build_parser() -> argparse.ArgumentParser:
         "--controller",
         choices=[Kind.LPV_MPC.value, Kind.PID.value],  # the NMPC is a benchmark peer (sitl run --in-process)
         default=Kind.LPV_MPC.value,
-        help="controller above the engage speed (default lpv-mpc; parameter CTRL_KIND switches it at run time)",
+        help="controller above the engage speed (default lpv-mpc; parameter CTRL_KIND switches it while disarmed)",
     )
     p.add_argument("--vehicle-file", default=None, help="vehicle TOML (default: the built-in REMUS 100)")
     p.add_argument("--ballast-n", type=cliargs.number_type(-100.0, 100.0), default=None, help="W - B override (N)")
@@ -206,6 +208,7 @@ def _main(argv: list[str]) -> int:
         inject_deadline_overrun_every=args.inject_deadline_overrun_every,
         log_path=args.log,
         vehicle_spin_s=args.spin_us * 1e-6,
+        session_id=secrets.randbits(32) or 1,
     )
     stop = StopSignals()  # before any link opens: threads started from here on cannot take the signals
     source = (args.sysid, mav.MAV_COMP_ID_AUTOPILOT1)
