@@ -98,7 +98,8 @@ def test_structural_parameters_change_only_while_disarmed(name: str) -> None:
     _param_set(app, name, 1.0 if name == "CTRL_KIND" else 37.0)
     assert app.core.params[name] == before
     values = [m for m in gcs.sent if mav.msg_type(m) == "PARAM_VALUE"]
-    assert values[-1].param_value == before  # the answer carries the unchanged value
+    last = values[-1]
+    assert mav.param_from_wire(last.param_value, last.param_type) == before  # the unchanged value (INT32)
 
 
 def test_a_parameter_flood_rebuilds_the_controller_at_most_once_per_interval() -> None:

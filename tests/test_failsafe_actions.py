@@ -9,7 +9,6 @@ import math
 
 import numpy as np
 import pytest
-from test_fuzz import _FakeGcs, _FakeLink, _sensor_step
 
 from autopilot.app import AppConfig, Autopilot
 from autopilot.control.factory import Kind
@@ -17,7 +16,10 @@ from autopilot.manager.modes import FlightMode
 from autopilot.manager.params import ParamTable
 from autopilot.model.vehicle import load_vehicle
 from messages import mav
-from sitl.procrun import command, setpoint
+from sitl.setpoints import command, setpoint
+from tests.support.fakes import FakeGcs as _FakeGcs
+from tests.support.fakes import FakeLink as _FakeLink
+from tests.support.fakes import sensor_step as _sensor_step
 
 GCS = (255, 190)
 
@@ -68,7 +70,7 @@ def _armed_rig(fs_action: int) -> Rig:
     r = Rig()
     _set(r, "FS_ACTION", float(fs_action))
     _set(r, "FS_SP_TIMEOUT", 0.3)
-    r.step(5)
+    r.step(150)  # the pre-arm check wants the estimator converged for 1 s
     r.send(command(mav.MAV_CMD_COMPONENT_ARM_DISARM, 1.0))
     assert r.ack(mav.MAV_CMD_COMPONENT_ARM_DISARM) == mav.MAV_RESULT_ACCEPTED
     return r
@@ -135,7 +137,7 @@ def test_unimplemented_mode_and_sub_mode_are_denied_with_the_reason(warm: None) 
 
 def test_setpoints_of_a_gcs_that_did_not_arm_are_dropped_at_arming(warm: None) -> None:
     r = Rig()
-    r.step(5)
+    r.step(150)  # the pre-arm check wants the estimator converged for 1 s
     r.send(setpoint(0.0, math.radians(3.0)), src=(255, 1))  # another ground station, before arming
     assert r.core.ref[2] == pytest.approx(math.radians(3.0))
     r.send(command(mav.MAV_CMD_COMPONENT_ARM_DISARM, 1.0))  # GCS arms

@@ -27,11 +27,12 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from proc_pair import realtime_pair
 
 from messages import mav
 from messages.mav import Message
-from sitl.procrun import command, free_port, setpoint
+from sitl.procrun import free_port
+from sitl.setpoints import command, setpoint
+from tests.support.procs import realtime_pair
 
 pytestmark = pytest.mark.processes
 
