@@ -87,6 +87,21 @@ MAV_PROTOCOL_CAPABILITY_SET_ATTITUDE_TARGET: Final[int] = _r.MAV_PROTOCOL_CAPABI
 MAV_PROTOCOL_CAPABILITY_MAVLINK2: Final[int] = _r.MAV_PROTOCOL_CAPABILITY_MAVLINK2
 
 MAV_PARAM_TYPE_REAL32: Final[int] = _r.MAV_PARAM_TYPE_REAL32
+MAV_PARAM_TYPE_INT32: Final[int] = _r.MAV_PARAM_TYPE_INT32
+MAV_PARAM_ERROR_DOES_NOT_EXIST: Final[int] = _r.MAV_PARAM_ERROR_DOES_NOT_EXIST
+MAV_PARAM_ERROR_VALUE_OUT_OF_RANGE: Final[int] = _r.MAV_PARAM_ERROR_VALUE_OUT_OF_RANGE
+MAV_PARAM_ERROR_READ_ONLY: Final[int] = _r.MAV_PARAM_ERROR_READ_ONLY
+MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_BYTEWISE: Final[int] = _r.MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_BYTEWISE
+MAV_PROTOCOL_CAPABILITY_COMMAND_INT: Final[int] = _r.MAV_PROTOCOL_CAPABILITY_COMMAND_INT
+MAV_STANDARD_MODE_NON_STANDARD: Final[int] = _r.MAV_STANDARD_MODE_NON_STANDARD
+MAV_STANDARD_MODE_ALTITUDE_HOLD: Final[int] = _r.MAV_STANDARD_MODE_ALTITUDE_HOLD
+MAV_MODE_PROPERTY_ADVANCED: Final[int] = _r.MAV_MODE_PROPERTY_ADVANCED
+MAV_MISSION_TYPE_MISSION: Final[int] = _r.MAV_MISSION_TYPE_MISSION
+MAV_MISSION_ACCEPTED: Final[int] = _r.MAV_MISSION_ACCEPTED
+MAV_MISSION_UNSUPPORTED: Final[int] = _r.MAV_MISSION_UNSUPPORTED
+MAV_CMD_DO_SET_STANDARD_MODE: Final[int] = _r.MAV_CMD_DO_SET_STANDARD_MODE
+MAV_PARAM_EXT_TYPE_REAL32: Final[int] = _r.MAV_PARAM_EXT_TYPE_REAL32
+PARAM_ACK_FAILED: Final[int] = _r.PARAM_ACK_FAILED
 
 MAV_SEVERITY_EMERGENCY: Final[int] = _r.MAV_SEVERITY_EMERGENCY
 MAV_SEVERITY_ALERT: Final[int] = _r.MAV_SEVERITY_ALERT
@@ -284,6 +299,30 @@ def packed_message(name: str, /, **fields: FieldValue) -> PackedMessage:
     return PackedMessage(lay, fields, payload.rstrip(b"\0") or payload[:1])  # MAVLink 2 truncation
 
 
+_PARAM_INT_FORMATS: Final = {1: "<Bxxx", 2: "<bxxx", 3: "<Hxx", 4: "<hxx", 5: "<I", 6: "<i"}
+"""MAV_PARAM_TYPE_UINT8..INT32 -> how the integer sits in param_value's four bytes (little-endian, as sent)."""
+
+
+def param_to_wire(value: float, param_type: int) -> float:
+    """The float to put in PARAM_VALUE / PARAM_SET.param_value for `value` of MAV_PARAM_TYPE `param_type`:
+    the value itself for REAL32, the integer's bytes reinterpreted as a float for the integer types (the
+    MAVLink "bytewise" encoding, MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_BYTEWISE, as MAVSDK and QGC read it)."""
+    fmt = _PARAM_INT_FORMATS.get(param_type)
+    if fmt is None:
+        return float(value)
+    as_float: float = struct.unpack("<f", struct.pack(fmt, int(value)))[0]
+    return as_float
+
+
+def param_from_wire(wire_value: float, param_type: int) -> float:
+    """The inverse of `param_to_wire`: the value a PARAM_VALUE / PARAM_SET of `param_type` carries."""
+    fmt = _PARAM_INT_FORMATS.get(param_type)
+    if fmt is None:
+        return float(wire_value)
+    as_int: int = struct.unpack(fmt, struct.pack("<f", wire_value))[0]
+    return float(as_int)
+
+
 def msg_type(m: Message) -> str:
     """Message name, e.g. "HEARTBEAT"."""
     return m.get_type()
@@ -341,7 +380,9 @@ class Codec:
     unknown message id: unknown ids cannot be CRC- or signature-checked); with signing on also
     `good_signatures`, `bad_signatures` (signed, wrong key or replayed timestamp, rejected),
     `unsigned_rejected`, `unsigned_accepted` (let through by `allow_unsigned`, including badly signed frames
-    of an allowed id: pymavlink's rule).
+    of an allowed id: pymavlink's rule), `old_streams_rejected` (a stream this codec has not seen yet whose
+    first timestamp is older than signing's start: a frame captured before a restart, replayed; also counted
+    in `bad_signatures`).
     """
 
     def __init__(self, source_system: int, source_component: int, *, stream: bool = False) -> None:
@@ -357,6 +398,8 @@ class Codec:
         self.bad_signatures = 0
         self.unsigned_accepted = 0
         self.unsigned_rejected = 0
+        self.old_streams_rejected = 0
+        self._not_before = 0
 
     def ignore(self, message_ids: frozenset[int]) -> None:
         """Datagram mode: skip whole frames of these ids without decoding them (no CRC, signature or unpack work;
@@ -458,8 +501,23 @@ class Codec:
         signing.sign_outgoing = True
         signing.link_id = link_id
         signing.timestamp = max(signing.timestamp, _signing_now())
+        # Replay protection across restarts: pymavlink accepts a new stream up to 60 s behind our clock, so a
+        # frame captured before this process started works again once. Refuse new streams older than now.
+        self._not_before = signing.timestamp
+        self._mav.check_signature = self._check_signature
         self._allow_unsigned = allow_unsigned
         signing.allow_unsigned_callback = self._allow if allow_unsigned is not None else None
+
+    def _check_signature(self, msgbuf: bytearray, src_system: int, src_component: int) -> bool:
+        """pymavlink's check, after refusing a new stream whose timestamp predates signing's start."""
+        stream = (msgbuf[-13], src_system, src_component)
+        if stream not in self._mav.signing.stream_timestamps:
+            low, high = struct.unpack("<IH", msgbuf[-12:-6])
+            if low + (high << 32) < self._not_before:
+                self.old_streams_rejected += 1
+                return False
+        ok: bool = type(self._mav).check_signature(self._mav, msgbuf, src_system, src_component)
+        return ok
 
     def disable_signing(self) -> None:
         """Stop signing and accept unsigned frames again."""
@@ -552,6 +610,7 @@ class Connection:
         datagram = isinstance(self._conn, mavutil.mavudp | mavutil.mavmcast)
         self.codec = Codec(source_system, source_component, stream=not datagram)
         self._tlog: IO[bytes] | None = None
+        self._exhausted = False
         self._tlog_vehicle = tlog_clock == "vehicle"
         self._tlog_epoch_us = int(time.time() * 1e6)
         self._vehicle_us = 0
@@ -624,9 +683,22 @@ class Connection:
     ) -> None:
         self.close()
 
-    def _drain(self) -> list[Message]:
+    def poll_budget(self, max_reads: int) -> tuple[list[Message], bool]:
+        """Without waiting: the messages of at most `max_reads` reads (datagrams, or stream chunks), and True
+        when the budget ran out (more may be waiting: it stays in the socket for the next call, where the
+        kernel drops what no longer fits). For a loop whose own work must come first."""
+        self._exhausted = False
+        out = self._drain(max_reads)
+        return out, self._exhausted
+
+    def _drain(self, limit: int | None = None) -> list[Message]:
         out: list[Message] = []
+        reads = 0
         while True:
+            if limit is not None and reads >= limit:
+                self._exhausted = True
+                break
+            reads += 1
             try:
                 data = self._conn.recv(_MAX_READ)
             except OSError:  # link reset (tcp): pymavlink reconnects on the next read/write

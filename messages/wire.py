@@ -10,9 +10,9 @@ GRAVITY_M_S2 = 9.81
 STEP_USEC = 10_000
 """One lockstep step of vehicle time (µs): REMUS_ACTUATOR.step = time_usec // STEP_USEC."""
 
-SETPOINT_TYPE_MASKS = (0x80, 0x81, 0xC0, 0xC1)
-"""SET_ATTITUDE_TARGET type_masks the autopilot takes: attitude ignored (0x80); roll rate (0x01) and thrust
-(0x40) may be ignored too. Any other mask is rejected."""
+SETPOINT_TYPE_MASKS = (0x81, 0xC1)
+"""SET_ATTITUDE_TARGET type_masks the autopilot takes (messages/README.md): attitude (0x80) and roll rate (0x01)
+ignored, thrust (0x40) may be ignored too. Any other mask is rejected."""
 
 
 def depth_to_abs_pressure_hpa(depth_m: float) -> float:

@@ -23,6 +23,7 @@ from messages import mav
 from messages.mav import Message
 from sitl.faults import StuckFin
 from sitl.frames import DT_USEC, step_frames
+from sitl.guards import ACTUATOR_TIMEOUT_S, ActuatorTimeout, SessionGuard
 from sitl.sensors import SensorSettings, SensorSuite
 from sitl.truth_log import LogRow
 
@@ -44,6 +45,12 @@ class SimStats:
     """REMUS_ACTUATOR received outside the fin / thrust limits (the autopilot must never send one)."""
     missed: int = 0
     """Real time: steps integrated without a command answering them (lost or late); printed with --debug-events."""
+    actuator_timeouts: int = 0
+    """Real time: how often no fresh command came for the actuator timeout (fins neutral, thrust zero)."""
+    timeout_steps: int = 0
+    """Real time: steps flown neutral because of the actuator timeout."""
+    foreign_frames: int = 0
+    """Frames of a second autopilot session refused (one autopilot per vehicle)."""
     first_step_wall: float | None = None
     last_step_wall: float | None = None
     """Monotonic wall times (s) of the first and the last step taken."""
@@ -95,6 +102,8 @@ class SimConfig:
     """Print each HELLO received (an autopilot start or restart) and, at exit, the HELLO and missed counts."""
     spin_s: float = 0.0
     """Lockstep only: busy-poll the link up to this long (s) before sleeping (0: never; costs a core)."""
+    actuator_timeout_s: float = ACTUATOR_TIMEOUT_S
+    """Real time: no fresh command for this long -> neutral fins, zero thrust (sitl/guards.py)."""
 
 
 class Lockstep:
@@ -114,6 +123,8 @@ class Lockstep:
         """A HELLO has been answered: step 0's frames exist."""
         self.held_command = np.zeros(3)  # real time: the command in force (zero-order hold)
         self._held_usec = -1
+        self.timeout = ActuatorTimeout(cfg.actuator_timeout_s, DT_S)
+        self.sessions = SessionGuard()
         self._seq = 0
         self.plant.body.rk4_step(self.x, np.zeros(3), DT_S, cfg.current_ned)  # compile before the link carries traffic
 
@@ -183,7 +194,22 @@ class Lockstep:
             ok = int(m.armed) == 1 and bool(np.all(np.isfinite(cmd)))
             self.held_command = cmd if ok else np.zeros(3)
             self._held_usec = t
+            self.timeout.fresh(self.k)
         return t == self.k * DT_USEC
+
+    def realtime_command(self) -> Array:
+        """Real time: the command to fly step k with: the held one, or neutral once it outlived the actuator
+        timeout (as a servo or ESC node: a command never outlives it)."""
+        neutral = self.timeout.neutral(self.k)
+        self.stats.actuator_timeouts, self.stats.timeout_steps = self.timeout.timeouts, self.timeout.neutral_steps
+        return np.zeros(3) if neutral else self.held_command
+
+    def admit(self, session: int, hello: bool, wall_s: float) -> bool:
+        """One autopilot per vehicle: False (counted) for a frame of a second session."""
+        ok = self.sessions.admit(session, hello, wall_s)
+        if not ok:
+            self.stats.foreign_frames += 1
+        return ok
 
     def advance(self, command: Array, armed: bool, wall_s: float) -> LogRow:
         """Integrate step k with `command` and move to k + 1; returns step k's truth-log row, for the caller to

@@ -7,7 +7,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from autopilot.control.base import Array, Limits, Supervisor
+from autopilot.control.base import Array, Disturbance, Limits, Supervisor
 from autopilot.control.factory import Kind, build_controller, limits_of
 from autopilot.model.plant import Plant
 from autopilot.model.vehicle import Vehicle, load_vehicle
@@ -60,6 +60,9 @@ def run_in_process(
     plant = Plant(plant_vehicle, np.array(scenario.current_ned_m_s, dtype=float))
     state = plant.initial(np.array(scenario.x0, dtype=float))
     u_prev = state.actuators.copy()  # the command in force at t = 0: fins centred, thrust at trim
+    # The runner feeds back the true state, so it hands the controller the true current too (a perfect
+    # estimator); the lumped biases are left to the controller (LPV-MPC's observer, the PID's integrators).
+    disturbance = Disturbance(current_ned_m_s=np.array(scenario.current_ned_m_s, dtype=float))
     ctrl.reset(u_prev)
     log = RunLog(n, DT_S, u_initial=u_prev.copy(), actual_initial=u_prev.copy())
     bar = ProgressBar(kind.value, n, progress and scenario.duration_s > 5.0)
@@ -71,7 +74,7 @@ def run_in_process(
         x = state.x
         measured, ref = x + noise[k], refs[k]  # the sensor model, not the controller: outside the timing
         t0 = time.perf_counter_ns()
-        tick = ctrl.step(measured, ref)
+        tick = ctrl.step(measured, ref, disturbance)
         tick_us = (time.perf_counter_ns() - t0) / 1e3
         state = plant.step(state, tick.u, DT_S)
         log.record(float(t_grid[k]), x, refs[k], tick, tick_us, state.actuators)

@@ -4,7 +4,9 @@ its command line.
 Lockstep (default, messages/README.md "Lockstep contract"): the current step's frames are re-sent unchanged every
 0.5 s of wall time until a REMUS_ACTUATOR answers them. With --wait-armed the vehicle holds at step 0 until that
 answer is armed, so a scripted run starts at a deterministic vehicle time. Real time (--realtime): paced by the
-wall clock, the newest command held. The truth log (--log): sitl/truth_log.py.
+wall clock, the newest command held for at most --actuator-timeout-s (then neutral fins and zero thrust, counted,
+as servo and ESC nodes do). Either way the vehicle follows one autopilot session: a second one's HELLOs and
+commands are refused, counted and reported (sitl/guards.py). The truth log (--log): sitl/truth_log.py.
 
 Fault injection for tests (sitl/faults.py): --dvl-outage T0 T1 (DVL invalid over [T0, T1) s), --stuck-fin
 FIN:DEG:T0 (the fin jams at DEG from T0 s whatever is commanded), --link-faults DROP,DUP,REORDER,SEED
@@ -32,6 +34,7 @@ from autopilot.spin import SPIN_IDLE_S, SpinCpuError, non_negative_int, spin_cpu
 from messages import mav
 from messages.mav import Message
 from sitl.faults import FaultyLink, parse_link_faults, parse_stuck_fin
+from sitl.guards import ACTUATOR_TIMEOUT_S
 from sitl.lockstep import DT_S, RESEND_S, Lockstep, SimConfig
 from sitl.scenario import ScenarioError, load_scenario
 from sitl.sensors import SensorSettings
@@ -56,6 +59,19 @@ class VehicleSim:
         self.link.send_many(self.sim.frames)  # one datagram (or one payload per channel) per step
         self._sent_wall = time.monotonic()
 
+    def _admit(self, m: Message, hello: bool) -> bool:
+        """One autopilot per vehicle: False (counted, reported once) for a second session's frame."""
+        sim = self.sim
+        ok = sim.admit(int(m.session), hello, time.monotonic())
+        for session in sim.sessions.take_reports():
+            print(
+                f"sitl: refused a second autopilot session {session:#010x} on the link (the vehicle follows "
+                f"session {sim.sessions.owner or 0:#010x})",
+                file=sys.stderr,
+                flush=True,
+            )
+        return ok
+
     def _hello_event(self, m: Message) -> None:
         if self.cfg.debug_events:
             print(f"sitl: HELLO seq {int(m.seq)} at step {self.sim.k}", file=sys.stderr, flush=True)
@@ -71,10 +87,11 @@ class VehicleSim:
             for m in self.link.poll(0.005, spin):
                 kind = mav.msg_type(m)
                 if kind == "REMUS_SIM_CONTROL" and m.command == mav.REMUS_SIM_COMMAND_HELLO:
-                    self._hello_event(m)
-                    self.link.send(sim.on_hello())
-                    self._publish()
-                elif kind == "REMUS_ACTUATOR" and sim.started:
+                    if self._admit(m, hello=True):
+                        self._hello_event(m)
+                        self.link.send(sim.on_hello())
+                        self._publish()
+                elif kind == "REMUS_ACTUATOR" and sim.started and self._admit(m, hello=False):
                     self._on_actuator(m)
                 if sim.done:
                     break
@@ -105,15 +122,16 @@ class VehicleSim:
             for m in self.link.poll(max(0.0, min(0.002, deadline - time.monotonic()))):
                 kind = mav.msg_type(m)
                 if kind == "REMUS_SIM_CONTROL" and m.command == mav.REMUS_SIM_COMMAND_HELLO:
-                    self._hello_event(m)
-                    self.stats.hellos += 1
-                    self.link.send(sim.control(mav.REMUS_SIM_COMMAND_HELLO_ACK))
-                elif kind == "REMUS_ACTUATOR":
+                    if self._admit(m, hello=True):
+                        self._hello_event(m)
+                        self.stats.hellos += 1
+                        self.link.send(sim.control(mav.REMUS_SIM_COMMAND_HELLO_ACK))
+                elif kind == "REMUS_ACTUATOR" and self._admit(m, hello=False):
                     answered = sim.hold(m) or answered
             if time.monotonic() >= deadline:
                 break
         self.stats.missed += not answered
-        self.log.row(*sim.advance(sim.held_command, True, time.monotonic()))
+        self.log.row(*sim.advance(sim.realtime_command(), True, time.monotonic()))
         self.log.tick()
 
 
@@ -182,6 +200,13 @@ def build_parser() -> argparse.ArgumentParser:
         default=RESEND_S,
         help="lockstep resend period (wall s)",
     )
+    p.add_argument(
+        "--actuator-timeout-s",
+        type=cliargs.number_type(DT_S, 60.0),
+        default=ACTUATOR_TIMEOUT_S,
+        metavar="S",
+        help=f"real time: no fresh command for S s -> fins neutral, zero thrust (default {ACTUATOR_TIMEOUT_S})",
+    )
     p.add_argument("--link-faults", type=parse_link_faults, default=None, metavar="DROP,DUP,REORDER,SEED")
     p.add_argument(
         "--debug-events", action="store_true", help="debug: print each HELLO received, HELLO and missed counts at exit"
@@ -223,6 +248,7 @@ def _main_vehicle(argv: list[str] | None) -> int:
         wait_armed=args.wait_armed,
         stuck_fin=args.stuck_fin,
         resend_s=args.resend_s,
+        actuator_timeout_s=args.actuator_timeout_s,
         debug_events=args.debug_events,
         spin_s=args.spin_us * 1e-6,
     )
@@ -254,7 +280,9 @@ def _main_vehicle(argv: list[str] | None) -> int:
             args.stats_json.write_text(json.dumps(s.as_dict(), indent=2) + "\n")
         print(
             f"sitl: {s.steps} steps, {s.resends} resends, {s.duplicates} duplicates, {s.late} late, "
-            f"{s.invalid} invalid, {s.nonfinite_cmds} non-finite commands, {s.out_of_limit_cmds} out-of-limit commands",
+            f"{s.invalid} invalid, {s.nonfinite_cmds} non-finite commands, "
+            f"{s.out_of_limit_cmds} out-of-limit commands, {s.actuator_timeouts} actuator timeouts "
+            f"({s.timeout_steps} steps neutral), {s.foreign_frames} frames of a second autopilot refused",
             file=sys.stderr,
             flush=True,
         )

@@ -215,3 +215,30 @@ def test_surface_brings_the_vehicle_up() -> None:
     xs = _fly(FlightMode.SURFACE, lambda t: CENTRED, 60.0, _state(1.0, z=8.0))
     assert np.min(xs[:, Z]) < 0.5
     assert np.max(np.degrees(xs[:, THETA])) < math.degrees(S.surface_pitch_rad) + 3.0
+
+
+def test_mode_requests_as_ground_stations_send_them() -> None:
+    from autopilot.manager.modes import ModeRequestError, requested_mode
+
+    assert requested_mode(1, 19) is FlightMode.MANUAL
+    assert requested_mode(1 | 128, 2) is FlightMode.DEPTH_HOLD  # MAVSDK's altitude control, armed flag set
+    for base, custom, sub, reason in ((0, 19, 0, "CUSTOM_MODE_ENABLED"), (1, 3, 0, "mode 3 not implemented"),
+                                      (1, 4, 3, "sub-mode 3 not implemented")):  # fmt: skip
+        with pytest.raises(ModeRequestError, match=reason):
+            requested_mode(base, custom, sub)
+
+
+def test_available_modes_name_every_mode_once() -> None:
+    from autopilot.gcs.mode_messages import available_modes, current_mode
+    from messages import mav
+
+    msgs = available_modes()
+    assert [m.mode_index for m in msgs] == list(range(1, len(FlightMode) + 1))
+    assert {m.custom_mode: m.mode_name for m in msgs} == {int(k): v for k, v in MODE_NAMES.items()}
+    assert all(m.number_modes == len(FlightMode) for m in msgs)
+    assert [m.custom_mode for m in available_modes(3)] == [msgs[2].custom_mode]
+    with pytest.raises(ValueError):
+        available_modes(99)
+    cm = current_mode(FlightMode.SURFACE, FlightMode.DEPTH_HOLD)
+    assert (cm.custom_mode, cm.intended_custom_mode) == (9, 2)
+    assert mav.Codec(2, 2).decode(mav.Codec(1, 1).encode(msgs[0]))[0].mode_name == "MANUAL"

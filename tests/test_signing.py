@@ -11,9 +11,13 @@ from autopilot.cli import exposure_warning
 from autopilot.cli import main as autopilot_main
 from autopilot.links.signing import SigningKeyError, load_signing_key
 from autopilot.links.vehicle import exposed_host
-from tests.support.keys import PASSPHRASE, PASSPHRASE_KEY, key_file
+from messages import mav
+from sitl.setpoints import command
+from tests.support.keys import KEY, PASSPHRASE, PASSPHRASE_KEY, key_file
 
 # ------------------------------------------------------------------------------------------------ key files
+
+FORCE = 21196.0  # COMMAND_LONG param2 that forces arming
 
 
 def test_key_file_passphrase_is_hashed_like_mavproxy(tmp_path: Path) -> None:
@@ -72,3 +76,21 @@ def test_unsigned_link_open_to_the_network_is_warned_about(tmp_path: Path) -> No
     assert text is not None and "WITHOUT MAVLink signing" in text and "0.0.0.0" in text
     assert exposure_warning("udpin:0.0.0.0:14550", PASSPHRASE_KEY) is None
     assert exposure_warning("udpout:127.0.0.1:14550", None) is None
+
+
+# ------------------------------------------------------------------------------------------- replay after a restart
+def test_a_frame_signed_before_the_receiver_started_is_refused(monkeypatch: pytest.MonkeyPatch) -> None:
+    clock = iter(range(1_000_000, 10**9, 1000))
+    monkeypatch.setattr(mav, "_signing_now", lambda: next(clock))
+    before_restart = mav.Codec(1, 1)  # the autopilot that was running: accepts it once
+    before_restart.enable_signing(KEY, 0)
+    gcs = mav.Codec(255, 190)
+    gcs.enable_signing(KEY, 0)
+    captured = gcs.encode(command(mav.MAV_CMD_COMPONENT_ARM_DISARM, 1.0, FORCE))
+    restarted = mav.Codec(1, 1)  # the autopilot after a restart, same key: started after the capture
+    restarted.enable_signing(KEY, 0)
+    assert len(before_restart.decode(captured)) == 1
+    assert restarted.decode(captured) == []
+    assert restarted.old_streams_rejected == 1 and restarted.bad_signatures == 1
+    fresh = gcs.encode(command(mav.MAV_CMD_COMPONENT_ARM_DISARM, 1.0, FORCE))
+    assert len(restarted.decode(fresh)) == 1  # the live ground station is not locked out

@@ -16,6 +16,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from autopilot.estimation.ekf import EkfSettings, Estimator, Sensor
+from autopilot.model.actuators import ActuatorModel
 from autopilot.model.state import PHI, PSI, P, Q, R, U, W, Z
 from autopilot.model.vehicle import Vehicle
 from messages import wire
@@ -112,12 +113,14 @@ class EstimateOutcome:
 
 class EstimatorFrontEnd:
     """The EKF and what it is fed with: initialisation from a step's attitude (and DVL), the applied input
-    (thrust lag), predict, update, and the predict made ahead for the next step."""
+    (the actuator model's actual positions: fin slew, thrust lag), predict, update, and the predict made ahead for
+    the next step."""
 
     def __init__(self, vehicle: Vehicle) -> None:
         self.ekf = Estimator(vehicle, EkfSettings())
-        self._thrust_tau_s = vehicle.limits.thrust_time_constant_s
-        self._thrust_applied_n = 0.0
+        self._actuators = ActuatorModel.of(vehicle)
+        self._position = np.zeros(3)
+        """The actuator positions the actuator model reached with the commands sent: what the EKF predicts with."""
         self.needs_init = True
         """No estimate yet (or dropped): the next step with an attitude initialises the filter."""
 
@@ -139,7 +142,7 @@ class EstimatorFrontEnd:
                 dt = (step.time_usec - prev_usec) * 1e-6
                 if dt > MAX_PREDICT_DT_S:  # a jump in vehicle time: start the estimate again from the sensors
                     return self._failed("vehicle time jumped")
-                self._thrust_applied_n, u_applied = self._applied_input(u_last, dt)
+                self._position = u_applied = self._applied_input(u_last, dt)
                 with contextlib.suppress(ValueError):
                     self.ekf.predict(u_applied, dt)  # installs the prediction made ahead when dt and inputs match
                 x, gyro = self.ekf.x, step.gyro_rad_s
@@ -169,14 +172,16 @@ class EstimatorFrontEnd:
         self.needs_init = True
         return EstimateOutcome(residual=residual, failure=reason)
 
-    def _applied_input(self, u_last: Array, dt: float) -> tuple[float, Array]:
-        """The thrust the propeller reaches after dt (s) of the command last sent, and the inputs the EKF predicts
-        with. The thruster does not follow its command at once: the first-order lag of the vehicle file (the
-        fins' rate limit is the controllers' own per-tick limit, so they need none)."""
-        stern, rudder, thrust_cmd = u_last.tolist()  # floats: the same arithmetic as numpy scalars, cheaper
-        lag = min(1.0, max(dt, 0.0) / self._thrust_tau_s)
-        thrust = self._thrust_applied_n + (thrust_cmd - self._thrust_applied_n) * lag
-        return thrust, np.array([stern, rudder, thrust])
+    def _applied_input(self, u_last: Array, dt: float) -> Array:
+        """The actuator positions after dt (s) of the command last sent, held over the step as the plant holds
+        them (autopilot.model.actuators: the fins slew at their rate limit, the thrust follows its lag): the
+        inputs the EKF predicts with. A new array; the positions themselves are not advanced."""
+        return self._actuators.step(self._position, u_last, max(dt, 0.0))
+
+    @property
+    def actuator_position(self) -> Array:
+        """The modelled actual actuator positions [stern rad, rudder rad, thrust N] (a copy)."""
+        return self._position.copy()
 
     def predict_ahead(self, u_last: Array, dt: float) -> None:
         """Prepare the EKF predict of the next step, assuming it comes dt (s) later with the command `u_last`
@@ -184,4 +189,4 @@ class EstimatorFrontEnd:
         if self.needs_init:
             return
         with contextlib.suppress(ValueError), np.errstate(all="ignore"):
-            self.ekf.prepare_predict(self._applied_input(u_last, dt)[1], dt)
+            self.ekf.prepare_predict(self._applied_input(u_last, dt), dt)

@@ -33,6 +33,7 @@ import numpy as np
 import numpy.typing as npt
 
 from autopilot.model.state import PHI, PSI, THETA, U, V, W, Z
+from messages import mav
 
 Array = npt.NDArray[np.float64]
 
@@ -58,6 +59,26 @@ MODE_NAMES: Mapping[FlightMode, str] = MappingProxyType(
 )
 """Names published to ground stations (AVAILABLE_MODES, STATUSTEXT). DEPTH_HOLD is ArduSub's ALT_HOLD (2)."""
 
+
+class ModeRequestError(ValueError):
+    """A mode change refused: the reason, for the COMMAND_ACK's STATUSTEXT."""
+
+
+def requested_mode(base_mode: int, custom_mode: int, custom_sub_mode: int = 0) -> FlightMode:
+    """The mode a DO_SET_MODE (or SET_MODE) asks for, or ModeRequestError with the reason: the custom-mode flag must be
+    set, the number must be one of ours, and no sub-mode is implemented (MAVSDK's `hold()` asks for main mode 4
+    with sub-mode 3: that is refused, not read as GUIDED)."""
+    if not base_mode & mav.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED:
+        raise ModeRequestError(f"mode: base mode {base_mode} without MAV_MODE_FLAG_CUSTOM_MODE_ENABLED")
+    try:
+        mode = FlightMode(custom_mode)
+    except ValueError:
+        raise ModeRequestError(f"mode {custom_mode} not implemented") from None
+    if custom_sub_mode:
+        raise ModeRequestError(f"mode {MODE_NAMES[mode]}: sub-mode {custom_sub_mode} not implemented")
+    return mode
+
+
 PILOT_MODES = frozenset({FlightMode.MANUAL, FlightMode.STABILIZE, FlightMode.DEPTH_HOLD})
 """Modes flown with the sticks (MANUAL_CONTROL or RC_CHANNELS_OVERRIDE)."""
 
@@ -75,6 +96,9 @@ class ModeSettings:
     at 4-8° of rudder (tests/test_modes.py), so 5 leaves fin travel for the controller to correct with."""
     rate_cap_rad_s: float = math.radians(10.0)
     """Largest pitch or yaw rate reference at any speed (rad/s)."""
+    rate_slew_rad_s2: float = math.radians(3.0)
+    """Fastest change of a pitch or yaw rate reference in the pilot and hold modes (rad/s²): a stick flicked
+    over is a ramp, not a step (a step in a rate asks for unbounded angular acceleration, so the fins bang)."""
     pitch_max_rad: float = math.radians(20.0)
     """Largest held pitch angle, either way (rad)."""
     pitch_stick_rad_s: float = math.radians(5.0)
@@ -219,9 +243,12 @@ def stabilize(hold: Hold, sticks: Sticks, x: Array, dt_s: float, s: ModeSettings
 
 
 def depth_hold(hold: Hold, sticks: Sticks, x: Array, dt_s: float, s: ModeSettings) -> tuple[References, Hold]:
-    """DEPTH_HOLD: hold depth through pitch, and heading; the vertical stick moves the depth (up = shallower,
-    never above the surface), the yaw stick the heading."""
-    depth = max(hold.depth_m - dead_band(sticks.vertical, s.dead_band) * s.depth_stick_m_s * dt_s, 0.0)
+    """DEPTH_HOLD: hold depth through pitch, and heading; the vertical stick moves the depth (up = shallower;
+    the stick never takes it above the surface), the yaw stick the heading."""
+    up_m = dead_band(sticks.vertical, s.dead_band) * s.depth_stick_m_s * dt_s
+    depth = hold.depth_m - up_m
+    if up_m > 0.0:  # the stick never raises the held depth above the surface (a held depth is kept as captured)
+        depth = max(depth, min(hold.depth_m, 0.0))
     heading = _steer_heading(hold.heading_rad, sticks, x, dt_s, s)
     pitch, integral = depth_to_pitch(depth, hold.depth_integral_m_s, x, dt_s, s)
     q, r = _attitude_loop(pitch, heading, x, s)

@@ -90,7 +90,7 @@ def test_signed_link_rejects_unsigned_wrong_key_and_replayed_frames(tmp_path: Pa
             good,
         )
         pv = gcs.wait(is_msg("PARAM_VALUE", param_id="MPC_N"))
-        assert pv is not None and pv.param_value == 7.0
+        assert pv is not None and mav.param_from_wire(pv.param_value, pv.param_type) == 7.0  # MPC_N: INT32
 
         # What the autopilot sends is signed.
         hb = gcs.wait(is_msg("HEARTBEAT"))
@@ -175,3 +175,17 @@ def test_signed_vehicle_link_runs_lockstep_and_refuses_an_unkeyed_sitl(tmp_path:
             for p in procs:
                 stop_process(p)
             gcs.close()
+
+
+def test_a_signed_arm_captured_on_the_wire_is_refused_after_the_autopilot_restarts(tmp_path: Path) -> None:
+    kf = key_file(tmp_path, f"{PASSPHRASE}\n".encode())
+    arm = command(mav.MAV_CMD_COMPONENT_ARM_DISARM, 1.0, FORCE)
+    with autopilot(tmp_path, "--signing-key", str(kf)) as (gcs, _proc):
+        captured = gcs.send(arm, gcs.codec_for(255, 190, PASSPHRASE_KEY))
+        assert _ack(gcs, mav.MAV_CMD_COMPONENT_ARM_DISARM) == mav.MAV_RESULT_ACCEPTED
+    with autopilot(tmp_path, "--signing-key", str(kf)) as (gcs, _proc):
+        gcs.send_raw(captured)
+        assert _ack(gcs, mav.MAV_CMD_COMPONENT_ARM_DISARM, 2.0) is None
+        hb = gcs.wait(is_msg("HEARTBEAT"))
+        assert hb is not None and not hb.base_mode & mav.MAV_MODE_FLAG_SAFETY_ARMED
+        assert gcs.wait_text("signing: ", timeout_s=3.0)
