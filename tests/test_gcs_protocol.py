@@ -121,12 +121,12 @@ def test_schedule_paces_streams_and_honours_interval_requests() -> None:
 def test_rejections_are_announced_at_most_once_per_period_then_summed() -> None:
     out, clock = Outbox(), Clock()
     status = StatusReporter(out.send, clock)
-    for i in range(5):
-        status.reject(f"bad {i}")
-    assert [m.text for m in out.sent] == ["bad 0"]
+    for _ in range(5):
+        status.reject("bad input")  # one reason: announced once a period, the repeats counted with it
+    assert [m.text for m in out.sent] == ["bad input"]
     clock.t += REJECT_TEXT_PERIOD_S
     status.report_rejections(clock.t, signing_rejections=0)
-    assert out.sent[-1].text == "4 more inputs rejected"
+    assert out.sent[-1].text == "bad input (x4)"
     clock.t += REJECT_TEXT_PERIOD_S
     status.report_rejections(clock.t, signing_rejections=3)
     assert out.sent[-1].text == "signing: 3 frames rejected" and list(status.history)[-1] == out.sent[-1].text
@@ -181,5 +181,5 @@ def test_parameter_protocol_answers_with_param_value() -> None:
             )
         )
     )
-    assert out.sent == [] or mav.msg_type(out.sent[-1]) == "STATUSTEXT"
+    assert "PARAM_ERROR" in [mav.msg_type(m) for m in out.sent]  # an unknown name: DOES_NOT_EXIST
     assert gs.core.count.rejected_params == 1

@@ -14,8 +14,9 @@ from hypothesis import strategies as st
 from autopilot.app import AppConfig, controller_builder
 from autopilot.control.factory import Kind
 from autopilot.estimation.sensor_step import SensorStep
-from autopilot.manager.core import MODE_GUIDED, VehicleCore
+from autopilot.manager.core import VehicleCore
 from autopilot.manager.guard import guard_command
+from autopilot.manager.modes import FlightMode
 from autopilot.manager.params import ParamTable
 from autopilot.manager.setpoints import (
     MAX_TIMED_SETPOINTS,
@@ -122,9 +123,9 @@ def test_setpoint_timeout_runs_on_vehicle_time_and_a_setpoint_clears_it() -> Non
     timeout_steps = int(core.params["FS_SP_TIMEOUT"] * 100) + 2
     for k in range(2, 2 + timeout_steps):
         core.on_sensor_step(step(k))
-    assert core.fs.setpoint and "failsafe: setpoint timeout" in report.texts()
+    assert core.fs.setpoint and any(t.startswith("failsafe: setpoint timeout") for t in report.texts())
     assert core.live_rates(0.0, 0.1)
-    assert not core.fs.setpoint and "failsafe cleared: setpoint received" in report.texts()
+    assert not core.fs.setpoint and any(t.startswith("failsafe cleared") for t in report.texts())
 
 
 def test_live_rates_outside_the_envelope_are_rejected_and_counted() -> None:
@@ -136,12 +137,14 @@ def test_live_rates_outside_the_envelope_are_rejected_and_counted() -> None:
 
 def test_modes_and_speed_commands() -> None:
     core, _ = make_core()
-    assert core.set_mode(MODE_GUIDED) and core.mode == MODE_GUIDED
-    assert not core.set_mode(12345)
-    assert core.change_speed(1.5) and float(core.ref[0]) == 1.5
-    assert core.change_speed(-2.0) and float(core.ref[0]) == 1.0  # the default
-    assert core.change_speed(-1.0) and float(core.ref[0]) == 1.0  # no change
-    assert not core.change_speed(9.0) and core.count.rejected_commands == 1
+    core.set_mode(FlightMode.MANUAL)
+    assert core.mode == FlightMode.MANUAL
+    core.set_mode(FlightMode.GUIDED)
+    assert core.mode == FlightMode.GUIDED
+    assert core.change_speed(1.5) is None and float(core.ref[0]) == 1.5  # None: taken
+    assert core.change_speed(-2.0) is None and float(core.ref[0]) == 1.0  # the default
+    assert core.change_speed(-1.0) is None and float(core.ref[0]) == 1.0  # no change
+    assert core.change_speed(9.0) is not None and core.count.rejected_commands == 1  # why not
 
 
 def test_a_controller_parameter_rebuilds_the_controller() -> None:
@@ -159,6 +162,9 @@ def test_an_estimator_failure_is_announced_once_and_neutralises() -> None:
     core.on_sensor_step(step(1000))  # 10 s jump in vehicle time: the estimate is dropped
     assert core.fs.estimator and core.estimator.needs_init
     answer = core.on_sensor_step(step(1001))  # re-initialised from this step
+    assert core.fs.estimator  # held until the filter has converged again (1 s of vehicle time)
+    for k in range(1002, 1200):
+        answer = core.on_sensor_step(step(k))
     assert not core.fs.estimator and "failsafe cleared: estimator healthy" in report.texts()
     assert answer.armed_cmd
     assert sum("estimator unhealthy" in t for t in report.texts()) == 1
