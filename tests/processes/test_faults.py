@@ -266,11 +266,6 @@ def _play_until(rig: Rig, t_end_s: float, seen: list[Message], timeout_s: float 
     return t_s
 
 
-@pytest.mark.xfail(
-    reason="issue 15 regression under investigation: since the pre-arm convergence check, the q transient after "
-    "re-arming still exceeds 1 deg/s in the last 2 s of this run",
-    strict=False,
-)
 def test_autopilot_restart_is_noticed_and_resumes_disarmed_until_rearmed(rig: Rig) -> None:
     rig.start_sitl("--wait-armed", "--duration", "60", "--debug-events")
     rig.start_autopilot("--telemetry-clock", "vehicle")
