@@ -92,7 +92,7 @@ class Backend(enum.Enum):
     AUTO = "auto"  # GI below RICCATI_MIN_HORIZON, RICCATI from there on: the faster of the two (measured)
 
 
-RICCATI_MIN_HORIZON = 30
+RICCATI_MIN_HORIZON = 50
 """Backend.AUTO picks RICCATI from this horizon on (docs/performance.md: GI's condensed tick grows like N²)."""
 
 
