@@ -18,24 +18,13 @@ from autopilot.model.kinematics import J1, euler_to_quaternion
 from autopilot.model.vehicle import load_vehicle
 from messages import mav
 from messages.mav import Message
+from tests.support.fakes import FakeGcs
 
 VEHICLE = load_vehicle(None)
 
 
-class Outbox:
+class Outbox(FakeGcs):
     """Stands in for the GCS connection: every message is encoded (unencodable output fails) and kept."""
-
-    def __init__(self) -> None:
-        self.codec = mav.Codec(1, 1)
-        self.sent: list[Message] = []
-
-    def send(self, m: Message) -> None:
-        self.codec.encode(m)
-        self.sent.append(m)
-
-    def send_many(self, msgs: list[Message]) -> None:
-        for m in msgs:
-            self.send(m)
 
     def kinds(self) -> list[str]:
         return [mav.msg_type(m) for m in self.sent]
