@@ -11,14 +11,8 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from autopilot.control.mpc import (
-    Backend,
-    CondensedQp,
-    LpvMpc,
-    MpcSettings,
-    augmented,
-    condense_reference,
-)
+from autopilot.control.condense import CondensedQp, augmented, condense_reference
+from autopilot.control.mpc import Backend, LpvMpc, MpcSettings
 from autopilot.control.qp import QpResult, SolveStatus, count_active, cumulative_matrix
 
 Array = np.ndarray[Any, np.dtype[np.float64]]
