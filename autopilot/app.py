@@ -11,6 +11,7 @@ The wire protocol is messages/README.md.
 
 from __future__ import annotations
 
+import gc
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -23,6 +24,7 @@ from autopilot.control.base import Supervisor
 from autopilot.control.factory import build_controller
 from autopilot.estimation.ekf import Sensor
 from autopilot.estimation.sensor_step import SensorStepAssembler
+from autopilot.gcs.intake import GcsIntake
 from autopilot.gcs.protocol import GroundStation
 from autopilot.gcs.status import StatusReporter
 from autopilot.gcs.streams import LinkErrors
@@ -41,10 +43,6 @@ ControllerHook = Callable[[Supervisor], None]
 LINK_DOWN_WALL_S = 2.0
 """No sensor frame for this wall time on a link that cannot tell (UDP): the vehicle link is lost."""
 HELLO_PERIOD_S = 0.2
-GCS_READS_PER_PASS = 32
-"""Ground-station datagrams read per loop pass (each pass also polls the vehicle link, up to 2 ms): no input
-stream can starve the step; the rest waits in the socket (the kernel drops what overflows), passes that hit
-the budget are counted (`gcs_budget_hits`)."""
 _SENSOR_TYPES = frozenset({"ATTITUDE", "REMUS_DVL", "HIL_SENSOR"})
 
 
@@ -109,6 +107,7 @@ class Autopilot:
             cfg.link_warning,
         )
         self.frames = SensorStepAssembler()
+        self.intake = GcsIntake(gcs, self.on_gcs, self._vehicle_first, time.monotonic)
         self._sensor_wall = time.monotonic()
         self._hello_wall = 0.0
         self._hello_seq = 0
@@ -130,6 +129,11 @@ class Autopilot:
         for _ in range(2):
             ctrl.step(x, np.array([1.0, 0.0, 0.0]))
         ctrl.reset(np.zeros(3))
+        # Every object alive now (modules, compiled kernels, the controller) out of the cyclic collector's sight:
+        # its full collections then scan only what the loop allocated since, not ~10^6 start-up objects (a
+        # collection of those took 70-150 ms, ten steps, under a flood).
+        gc.collect()
+        gc.freeze()
 
     # ---------------------------------------------------------------- loop
     def run(self, stop: Callable[[], bool]) -> None:
@@ -142,10 +146,8 @@ class Autopilot:
             spin = self.cfg.vehicle_spin_s if time.monotonic() - self._sensor_wall < SPIN_IDLE_S else 0.0
             for m in self.link.poll(0.002, spin):
                 self.on_vehicle(m)
-            msgs, more = self.gcs.poll_budget(GCS_READS_PER_PASS)  # the vehicle's step first: a bounded share
-            self.core.count.gcs_budget_hits += more
-            for m in msgs:
-                self.on_gcs(m)
+            if self.intake.serve():  # the vehicle's step first, then a bounded share of wall time for the GCS
+                self.status.reject("GCS input over budget: dropped")
             self.housekeeping(time.monotonic())
             self._notifier.ping()  # rate-limited; a hung loop stops pinging and systemd restarts the service
         self._notifier.stopping()
@@ -185,6 +187,10 @@ class Autopilot:
 
     def _link_errors(self) -> LinkErrors:
         return LinkErrors(self.gcs.codec.bad_frames + self.vehicle_bad_frames(), self.signing_rejections())
+
+    def _vehicle_first(self) -> None:
+        for m in self.link.poll(0.0):
+            self.on_vehicle(m)
 
     def _send_hello(self) -> None:
         self._hello_wall = time.monotonic()

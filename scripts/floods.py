@@ -1,82 +1,59 @@
 """Input floods against the real-time pair (a script, not a test): does the control loop come first?
 
-    .venv/bin/python scripts/floods.py [--seconds 15] [--only fuzz,params,setpoints] [--json]
+    .venv/bin/python scripts/floods.py [--seconds 15] [--only none,fuzz,params,setpoints] [--sender-nice 10] [--json]
 
-For each attack the SITL (real time, --debug-events) and the autopilot are started afresh, the vehicle is armed
-and flown on a nominal setpoint (10 Hz, as a ground station), then the attack runs for --seconds:
-
-- fuzz: fuzzed GCS frames at 2 000/s (sitl.gcs.Fuzzer, the owner's ids spoofed);
-- params: valid PARAM_SETs of MPC_N cycling 1, 2, 10, 37, 50 at 2 000/s, with the owner's ids;
-- setpoints: in-envelope SET_ATTITUDE_TARGETs at 10 kHz (the sender's best effort on this machine);
-- none: no attack, the baseline of the same run length.
+For each attack (tests/support/floods.py: fuzz at 2 000/s, MPC_N PARAM_SETs at 2 000/s, setpoints at 10 kHz,
+none) the SITL (real time, --debug-events) and the autopilot are started afresh, the vehicle is armed and flown on
+a nominal setpoint (10 Hz, as a ground station), then the attack runs for --seconds.
 
 The fraction counts every real-time step from the autopilot's HELLO to the SITL's exit (start-up, the 5 s of
 nominal flight before the attack and the attack itself), so compare each attack with the baseline.
 
-Printed per attack: the fraction of SITL steps with a fresh command (target >= 99 %), the actuator timeouts,
-the estimator failsafes and fin-fault alarms announced (target 0), and the frames actually sent. Figures depend
-on the machine's load (the sender shares the CPUs): run the attacks side by side and compare ratios.
+Printed per attack: the fraction of SITL steps with a fresh command (target >= 99 %), the SITL's steps against
+the wall time (a SITL short of CPU falls behind real time), the actuator timeouts, the estimator failsafes and
+fin-fault alarms announced (target 0), the frames actually sent, and the CPU seconds the autopilot, the SITL and
+the sender spent during the whole run. The sender shares the two cores with the pair: `--sender-nice N` runs it
+at a lower priority, so that a starved loop means the autopilot's own cost, not the attacker's.
 """
 
 from __future__ import annotations
 
 import argparse
 import json
-import math
-import re
+import os
 import subprocess
 import sys
 import tempfile
+import threading
 import time
-from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # the checkout: the floods live in tests.support
 from messages import mav
-from messages.mav import Message
-from sitl.gcs import GCS_FOCUS, Fuzzer, RawGcs
-from sitl.procrun import command, free_port, setpoint, stop_process
-
-DEBUG_COUNTS = re.compile(r"(\d+) hellos, (\d+) steps without a fresh command")
-SITL_COUNTS = re.compile(r"sitl: (\d+) steps.* (\d+) actuator timeouts")
-HORIZONS = (1.0, 2.0, 10.0, 37.0, 50.0)
+from sitl.procrun import free_port, stop_process
+from sitl.setpoints import command
+from tests.support.floods import ATTACKS, Flood, cpu_seconds, flood, fly_nominal, sitl_counts
+from tests.support.gcs import RawGcs, try_arm
 
 
-def _param(value: float) -> Message:
-    return mav.message(
-        "PARAM_SET", target_system=1, target_component=1, param_id="MPC_N", param_value=value, param_type=9
-    )
+def niced_flood(gcs: RawGcs, kind: str, seconds: float, seed: int, nice: int) -> Flood:
+    """`flood` from a thread of its own, `nice` added to that thread alone (Linux niceness is per thread): the
+    pair started from the main thread keeps the caller's priority."""
+    result: list[Flood] = []
+
+    def send() -> None:
+        if nice:
+            os.setpriority(os.PRIO_PROCESS, threading.get_native_id(), os.getpriority(os.PRIO_PROCESS, 0) + nice)
+        result.append(flood(gcs, kind, seconds, seed))
+
+    sender = threading.Thread(target=send, name="flood")
+    sender.start()
+    sender.join()
+    return result[0]
 
 
-def attack_frames(kind: str, seed: int) -> tuple[float, Callable[[int], bytes]]:
-    """(rate in frames/s, frame number -> bytes) of one attack."""
-    codec = mav.Codec(255, 190)  # the owner's ids (the GCS that armed): an unsigned link cannot tell
-    if kind == "none":
-        return 1.0, lambda _i: b""
-    if kind == "fuzz":
-        fz = Fuzzer(seed, GCS_FOCUS)
-        return 2000.0, lambda _i: fz.frame()
-    if kind == "params":
-        return 2000.0, lambda i: codec.encode(_param(HORIZONS[i % len(HORIZONS)]))
-    if kind == "setpoints":
-        sp = [codec.encode(setpoint(math.radians(a), math.radians(-a))) for a in (-2.0, -1.0, 0.0, 1.0, 2.0)]
-        return 10_000.0, lambda i: sp[i % len(sp)]
-    raise ValueError(kind)
-
-
-def _arm(gcs: RawGcs, timeout_s: float = 60.0) -> bool:
-    deadline = time.monotonic() + timeout_s
-    while time.monotonic() < deadline:
-        gcs.send(command(mav.MAV_CMD_COMPONENT_ARM_DISARM, 1.0))
-        gcs.send(setpoint(0.0, 0.0))
-        ack = gcs.wait(lambda m: mav.msg_type(m) == "COMMAND_ACK" and m.command == 400, 1.0)
-        if ack is not None and ack.result == mav.MAV_RESULT_ACCEPTED:
-            return True
-        time.sleep(0.3)
-    return False
-
-
-def run_attack(kind: str, seconds: float, seed: int, out: Path) -> dict[str, Any]:
+def run_attack(kind: str, seconds: float, seed: int, nice: int, out: Path) -> dict[str, Any]:
     gcs_port, sitl_port = free_port(), free_port()
     gcs = RawGcs(gcs_port)
     sitl = [sys.executable, "-m", "sitl.vehicle_sim", "--link", f"udpin:127.0.0.1:{sitl_port}", "--realtime"]
@@ -84,59 +61,41 @@ def run_attack(kind: str, seconds: float, seed: int, out: Path) -> dict[str, Any
     ap = [sys.executable, "-m", "autopilot.cli", "--mavlink", f"udp:{gcs_port}", "--realtime", "--ballast-n", "0"]
     ap += ["--vehicle", f"udpout:127.0.0.1:{sitl_port}"]
     procs: dict[str, subprocess.Popen[bytes]] = {}
-    texts: list[str] = []
-    sent = 0
     try:
+        t0 = time.monotonic()
         for name, cmd in (("sitl", sitl), ("autopilot", ap)):
             with (out / f"{kind}-{name}.err").open("wb") as log:
                 procs[name] = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=log)
-        if gcs.wait(lambda m: mav.msg_type(m) == "HEARTBEAT", 30.0) is None or not _arm(gcs):
+        if gcs.wait(lambda m: mav.msg_type(m) == "HEARTBEAT", 60.0) is None or not try_arm(gcs, 60.0):
             return {"attack": kind, "error": "autopilot did not come up / arm"}
         gcs.send(command(mav.MAV_CMD_DO_CHANGE_SPEED, 1.0, 1.5, -1.0))
-        settle_end = time.monotonic() + 5.0
-        while time.monotonic() < settle_end:  # fly nominally first: speed up, controller engaged
-            gcs.send(setpoint(0.0, 0.0))
-            gcs.poll(0.1)
+        fly_nominal(gcs, 5.0)  # speed up, controller engaged
         gcs.texts.clear()
-        rate, frame = attack_frames(kind, seed)
-        start = time.monotonic()
-        next_sp = 0.0
-        while (now := time.monotonic()) - start < seconds:
-            for _ in range(50 if kind != "none" else 1):
-                data = frame(sent)
-                if data:
-                    gcs.send_raw(data)
-                    sent += 1
-            if now >= next_sp:
-                next_sp = now + 0.1
-                gcs.send(setpoint(0.0, 0.0))
-                gcs.poll(0.0)
-            lag = start + sent / rate - time.monotonic() if kind != "none" else 0.01
-            if lag > 0:
-                time.sleep(lag)
-        elapsed = time.monotonic() - start
+        sent = niced_flood(gcs, kind, seconds, seed, nice)
         gcs.poll(0.5)
         texts = list(gcs.texts)
         alive = procs["autopilot"].poll() is None
+        cpu = {name: cpu_seconds(p.pid) for name, p in procs.items()}
+        wall = time.monotonic() - t0
         for p in procs.values():
             stop_process(p)
-        err = (out / f"{kind}-sitl.err").read_text()
-        debug, counts = DEBUG_COUNTS.search(err), SITL_COUNTS.search(err)
-        if debug is None or counts is None:
-            return {"attack": kind, "error": "no SITL summary", "sitl_stderr": err[-500:]}
-        steps, missed = int(counts.group(1)), int(debug.group(2))
+        counts = sitl_counts((out / f"{kind}-sitl.err").read_text())
+        if counts is None:
+            return {"attack": kind, "error": "no SITL summary"}
         return {
             "attack": kind,
-            "frames_sent": sent,
-            "rate_achieved_hz": sent / elapsed,
-            "seconds": elapsed,
+            "frames_sent": sent.frames_sent,
+            "rate_achieved_hz": sent.rate_hz,
+            "seconds": sent.seconds,
             "autopilot_alive": alive,
-            "sitl_steps": steps,
-            "steps_without_fresh_command": missed,
-            "fresh_fraction": 1.0 - missed / steps if steps else 0.0,
-            "actuator_timeouts": int(counts.group(2)),
+            "sitl_steps": counts.steps,
+            "wall_s": wall,
+            "steps_without_fresh_command": counts.missed,
+            "fresh_fraction": counts.fresh_fraction,
+            "actuator_timeouts": counts.actuator_timeouts,
             "estimator_failsafes": sum("failsafe: estimator" in t for t in texts),
             "fin_fault_alarms": sum("not responding" in t for t in texts),
+            "cpu_s": {**cpu, "sender": sent.sender_cpu_s},
             "statustexts": sorted(set(texts))[:20],
         }
     finally:
@@ -148,29 +107,37 @@ def run_attack(kind: str, seconds: float, seed: int, out: Path) -> dict[str, Any
 def main() -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0] if __doc__ else None)
     p.add_argument("--seconds", type=float, default=15.0, help="length of each attack (s, wall)")
-    p.add_argument("--only", default="none,fuzz,params,setpoints", help="comma-separated attacks (none: baseline)")
+    p.add_argument("--only", default=",".join(ATTACKS), help="comma-separated attacks (none: baseline)")
     p.add_argument("--seed", type=int, default=1)
+    p.add_argument(
+        "--sender-nice", type=int, default=0, help="niceness added to the sending thread (the pair keeps the caller's)"
+    )
     p.add_argument("--json", action="store_true", help="print one JSON list instead of the table")
     args = p.parse_args()
     rows = []
     with tempfile.TemporaryDirectory() as tmp:
         for kind in args.only.split(","):
-            rows.append(run_attack(kind, args.seconds, args.seed, Path(tmp)))
+            rows.append(run_attack(kind, args.seconds, args.seed, args.sender_nice, Path(tmp)))
             if not args.json:
-                r = rows[-1]
-                if "error" in r:
-                    print(f"{kind}: ERROR {r['error']}")
-                    continue
-                print(
-                    f"{kind:<10} {r['frames_sent']:>7} frames ({r['rate_achieved_hz']:.0f}/s): "
-                    f"{100 * r['fresh_fraction']:.2f} % of {r['sitl_steps']} steps with a fresh command, "
-                    f"{r['actuator_timeouts']} actuator timeouts, {r['estimator_failsafes']} estimator failsafes, "
-                    f"{r['fin_fault_alarms']} fin alarms, alive {r['autopilot_alive']}",
-                    flush=True,
-                )
+                _print_row(kind, rows[-1])
     if args.json:
         print(json.dumps(rows, indent=2))
     return 0 if all("error" not in r for r in rows) else 1
+
+
+def _print_row(kind: str, r: dict[str, Any]) -> None:
+    if "error" in r:
+        print(f"{kind}: ERROR {r['error']}", flush=True)
+        return
+    cpu = r["cpu_s"]
+    print(
+        f"{kind:<10} {r['frames_sent']:>7} frames ({r['rate_achieved_hz']:.0f}/s): "
+        f"{100 * r['fresh_fraction']:.2f} % of {r['sitl_steps']} steps fresh ({r['wall_s']:.1f} s wall), "
+        f"{r['actuator_timeouts']} actuator timeouts, {r['estimator_failsafes']} estimator failsafes, "
+        f"{r['fin_fault_alarms']} fin alarms, alive {r['autopilot_alive']}; CPU s autopilot {cpu['autopilot']:.1f} "
+        f"sitl {cpu['sitl']:.1f} sender {cpu['sender']:.1f}",
+        flush=True,
+    )
 
 
 if __name__ == "__main__":

@@ -59,8 +59,6 @@ class Counters:
     """REMUS_ACTUATOR commands clipped to the limits or with a non-finite value replaced by neutral."""
     twin_heartbeats: int = 0
     """Vehicle HEARTBEATs with our system id heard on the GCS link (another autopilot with our id)."""
-    gcs_budget_hits: int = 0
-    """Loop passes that left ground-station input waiting (the per-pass read budget was used up)."""
     rebuilds: int = 0
     """Controller rebuilds after parameter changes (armed: at most one per REBUILD_MIN_INTERVAL_S)."""
     status: deque[str] = field(default_factory=lambda: deque(maxlen=STATUS_HISTORY))
