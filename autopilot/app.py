@@ -35,7 +35,7 @@ from autopilot.model.state import P, R, U
 from autopilot.model.vehicle import Vehicle
 from autopilot.runlog import RunLogWriter
 from autopilot.spin import SPIN_IDLE_S
-from autopilot.watchdog import SystemdNotifier
+from autopilot.watchdog import StallDetector, SystemdNotifier
 from messages import mav, wire
 from messages.mav import Message
 
@@ -113,6 +113,7 @@ class Autopilot:
         self._hello_seq = 0
         self._heard_vehicle = False
         self._log = RunLogWriter(cfg.log_path) if cfg.log_path is not None else None
+        self.stall = StallDetector()
         self._notifier = SystemdNotifier()  # no-op unless run by systemd (Type=notify, WatchdogSec=)
 
     def warm_up(self) -> None:
@@ -144,8 +145,7 @@ class Autopilot:
         while not stop():
             # Busy-poll only while the vehicle is stepping (a frame within SPIN_IDLE_S): not while it is gone.
             spin = self.cfg.vehicle_spin_s if time.monotonic() - self._sensor_wall < SPIN_IDLE_S else 0.0
-            for m in self.link.poll(0.002, spin):
-                self.on_vehicle(m)
+            self.serve_vehicle(0.002, spin)
             if self.intake.serve():  # the vehicle's step first, then a bounded share of wall time for the GCS
                 self.status.reject("GCS input over budget: dropped")
             self.housekeeping(time.monotonic())
@@ -188,9 +188,27 @@ class Autopilot:
     def _link_errors(self) -> LinkErrors:
         return LinkErrors(self.gcs.codec.bad_frames + self.vehicle_bad_frames(), self.signing_rejections())
 
-    def _vehicle_first(self) -> None:
-        for m in self.link.poll(0.0):
+    def serve_vehicle(self, timeout_s: float, spin_s: float = 0.0) -> None:
+        """Poll the vehicle link (waiting up to `timeout_s`) and answer what came, unless the loop was stopped
+        since the last poll (real time: the frames are then stale, see on_stall)."""
+        msgs = self.link.poll(timeout_s, spin_s)
+        pause = self.stall.observe(time.monotonic())
+        if pause is not None and self.cfg.realtime:
+            self.on_stall(pause)
+            return
+        for m in msgs:
             self.on_vehicle(m)
+
+    def on_stall(self, pause_s: float) -> None:
+        """The loop was stopped for `pause_s` (real time; a lockstep vehicle waits for us, nothing went stale):
+        the sensor frames queued meanwhile are dropped unread, and the core re-initialises from the next step."""
+        self.link.poll(0.0)
+        self.frames = SensorStepAssembler()
+        self._sensor_wall = time.monotonic()  # the pause was ours, not the link's
+        self.core.stalled(pause_s)
+
+    def _vehicle_first(self) -> None:
+        self.serve_vehicle(0.0)
 
     def _send_hello(self) -> None:
         self._hello_wall = time.monotonic()

@@ -118,3 +118,30 @@ class SystemdNotifier:
         if self._sock is not None:
             self._sock.close()
             self._sock = None
+
+
+STALL_WALL_S = 0.25
+"""A loop pass this long (wall clock) after the previous one: the loop was stopped (SIGSTOP, a starved CPU, a
+debugger). The SITL's actuator timeout is the same 0.25 s (messages/README.md): past it the vehicle has gone
+neutral without our knowing, so the estimate's applied inputs and the queued sensor frames are wrong."""
+
+
+class StallDetector:
+    """Notices, by the wall clock, that the loop calling `observe` once per pass did not run for a while."""
+
+    def __init__(self, threshold_s: float = STALL_WALL_S) -> None:
+        self.threshold_s = threshold_s
+        self.stalls = 0
+        self.longest_s = 0.0
+        self._last: float | None = None
+
+    def observe(self, wall_s: float) -> float | None:
+        """Called at the top of every pass with the wall time (time.monotonic, s): the length of the pause
+        (s) when the loop was stopped for longer than the threshold, else None."""
+        last, self._last = self._last, wall_s
+        if last is None or wall_s - last <= self.threshold_s:
+            return None
+        gap = wall_s - last
+        self.stalls += 1
+        self.longest_s = max(self.longest_s, gap)
+        return gap

@@ -287,6 +287,21 @@ class VehicleCore:
         self.timed.restart()
         self.report.say(mav.MAV_SEVERITY_WARNING, f"peer restart: {why}")
 
+    def stalled(self, pause_s: float) -> None:
+        """The shell's loop was stopped for `pause_s` of wall time in real time (autopilot.watchdog): the vehicle
+        moved on without us (its actuators went neutral at their timeout), so the estimate is dropped and made
+        again from the next sensor step, and the estimator failsafe (neutral commands) holds until the filter has
+        converged again; the controller then resumes from neutral within its per-tick increments."""
+        self.count.stalls += 1
+        self.estimator.needs_init = True
+        self.convergence.reset(None)
+        self.u_last = np.zeros(3)
+        self.ctrl.reset(self.u_last)
+        self._last = None  # the next step is answered afresh, never as a repeat of one before the pause
+        if not self.fs.estimator:
+            self.fs.estimator = True
+        self.report.say(mav.MAV_SEVERITY_CRITICAL, f"failsafe: loop stalled {pause_s:.1f} s"[:50])
+
     def link_lost(self) -> None:
         """The shell saw the vehicle link go (peer token gone, or no sensor frame for a while)."""
         if not self.fs.link:

@@ -59,6 +59,8 @@ class Counters:
     """REMUS_ACTUATOR commands clipped to the limits or with a non-finite value replaced by neutral."""
     twin_heartbeats: int = 0
     """Vehicle HEARTBEATs with our system id heard on the GCS link (another autopilot with our id)."""
+    stalls: int = 0
+    """Times the shell's loop was stopped (real time): the estimate was dropped and made again."""
     rebuilds: int = 0
     """Controller rebuilds after parameter changes (armed: at most one per REBUILD_MIN_INTERVAL_S)."""
     status: deque[str] = field(default_factory=lambda: deque(maxlen=STATUS_HISTORY))

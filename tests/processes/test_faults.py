@@ -19,6 +19,7 @@ import numpy as np
 import pytest
 
 from autopilot.estimation.readiness import CONVERGE_WINDOW_S
+from autopilot.model.vehicle import load_vehicle
 from autopilot.runlog import read_run_log
 from messages import mav
 from messages.mav import Message
@@ -27,6 +28,9 @@ from sitl.setpoints import setpoint
 from tests.support.gcs import RawGcs, arm
 
 Q_REF, R_REF = math.radians(2.0), math.radians(-3.0)
+FS_ESTIMATOR_BIT = 4
+"""The estimator failsafe in the run log's `failsafes` column."""
+FIN_TRAVEL_RAD = load_vehicle(None).limits.fin_max_rad
 
 FAULTS = "tests.support.solver_faults"
 """The autopilot launcher with QP faults injected (test doubles stay out of the product)."""
@@ -309,6 +313,52 @@ def test_autopilot_restart_is_noticed_and_resumes_disarmed_until_rearmed(rig: Ri
     print(
         f"autopilot kill -9 at t={t_kill:.2f} s; new HELLO at step {k_restart} after {resends} resends; "
         f"{first_armed} neutral steps until re-armed; {int(np.sum(armed == 1))} armed steps after"
+    )
+
+
+def test_a_stopped_autopilot_notices_on_resume_and_stays_in_failsafe_until_converged(rig: Rig) -> None:
+    rig.start_sitl("--realtime", "--duration", "60", "--debug-events")
+    rig.start_autopilot("--realtime")
+    rig.arm()
+    rig.stream(4.0)  # at speed, controller engaged
+    rig.gcs.texts.clear()
+    rig.procs["autopilot"].send_signal(signal.SIGSTOP)
+    time.sleep(3.0)
+    rig.procs["autopilot"].send_signal(signal.SIGCONT)
+    t_resume = time.monotonic()
+    rig.stream(6.0)
+    assert stop_process(rig.procs["autopilot"]) == 0
+    texts = list(rig.gcs.texts)
+    assert any("loop stalled" in t for t in texts), texts  # noticed on resume, by the wall clock
+    log = read_run_log(rig.ap_log)
+    truth = _truth(rig.truth)
+    stall = np.flatnonzero(np.diff(log["t_s"]) > 1.0)  # the vehicle time the autopilot did not see
+    assert len(stall) == 1
+    t0 = log["t_s"][stall[0] + 1]  # the first step answered after the pause
+    after = log["t_s"] >= t0
+    failsafe = (log["failsafes"][after].astype(int) & FS_ESTIMATOR_BIT) != 0
+    assert failsafe[0] and not np.all(failsafe)  # raised at once, cleared again (a loaded machine may stall again)
+    held_s = 0.01 * int(np.argmin(failsafe))
+    assert held_s >= CONVERGE_WINDOW_S  # neutral until converged (1 s of vehicle time)
+    cmd = np.column_stack([log[c][after] for c in ("cmd_stern_rad", "cmd_rudder_rad")])
+    assert np.all(cmd[failsafe] == 0.0)
+    fin_max_deg = np.degrees(np.max(np.abs(cmd), axis=0))
+    travel = 0.8 * FIN_TRAVEL_RAD
+    assert not np.any((np.max(cmd, axis=0) > travel) & (np.min(cmd, axis=0) < -travel))  # no full-travel swings
+    k = np.searchsorted(truth["t_s"], log["t_s"][after])
+    ok = k < len(truth["t_s"])
+    speed_err = np.abs(log["est_u"][after][ok] - truth["u"][k[ok]])
+    flying = ~failsafe[ok]
+    assert np.any(flying) and np.max(speed_err[flying]) < 0.15  # the controller resumed on a converged estimate
+    settle_s = 0.01 * int(np.argmax(speed_err < 0.1))  # re-initialised from the sensors: right at the first DVL
+    assert settle_s < 0.5
+    tail = truth["t_s"] > truth["t_s"][-1] - 1.5
+    assert np.mean(np.abs(truth["r"][tail] - R_REF)) < math.radians(1.0)
+    print(
+        f"SIGSTOP 3 s: resumed {time.monotonic() - t_resume:.1f} s ago; failsafe held {held_s:.2f} s of vehicle "
+        f"time; max |stern|, |rudder| after resume {fin_max_deg[0]:.1f}, {fin_max_deg[1]:.1f} deg; |u_est - u| {np.max(speed_err):.3f} m/s at the "
+        f"re-initialisation, under 0.1 m/s {settle_s:.2f} s later, max {np.max(speed_err[flying]):.3f} m/s once "
+        "the failsafe cleared"
     )
 
 

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import subprocess
 import sys
-from collections.abc import Iterator
+from collections.abc import Iterator, Sequence
 from contextlib import ExitStack, contextmanager
 from pathlib import Path
 
@@ -21,13 +21,14 @@ def realtime_pair(
     mavlink: str | None = None,
     scenario: str = "paper",
     realtime: bool = True,
+    sitl_args: Sequence[str] = (),
 ) -> Iterator[dict[str, subprocess.Popen[bytes]]]:
     """SITL listening on `sitl_port`, autopilot sending to `autopilot_vehicle_port` (the same port, or a relay's)
     and to the GCS on `gcs_port` (or on the `--mavlink` connection string `mavlink`, e.g. a serial device); both
     in real time, the SITL from `scenario` (name or TOML file; default paper), neutral ballast. stderr goes to
     tmp_path. `realtime=False`: lockstep instead (the SITL holds at its first step until armed, then waits for
     every actuator command; the autopilot's telemetry is paced in vehicle time), independent of the machine's
-    load."""
+    load. `sitl_args`: more SITL options (e.g. --debug-events)."""
     pace = ["--realtime"] if realtime else []
     cmds = {
         "sitl": [sys.executable, "-m", "sitl.vehicle_sim", "--link", f"udpin:127.0.0.1:{sitl_port}", *pace],
@@ -37,6 +38,7 @@ def realtime_pair(
         cmds["sitl"] += ["--wait-armed"]
         cmds["autopilot"] += ["--telemetry-clock", "vehicle"]
     cmds["sitl"] += ["--scenario", scenario, "--duration", f"{duration_s}", "--log", str(tmp_path / "truth.csv")]
+    cmds["sitl"] += sitl_args
     cmds["autopilot"] += ["--vehicle", f"udpout:127.0.0.1:{autopilot_vehicle_port}", "--ballast-n", "0"]
     procs: dict[str, subprocess.Popen[bytes]] = {}
     with ExitStack() as files:
