@@ -325,7 +325,6 @@ def test_a_stopped_autopilot_notices_on_resume_and_stays_in_failsafe_until_conve
     rig.procs["autopilot"].send_signal(signal.SIGSTOP)
     time.sleep(3.0)
     rig.procs["autopilot"].send_signal(signal.SIGCONT)
-    t_resume = time.monotonic()
     rig.stream(6.0)
     assert stop_process(rig.procs["autopilot"]) == 0
     texts = list(rig.gcs.texts)
@@ -355,10 +354,9 @@ def test_a_stopped_autopilot_notices_on_resume_and_stays_in_failsafe_until_conve
     tail = truth["t_s"] > truth["t_s"][-1] - 1.5
     assert np.mean(np.abs(truth["r"][tail] - R_REF)) < math.radians(1.0)
     print(
-        f"SIGSTOP 3 s: resumed {time.monotonic() - t_resume:.1f} s ago; failsafe held {held_s:.2f} s of vehicle "
-        f"time; max |stern|, |rudder| after resume {fin_max_deg[0]:.1f}, {fin_max_deg[1]:.1f} deg; |u_est - u| {np.max(speed_err):.3f} m/s at the "
-        f"re-initialisation, under 0.1 m/s {settle_s:.2f} s later, max {np.max(speed_err[flying]):.3f} m/s once "
-        "the failsafe cleared"
+        f"SIGSTOP 3 s: failsafe held {held_s:.2f} s of vehicle time; max |stern|, |rudder| after resume "
+        f"{fin_max_deg[0]:.1f}, {fin_max_deg[1]:.1f} deg; |u_est - u| max {np.max(speed_err):.3f} m/s after resume, "
+        f"under 0.1 m/s {settle_s:.2f} s after it, max {np.max(speed_err[flying]):.3f} m/s once the failsafe cleared"
     )
 
 
