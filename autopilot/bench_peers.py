@@ -28,8 +28,9 @@ from typing import Any
 import numpy as np
 
 from autopilot.control.factory import mpc_settings
+from autopilot.control.gi import GiSolver
 from autopilot.control.mpc import Backend, LpvMpc, affine_response
-from autopilot.control.qp import DaqpSolver, GiSolver, QpResult, QpSolver, SolveStatus, cumulative_matrix
+from autopilot.control.qp import DaqpSolver, QpResult, QpSolver, SolveStatus, cumulative_matrix
 from autopilot.control.riccati import RiccatiSolver
 from autopilot.model.lpv import RemusLpv
 from autopilot.model.state import TRACKED

@@ -29,8 +29,9 @@ sys.path.insert(0, str(ROOT))
 
 from autopilot.bench import bench_settings  # noqa: E402
 from autopilot.control.factory import mpc_settings  # noqa: E402
+from autopilot.control.gi import GiSolver  # noqa: E402
 from autopilot.control.mpc import Backend, LpvMpc  # noqa: E402
-from autopilot.control.qp import DaqpSolver, GiSolver, QpResult, QpSolver, cumulative_matrix  # noqa: E402
+from autopilot.control.qp import DaqpSolver, QpResult, QpSolver, cumulative_matrix  # noqa: E402
 from autopilot.model.lpv import RemusLpv  # noqa: E402
 from autopilot.model.state import TRACKED  # noqa: E402
 from autopilot.replay import Window, load_scenario, replay_windows  # noqa: E402

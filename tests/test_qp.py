@@ -1,4 +1,4 @@
-"""The compiled Goldfarb-Idnani QP (autopilot.control.qp.GiSolver) against DAQP, and the compiled LPV-MPC tick against
+"""The compiled Goldfarb-Idnani QP (autopilot.control.gi.GiSolver) against DAQP, and the compiled LPV-MPC tick against
 the generic path it replaces."""
 
 from __future__ import annotations
@@ -12,8 +12,9 @@ from hypothesis import strategies as st
 
 from autopilot.bench import bench_settings
 from autopilot.control.factory import mpc_settings
+from autopilot.control.gi import GiSolver, _shift_active_set
 from autopilot.control.mpc import Backend, LpvMpc
-from autopilot.control.qp import DaqpSolver, GiSolver, SolveStatus, _shift_active_set, cumulative_matrix
+from autopilot.control.qp import DaqpSolver, SolveStatus, cumulative_matrix
 from autopilot.model.lpv import RemusLpv
 from autopilot.model.state import TRACKED
 from autopilot.model.vehicle import load_vehicle

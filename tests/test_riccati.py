@@ -12,8 +12,9 @@ from hypothesis import strategies as st
 
 from autopilot.control.condense import condense_reference
 from autopilot.control.factory import mpc_settings
+from autopilot.control.gi import GiSolver
 from autopilot.control.mpc import RICCATI_MIN_HORIZON, Backend, LpvMpc, resolve_backend
-from autopilot.control.qp import DaqpSolver, GiSolver, QpResult, SolveStatus, cumulative_matrix
+from autopilot.control.qp import DaqpSolver, QpResult, SolveStatus, cumulative_matrix
 from autopilot.control.riccati import RiccatiSolver
 from autopilot.model.lpv import RemusLpv
 from autopilot.model.state import TRACKED

@@ -28,16 +28,8 @@ from numba import njit
 from numpy.typing import NDArray
 
 from autopilot.control.condense import CondensedQp
-from autopilot.control.qp import (
-    GI_INACCURATE,
-    AnalyticSolver,
-    DaqpSolver,
-    GiSolver,
-    OsqpSolver,
-    QpSolver,
-    SolveStatus,
-    gi_iter_limit,
-)
+from autopilot.control.gi import GI_INACCURATE, GiSolver, gi_iter_limit
+from autopilot.control.qp import AnalyticSolver, DaqpSolver, OsqpSolver, QpSolver, SolveStatus
 from autopilot.control.riccati import RiccatiSolver
 
 Array = NDArray[np.float64]
@@ -87,7 +79,7 @@ class Backend(enum.Enum):
     OSQP = "osqp"
     DAQP = "daqp"
     ANALYTIC = "analytic"  # unconstrained eq. 31; the applied command is then clipped to the limits
-    GI = "gi"  # Goldfarb-Idnani dual active set, compiled for eq. 32's rows (autopilot.control.qp.GiSolver)
+    GI = "gi"  # Goldfarb-Idnani dual active set, compiled for eq. 32's rows (autopilot.control.gi.GiSolver)
     RICCATI = "riccati"  # stage-wise interior point, O(N) (autopilot.control.riccati.RiccatiSolver)
     AUTO = "auto"  # GI below RICCATI_MIN_HORIZON, RICCATI from there on: the faster of the two (measured)
 

@@ -39,6 +39,7 @@ from numba import njit
 from numpy.typing import NDArray
 
 from autopilot.control.condense import condense_kernel
+from autopilot.control.gi import gi_solve
 from autopilot.control.mpc import (
     F_C0,
     F_COST,
@@ -49,7 +50,6 @@ from autopilot.control.mpc import (
     finish_tick,
     prepare_tick,
 )
-from autopilot.control.qp import gi_solve
 from autopilot.model.dynamics import mass_matrix_inv
 from autopilot.model.vehicle import Vehicle
 
@@ -58,7 +58,8 @@ IntArray = NDArray[np.int64]
 
 # numba's on-disk cache of _compiled_tick keeps the kernels it was compiled with (gi_solve, condense_kernel, ...)
 # and is invalidated only when this file changes: bump this after changing one of them in another file.
-_KERNELS_REVISION = 3  # 2: gi_solve warm-starts from the last active set; 3: condense_kernel in control/condense.py
+_KERNELS_REVISION = 4  # 2: gi_solve warm-starts from the last active set; 3: condense_kernel in control/condense.py;
+# 4: gi_solve in control/gi.py
 
 U_SCHED_MIN = 0.2  # m/s: the factorisation is exact for |u| >= this
 THRUST_STATE = 9  # index of the actual thrust (N) in the prediction state when the model has the thrust lag
