@@ -10,7 +10,8 @@ from functools import lru_cache
 import numpy as np
 import pytest
 
-from autopilot.estimation.ekf import EkfSettings, Estimator, Sensor, _trace_if_finite
+from autopilot.estimation.ekf import EkfSettings, Estimator, Sensor
+from autopilot.estimation.measurements import trace_if_finite
 from autopilot.model.plant_jit import JitPlant
 from autopilot.model.state import NX, PSI, THETA, Q, R, U, W, Z
 from autopilot.model.vehicle import Vehicle, load_vehicle
@@ -320,13 +321,13 @@ def test_trace_if_finite_is_the_trace_without_x_y_or_nan() -> None:
     for _ in range(20):
         x, P = rng.normal(size=14), rng.normal(size=(14, 14))
         expected = float(np.trace(P) - P[9, 9] - P[10, 10])
-        assert math.isclose(_trace_if_finite(x, P, skip), expected, rel_tol=1e-12, abs_tol=1e-12)
+        assert math.isclose(trace_if_finite(x, P, skip), expected, rel_tol=1e-12, abs_tol=1e-12)
         i, j = rng.integers(0, 14, 2)
         bad = P.copy()
         bad[i, j] = rng.choice([np.nan, np.inf, -np.inf])
-        assert math.isnan(_trace_if_finite(x, bad, skip))
+        assert math.isnan(trace_if_finite(x, bad, skip))
         x[i] = np.nan
-        assert math.isnan(_trace_if_finite(x, P, skip))
+        assert math.isnan(trace_if_finite(x, P, skip))
 
 
 def test_sensor_keys_survive_a_pickle_round_trip() -> None:

@@ -17,314 +17,43 @@ selection with a block-diagonal R the result equals the sensor-by-sensor updates
 Pure: no clocks, no I/O; the caller passes dt and calls the update with each sensor that has a sample.
 `prepare_predict` lets a caller compute the next predict ahead of time (off its critical path) without changing
 the estimate; the `predict` with the same arguments then only installs it.
+The settings live in autopilot.estimation.ekf_settings, the measurement channels in
+autopilot.estimation.measurements.
 """
 
 from __future__ import annotations
 
 import dataclasses
-import enum
 import math
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 
 import numpy as np
 from filterpy.kalman import ExtendedKalmanFilter
-from numba import njit
 from numpy.typing import NDArray
 from scipy.stats import chi2
 
+from autopilot.estimation.ekf_settings import NA, NB, NC, EkfSettings
+from autopilot.estimation.measurements import (
+    Channel,
+    Sensor,
+    Stacked,
+    UpdateStats,
+    all_finite,
+    angle_residual,
+    block_nis,
+    trace_if_finite,
+)
 from autopilot.model.kinematics import wrap_pi
 from autopilot.model.plant_jit import JitPlant, rk4_into, rk4_linearised_into
 from autopilot.model.state import NU_IN, NX, PHI, PSI, THETA, P, U, X, Y, Z
 from autopilot.model.vehicle import Vehicle
 
-NC = NX  # first index of the horizontal ocean current [north, east] (m/s) in the filter state
-NB = NX + 2  # first index of the six body-acceleration biases [u v w p q r] (m/s^2, rad/s^2)
-NA = NX + 8  # filter state: the plant's 12, the current (2), the biases (6)
+__all__ = ["EkfSettings", "Estimator", "Sensor", "UpdateStats"]
+
 _DC = 1e-4  # current step of the finite-difference Jacobian (m/s)
 
 Array = NDArray[np.float64]
-
-
-@dataclass(frozen=True)
-class EkfSettings:
-    """Noise model, initial uncertainty and fault thresholds of the EKF. Standard deviations are 1 sigma."""
-
-    # Measurement noise: the same figures as sitl.sensors.SensorSettings' defaults, duplicated on purpose because
-    # the autopilot never imports the simulator. The gyro's constant bias (0.001 rad/s) is 0.25 % of its white
-    # noise variance and is not modelled.
-    gyro_std_rad_s: float = 0.02
-    """Gyro white noise per axis (rad/s)."""
-    roll_pitch_std_rad: float = 0.005
-    """AHRS roll and pitch noise (rad)."""
-    yaw_std_rad: float = 0.01
-    """AHRS yaw noise (rad)."""
-    dvl_std_m_s: float = 0.01
-    """DVL body-velocity noise per component (m/s)."""
-    depth_std_m: float = 0.02
-    """Depth noise (m)."""
-
-    # Process noise: power spectral densities of white noise driving each state's derivative; Q = diag(q) dt.
-    # The process model is the plant itself, so Q stands for what it cannot know: an unknown ocean current (the
-    # model assumes still water), coefficient errors, fin-servo lag under a rate-limited command.
-    # - Rates: the 1-D steady state of a random walk seen every dt with noise R has posterior sigma
-    #   ~ (q dt R)^(1/4) = (5e-4 * 0.01 * 4e-4)^(1/4) = 6.7e-3 rad/s, a third of the raw gyro noise (the AHRS
-    #   brings the measured figure to ~0.25); the rates may still wander sqrt(5e-4) = 0.022 rad/s in 1 s from
-    #   the model.
-    # - Rates: the model is the vehicle's own, driven by the applied inputs, so it is trusted
-    #   (small PSDs): that is what lets the filter average the gyro noise down to ~0.05 sigma. Through the process
-    #   pair the rate-estimate error adds to the controller's own error in quadrature, so it sets how close a
-    #   noisy run comes to a noise-free one (q: 1.44x with these values, 1.62x with 5x larger ones). An
-    #   ocean current would be a persistent acceleration error of a still-water model (with small PSDs the DVL
-    #   pings fall out of the gate and the filter diverges), so the filter ESTIMATES the horizontal current as
-    #   two extra random-walk states (q_current) and predicts with it; the public state stays the 12-state x.
-    # - Model error (coefficients +-20 %, buoyancy +-5 %) is a persistent acceleration error of the same kind,
-    #   and a large one (a 5 % buoyancy error is ~15 N, ~0.3 m/s^2 in heave): with only the small PSDs above the
-    #   filter trusts a wrong model, its rate errors exceed the raw gyro noise and it gates good measurements.
-    #   So it also estimates lumped biases on the six body accelerations as random walks (q_bias_*): they
-    #   absorb the steady part of the model error, and the controller predicts with them (offset-free MPC).
-    #   What they cannot follow between two DVL pings (0.2 s) is the velocity PSD: at 2e-6 a 5 % buoyancy error
-    #   gated a quarter of the good pings; 3e-4 gates none (DVL noise 0.01 m/s against a 0.008 m/s spread over
-    #   0.2 s), and the rates, which the gyro and the trusted rate model carry, stay at ~0.2 of the gyro noise.
-    # - Angles and positions are exact integrals of the rates and velocities: small PSDs.
-    q_velocity_m2_s3: float = 3e-4
-    """PSD of the noise on du/dt, dv/dt, dw/dt (m^2/s^3)."""
-    q_rate_rad2_s3: float = 1e-6
-    """PSD of the noise on dp/dt, dq/dt, dr/dt (rad^2/s^3)."""
-    q_angle_rad2_s: float = 1e-6
-    """PSD of the noise on the Euler-angle rates (rad^2/s)."""
-    q_position_m2_s: float = 1e-4
-    """PSD of the noise on the NED position rates (m^2/s)."""
-    q_current_m2_s3: float = 1e-5
-    """PSD of the random walk of the estimated horizontal ocean current (m^2/s^3)."""
-    q_bias_linear_m2_s5: float = 1e-4
-    """PSD of the random walk of the lumped biases on du/dt, dv/dt, dw/dt (m^2/s^5)."""
-    q_bias_angular_rad2_s5: float = 1e-5
-    """PSD of the random walk of the lumped biases on dp/dt, dq/dt, dr/dt (rad^2/s^5)."""
-    std0_bias_linear_m_s2: float = 0.3
-    """Initial standard deviation of each linear-acceleration bias (m/s^2)."""
-    std0_bias_angular_rad_s2: float = 0.1
-    """Initial standard deviation of each angular-acceleration bias (rad/s^2)."""
-    std0_current_m_s: float = 0.3
-    """Initial standard deviation of each horizontal current component (m/s)."""
-
-    # Initial uncertainty (used by the constructor and reset).
-    std0_velocity_m_s: float = 0.5
-    """Initial std of u, v, w (m/s)."""
-    std0_rate_rad_s: float = 0.1
-    """Initial std of p, q, r (rad/s)."""
-    std0_roll_pitch_rad: float = 0.1
-    """Initial std of phi, theta (rad)."""
-    std0_yaw_rad: float = math.pi
-    """Initial std of psi (rad): unknown until the first AHRS sample."""
-    std0_position_m: float = 10.0
-    """Initial std of the NED x, y (m)."""
-    std0_depth_m: float = 1.0
-    """Initial std of z (m)."""
-
-    # Gating and health.
-    gate_probability: float = 1.0 - 1e-4
-    """Chi-square probability of the NIS gate: a consistent filter rejects 1 in 10^4 good measurements."""
-    reject_streak_max: int = 25
-    """Consecutive gated-out measurements of one sensor after which the filter is declared diverged."""
-    max_cov_trace: float = 100.0
-    """Bound on the trace of P without the unobserved x, y (mixed SI units); above it the filter has diverged."""
-
-    def __post_init__(self) -> None:
-        for f in dataclasses.fields(self):
-            value = getattr(self, f.name)
-            if not (math.isfinite(value) and value > 0.0):
-                raise ValueError(f"EkfSettings.{f.name} must be finite and > 0, got {value}")
-        if not self.gate_probability < 1.0:
-            raise ValueError(f"gate_probability must be < 1, got {self.gate_probability}")
-
-    def process_psd(self) -> Array:
-        """Diagonal of the continuous process-noise PSD (NA,): the 12 states, current north, east, the biases."""
-        q = (self.q_velocity_m2_s3, self.q_rate_rad2_s3, self.q_angle_rad2_s, self.q_position_m2_s)
-        qb = (self.q_bias_linear_m2_s5, self.q_bias_angular_rad2_s5)
-        return np.concatenate([np.repeat(np.array(q), 3), [self.q_current_m2_s3] * 2, np.repeat(np.array(qb), 3)])
-
-    def std0(self) -> Array:
-        """Initial standard deviations (NA,): the 12 states, current north, east, the biases."""
-        v, r, a = self.std0_velocity_m_s, self.std0_rate_rad_s, self.std0_roll_pitch_rad
-        pos = self.std0_position_m
-        c = self.std0_current_m_s
-        bl, ba = self.std0_bias_linear_m_s2, self.std0_bias_angular_rad_s2
-        std = [v, v, v, r, r, r, a, a, self.std0_yaw_rad, pos, pos, self.std0_depth_m, c, c]
-        return np.array(std + [bl] * 3 + [ba] * 3)
-
-
-class Sensor(enum.Enum):
-    """The measurement channels of the EKF."""
-
-    # Members are singletons compared by identity: hash them so too (Enum's own hashes the name in Python, and a
-    # lockstep step hashes a dozen of them).
-    __hash__ = object.__hash__
-
-    GYRO = "gyro"
-    ATTITUDE = "attitude"
-    DVL = "dvl"
-    DEPTH = "depth"
-
-
-@dataclass
-class UpdateStats:
-    """Counters of one measurement channel since the last reset."""
-
-    accepted: int = 0
-    """Measurements applied."""
-    outliers: int = 0
-    """Measurements rejected by the NIS gate."""
-    nonfinite: int = 0
-    """Measurements rejected for NaN or infinite values."""
-    streak: int = 0
-    """Current run of consecutive gate rejections."""
-    last_nis: float = math.nan
-    """NIS of the last finite measurement, accepted or not (dimensionless)."""
-
-
-def _all_finite(a: Array) -> bool:
-    """No NaN or infinity in a: one sum for the common case, the element test only when the sum is not finite
-    (a sum of finite values can overflow)."""
-    return math.isfinite(float(a.sum())) or bool(np.isfinite(a).all())
-
-
-def _angle_residual(z: Array, hx: Array) -> Array:
-    """z - h(x) with every component wrapped to [-pi, pi] (filterpy ``residual``)."""
-    d = z - hx
-    return np.asarray((d + np.pi) % (2.0 * np.pi) - np.pi, dtype=np.float64)
-
-
-@dataclass(frozen=True)
-class _Channel:
-    """A measurement that selects the contiguous state slice [first, first + dim): H is constant. Applied
-    through `_Stacked`, alone or with the other channels of the same instant."""
-
-    sensor: Sensor
-    first: int
-    R: Array
-    gate: float
-    residual: Callable[[Array, Array], Array]
-    slot: int
-    """Index of the channel in state order (by `first`): its bit in a model key and its counters' index."""
-    H_const: Array = dataclasses.field(init=False)
-
-    def __post_init__(self) -> None:
-        H = np.zeros((self.dim, NA))
-        H[:, self.first : self.first + self.dim] = np.eye(self.dim)
-        H.setflags(write=False)
-        object.__setattr__(self, "H_const", H)
-
-    @property
-    def dim(self) -> int:
-        return int(self.R.shape[0])
-
-
-@njit(cache=True)
-def _block_nis(S: Array, y: Array, bounds: NDArray[np.int64], out: Array) -> None:  # pragma: no cover (numba)
-    """out[b] = y_b^T S_bb^-1 y_b for the diagonal blocks [bounds[b], bounds[b + 1]) of S (Cholesky of each
-    block); NaN for a block that is not positive definite (the gate then rejects it)."""
-    for b in range(bounds.shape[0] - 1):
-        a, n = bounds[b], bounds[b + 1] - bounds[b]
-        L = np.zeros((n, n))
-        v = np.empty(n)
-        ok = True
-        for i in range(n):
-            for j in range(i + 1):
-                acc = S[a + i, a + j]
-                for k in range(j):
-                    acc -= L[i, k] * L[j, k]
-                if i == j:
-                    if not acc > 0.0:
-                        ok = False
-                        break
-                    L[i, i] = math.sqrt(acc)
-                else:
-                    L[i, j] = acc / L[j, j]
-            if not ok:
-                break
-        if not ok:
-            out[b] = math.nan
-            continue
-        nis = 0.0
-        for i in range(n):  # forward substitution L v = y_b; NIS = |v|^2
-            acc = y[a + i]
-            for k in range(i):
-                acc -= L[i, k] * v[k]
-            v[i] = acc / L[i, i]
-            nis += v[i] * v[i]
-        out[b] = nis
-
-
-@njit(cache=True)
-def _trace_if_finite(x: Array, P: Array, skip: NDArray[np.int64]) -> float:  # pragma: no cover (numba)
-    """trace(P) without the diagonal entries listed in skip, or NaN when x or P holds a non-finite value."""
-    for v in x:
-        if not math.isfinite(v):
-            return math.nan
-    for v in P.flat:
-        if not math.isfinite(v):
-            return math.nan
-    t = 0.0
-    for i in range(P.shape[0]):
-        t += P[i, i]
-    for i in skip:
-        t -= P[i, i]
-    return t
-
-
-@dataclass(frozen=True)
-class _Stacked:
-    """Several channels as one measurement: H and R stacked block by block, each channel keeping its rows."""
-
-    channels: tuple[_Channel, ...]
-    H_const: Array
-    R: Array
-    index: NDArray[np.intp]
-    """State index of each measurement row (h(x) = x[index])."""
-    angle_rows: tuple[int, ...]
-    """Rows whose residual is wrapped to [-pi, pi]."""
-    bounds: NDArray[np.int64]
-    """Row ranges [bounds[i], bounds[i + 1]) of channel i."""
-    slot_rows: dict[int, slice]
-    """The rows of each channel by its slot, for filling `z`."""
-    z: Array
-    """Scratch for the stacked measurement: filterpy deep-copies z, so the buffer is reused between updates."""
-    nis: Array
-    """Scratch for the NIS of each channel."""
-
-    @classmethod
-    def of(cls, channels: tuple[_Channel, ...]) -> _Stacked:
-        H = np.vstack([ch.H_const for ch in channels])
-        H.setflags(write=False)
-        m = H.shape[0]
-        R = np.zeros((m, m))
-        bounds = np.zeros(len(channels) + 1, dtype=np.int64)
-        angle: list[int] = []
-        for i, ch in enumerate(channels):
-            a = int(bounds[i])
-            bounds[i + 1] = a + ch.dim
-            R[a : a + ch.dim, a : a + ch.dim] = ch.R
-            if ch.residual is _angle_residual:
-                angle += range(a, a + ch.dim)
-        index = np.concatenate([np.arange(ch.first, ch.first + ch.dim) for ch in channels])
-        rows = {ch.slot: slice(int(bounds[i]), int(bounds[i + 1])) for i, ch in enumerate(channels)}
-        return cls(channels, H, R, index, tuple(angle), bounds, rows, np.zeros(m), np.zeros(len(channels)))
-
-    def H(self, x: Array) -> Array:
-        """filterpy's HJacobian: constant."""
-        return self.H_const
-
-    def hx(self, x: Array) -> Array:
-        """filterpy's Hx: the selected states."""
-        return x[self.index]
-
-    def residual(self, z: Array, hx: Array) -> Array:
-        """z - h(x), the angle rows wrapped (filterpy ``residual``)."""
-        d = z - hx
-        for i in self.angle_rows:  # Python float % is numpy's remainder (sign of the divisor), bit for bit
-            d[i] = (float(d[i]) + math.pi) % (2.0 * math.pi) - math.pi
-        return d
 
 
 @dataclass(frozen=True)
@@ -372,15 +101,15 @@ class Estimator:
 
         def channel(
             sensor: Sensor, first: int, std: list[float], residual: Callable[[Array, Array], Array], slot: int
-        ) -> _Channel:
+        ) -> Channel:
             R = np.diag(np.square(std))
-            return _Channel(sensor, first, R, float(chi2.ppf(s.gate_probability, len(std))), residual, slot)
+            return Channel(sensor, first, R, float(chi2.ppf(s.gate_probability, len(std))), residual, slot)
 
         rp, g, d = s.roll_pitch_std_rad, s.gyro_std_rad_s, s.dvl_std_m_s
         # Slots in state order: a model's rows are its channels in slot order, whatever order they come in.
         self._dvl = channel(Sensor.DVL, U, [d, d, d], np.subtract, 0)
         self._gyro = channel(Sensor.GYRO, P, [g, g, g], np.subtract, 1)
-        self._attitude = channel(Sensor.ATTITUDE, PHI, [rp, rp, s.yaw_std_rad], _angle_residual, 2)
+        self._attitude = channel(Sensor.ATTITUDE, PHI, [rp, rp, s.yaw_std_rad], angle_residual, 2)
         self._depth = channel(Sensor.DEPTH, Z, [s.depth_std_m], np.subtract, 3)
         order = (self._dvl, self._gyro, self._attitude, self._depth)
         assert [ch.first for ch in order] == sorted(ch.first for ch in order)
@@ -388,7 +117,7 @@ class Estimator:
         self._order = order
         # One stacked model per set of channels, keyed by the bit mask of their slots.
         self._stacked = [
-            _Stacked.of(tuple(ch for ch in order if key >> ch.slot & 1)) if key else None
+            Stacked.of(tuple(ch for ch in order if key >> ch.slot & 1)) if key else None
             for key in range(1 << len(order))
         ]
         self._pending: _Prediction | None = None
@@ -397,7 +126,7 @@ class Estimator:
         self._slot_stats: tuple[UpdateStats, ...] = ()
         self._fault: str | None = None
         self.reset(x0)
-        _trace_if_finite(self._ekf.x, self._ekf.P, self._untraced)  # compile (or load) the kernel now, not mid-run
+        trace_if_finite(self._ekf.x, self._ekf.P, self._untraced)  # compile (or load) the kernel now, not mid-run
 
     def reset(self, x0: Array | None = None) -> None:
         """Restart from x0 (12,; zeros = at rest at the surface when None) with the initial covariance."""
@@ -445,12 +174,12 @@ class Estimator:
         self, U_applied: Array, dt: float, current_ned: Array | None
     ) -> tuple[tuple[bytes, float, bytes], Array, Array]:
         Ua = np.array(U_applied, dtype=np.float64)
-        if Ua.shape != (NU_IN,) or not _all_finite(Ua):
+        if Ua.shape != (NU_IN,) or not all_finite(Ua):
             raise ValueError(f"U must be a finite (3,) vector, got {U_applied!r}")
         c, c_key = self._still, b""  # still water: nothing to check or key on
         if current_ned is not None:
             c = np.array(current_ned, dtype=np.float64)
-            if c.shape != (3,) or not _all_finite(c):
+            if c.shape != (3,) or not all_finite(c):
                 raise ValueError(f"current_ned must be a finite (3,) vector, got {current_ned!r}")
             c_key = c.tobytes()
         if not (math.isfinite(dt) and dt > 0.0):
@@ -516,7 +245,7 @@ class Estimator:
         prior of this call: a non-finite or gated-out sensor is left out and counted, the others are applied.
         Returns, per sensor given, True when applied. Raises ValueError (nothing changed) for a wrong length.
         """
-        given: list[tuple[_Channel, Array]] = []
+        given: list[tuple[Channel, Array]] = []
         key = 0
         for sensor, z in measurements.items():
             ch = self._channels[sensor]
@@ -545,7 +274,7 @@ class Estimator:
         x_prior, P_prior = ekf.x, ekf.P
         ekf.update(model.z, model.H, model.hx, R=model.R, residual=model.residual)
         nis = model.nis
-        _block_nis(ekf.S, np.asarray(ekf.y, dtype=np.float64), model.bounds, nis)
+        block_nis(ekf.S, np.asarray(ekf.y, dtype=np.float64), model.bounds, nis)
         kept = key
         for i, ch in enumerate(model.channels):
             stats = self._slot_stats[ch.slot]
@@ -567,7 +296,7 @@ class Estimator:
         ekf.x[PSI] = wrap_pi(float(ekf.x[PSI]))
         return result
 
-    def _fill(self, key: int, given: list[tuple[_Channel, Array]]) -> _Stacked:
+    def _fill(self, key: int, given: list[tuple[Channel, Array]]) -> Stacked:
         """The stacked model of the channels in `key` (a bit mask of slots), its z filled from `given`."""
         model = self._stacked[key]
         assert model is not None
@@ -613,7 +342,7 @@ class Estimator:
             return self._fault
         x, Pm = self._ekf.x, self._ekf.P
         # x, y are dead-reckoned: their variance grows freely and stays out of the trace.
-        trace = _trace_if_finite(x, Pm, self._untraced)
+        trace = trace_if_finite(x, Pm, self._untraced)
         if math.isnan(trace):
             if not np.all(np.isfinite(x)):
                 return "state is not finite"
