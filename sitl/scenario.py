@@ -17,6 +17,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from autopilot.model.state import NX, PHI, PSI, THETA, P, Q, R, U, V, W, Z
+from autopilot.textfile import read_utf8
 from sitl import tomlcheck
 
 Array = NDArray[np.float64]
@@ -274,12 +275,4 @@ def load_scenario(name_or_path: str) -> Scenario:
         raise ScenarioError(
             name_or_path, None, f"no such file or built-in scenario (built-ins: {', '.join(builtin_names())})"
         )
-    try:
-        text = p.read_text(encoding="utf-8")
-    except OSError as exc:
-        raise ScenarioError(str(p), None, f"cannot read: {exc.strerror}") from exc
-    except UnicodeDecodeError as exc:
-        raise ScenarioError(
-            str(p), None, f"not UTF-8 text (byte {exc.object[exc.start]:#04x} at offset {exc.start})"
-        ) from exc
-    return parse_scenario(text, str(p))
+    return parse_scenario(read_utf8(p, ScenarioError), str(p))

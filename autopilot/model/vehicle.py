@@ -14,6 +14,8 @@ from importlib import resources
 from pathlib import Path
 from typing import Any
 
+from autopilot.textfile import read_utf8
+
 G_M_S2 = 9.81  # gravity used to derive m = W/g in the thesis
 
 
@@ -227,13 +229,4 @@ def load_vehicle(path: str | Path | None = None) -> Vehicle:
     if path is None:
         text = resources.files("autopilot").joinpath("data/remus100.toml").read_text(encoding="utf-8")
         return parse_vehicle(text, "built-in remus100.toml")
-    p = Path(path)
-    try:
-        text = p.read_text(encoding="utf-8")
-    except OSError as exc:
-        raise VehicleFileError(str(p), None, f"cannot read: {exc.strerror}") from exc
-    except UnicodeDecodeError as exc:
-        raise VehicleFileError(
-            str(p), None, f"not UTF-8 text (byte {exc.object[exc.start]:#04x} at offset {exc.start})"
-        ) from exc
-    return parse_vehicle(text, str(p))
+    return parse_vehicle(read_utf8(path, VehicleFileError), str(Path(path)))

@@ -12,6 +12,7 @@ from typing import Any
 
 from autopilot.control.factory import Kind
 from autopilot.model.vehicle import Hydrodynamics
+from autopilot.textfile import read_utf8
 from sitl import tomlcheck
 from sitl.scenario import INITIAL_FIELDS, Scenario, ScenarioError, load_scenario
 
@@ -180,13 +181,4 @@ def parse_spec(text: str, path: str = "<string>") -> CampaignSpec:
 
 
 def load_spec(path: str | Path) -> CampaignSpec:
-    p = Path(path)
-    try:
-        text = p.read_text(encoding="utf-8")
-    except OSError as exc:
-        raise CampaignSpecError(str(p), None, f"cannot read: {exc.strerror}") from exc
-    except UnicodeDecodeError as exc:
-        raise CampaignSpecError(
-            str(p), None, f"not UTF-8 text (byte {exc.object[exc.start]:#04x} at offset {exc.start})"
-        ) from exc
-    return parse_spec(text, str(p))
+    return parse_spec(read_utf8(path, CampaignSpecError), str(Path(path)))
