@@ -79,33 +79,6 @@ AUTOPILOT_ARGS = [
 ]
 
 
-@pytest.mark.parametrize(("argv", "needle"), AUTOPILOT_ARGS, ids=[" ".join(a) for a, _ in AUTOPILOT_ARGS])
-def test_autopilot_bad_argument(argv: list[str], needle: str, capsys: pytest.CaptureFixture[str]) -> None:
-    line = one_error_line(autopilot_main, argv, capsys)
-    assert line.startswith("autopilot: error:") and needle in line
-
-
-@pytest.mark.parametrize(
-    ("arg", "which", "needle"),
-    [
-        ("--vehicle-file", "missing", "nosuch.toml"),
-        ("--vehicle-file", "not_utf8", "not UTF-8"),
-        ("--vehicle-file", "not_toml", "not_toml.toml"),
-        ("--vehicle-file", "dir", "a_dir"),
-        ("--log", "dir", "--log"),
-        ("--log", "no_parent", "--log"),
-        ("--log", "under_file", "--log"),
-        ("--log", "read_only", "--log"),
-        ("--signing-key", "missing", "nosuch.toml"),
-    ],
-)
-def test_autopilot_bad_file(
-    arg: str, which: str, needle: str, files: dict[str, str], capsys: pytest.CaptureFixture[str]
-) -> None:
-    line = one_error_line(autopilot_main, [arg, files[which]], capsys)
-    assert needle in line
-
-
 VEHICLE_ARGS = [
     (["--duration", "nan"], "--duration"),
     (["--duration", "-5"], "--duration"),
@@ -125,30 +98,45 @@ VEHICLE_ARGS = [
 ]
 
 
-@pytest.mark.parametrize(("argv", "needle"), VEHICLE_ARGS, ids=[" ".join(a) for a, _ in VEHICLE_ARGS])
-def test_sitl_vehicle_bad_argument(argv: list[str], needle: str, capsys: pytest.CaptureFixture[str]) -> None:
-    line = one_error_line(main_vehicle, argv, capsys)
-    assert line.startswith("sitl vehicle: error:") and needle in line
+MAINS: dict[str, Main] = {"autopilot": autopilot_main, "sitl vehicle": main_vehicle}
+"""The process shells whose bad arguments and files are tabled here, by the name their errors start with."""
+BAD_ARGS = [("autopilot", argv, needle) for argv, needle in AUTOPILOT_ARGS]
+BAD_ARGS += [("sitl vehicle", argv, needle) for argv, needle in VEHICLE_ARGS]
 
 
-@pytest.mark.parametrize(
-    ("arg", "which", "needle"),
-    [
-        ("--vehicle-file", "missing", "nosuch.toml"),
-        ("--vehicle-file", "not_utf8", "not UTF-8"),
-        ("--scenario", "not_utf8", "not UTF-8"),
-        ("--scenario", "not_toml", "not valid TOML"),
-        ("--log", "dir", "--log"),
-        ("--log", "read_only", "--log"),
-        ("--stats-json", "dir", "--stats-json"),
-        ("--stats-json", "no_parent", "--stats-json"),
-        ("--stats-json", "read_only", "--stats-json"),
-    ],
-)
-def test_sitl_vehicle_bad_file(
-    arg: str, which: str, needle: str, files: dict[str, str], capsys: pytest.CaptureFixture[str]
+@pytest.mark.parametrize(("prog", "argv", "needle"), BAD_ARGS, ids=[f"{p}: {' '.join(a)}" for p, a, _ in BAD_ARGS])
+def test_bad_argument(prog: str, argv: list[str], needle: str, capsys: pytest.CaptureFixture[str]) -> None:
+    line = one_error_line(MAINS[prog], argv, capsys)
+    assert line.startswith(f"{prog}: error:") and needle in line
+
+
+BAD_FILES = [
+    ("autopilot", "--vehicle-file", "missing", "nosuch.toml"),
+    ("autopilot", "--vehicle-file", "not_utf8", "not UTF-8"),
+    ("autopilot", "--vehicle-file", "not_toml", "not_toml.toml"),
+    ("autopilot", "--vehicle-file", "dir", "a_dir"),
+    ("autopilot", "--log", "dir", "--log"),
+    ("autopilot", "--log", "no_parent", "--log"),
+    ("autopilot", "--log", "under_file", "--log"),
+    ("autopilot", "--log", "read_only", "--log"),
+    ("autopilot", "--signing-key", "missing", "nosuch.toml"),
+    ("sitl vehicle", "--vehicle-file", "missing", "nosuch.toml"),
+    ("sitl vehicle", "--vehicle-file", "not_utf8", "not UTF-8"),
+    ("sitl vehicle", "--scenario", "not_utf8", "not UTF-8"),
+    ("sitl vehicle", "--scenario", "not_toml", "not valid TOML"),
+    ("sitl vehicle", "--log", "dir", "--log"),
+    ("sitl vehicle", "--log", "read_only", "--log"),
+    ("sitl vehicle", "--stats-json", "dir", "--stats-json"),
+    ("sitl vehicle", "--stats-json", "no_parent", "--stats-json"),
+    ("sitl vehicle", "--stats-json", "read_only", "--stats-json"),
+]
+
+
+@pytest.mark.parametrize(("prog", "arg", "which", "needle"), BAD_FILES)
+def test_bad_file(
+    prog: str, arg: str, which: str, needle: str, files: dict[str, str], capsys: pytest.CaptureFixture[str]
 ) -> None:
-    line = one_error_line(main_vehicle, [arg, files[which]], capsys)
+    line = one_error_line(MAINS[prog], [arg, files[which]], capsys)
     assert needle in line
 
 
