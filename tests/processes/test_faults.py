@@ -161,19 +161,31 @@ def test_dvl_outage_keeps_control_and_the_ekf_converges_after(rig: Rig) -> None:
     )
 
 
-def test_injected_qp_failures_are_counted_and_the_vehicle_stays_controlled(rig: Rig) -> None:
-    rig.start_sitl("--wait-armed", "--duration", "8")
-    rig.start_autopilot("--telemetry-clock", "vehicle", "--solver-failure-every", "4", module=FAULTS)
+def _fly_with_solver_faults(
+    rig: Rig, duration_s: float, *faults: str
+) -> tuple[list[Message], dict[str, np.ndarray], dict[str, np.ndarray], np.ndarray]:
+    """A lockstep flight of `duration_s` with tests.support.solver_faults injecting `faults` (its options): what
+    the GCS saw, the SITL truth, the autopilot's run log and the mask of its LPV-MPC ticks."""
+    rig.start_sitl("--wait-armed", "--duration", f"{duration_s:g}")
+    rig.start_autopilot("--telemetry-clock", "vehicle", *faults, module=FAULTS)
     seen = _play_lockstep(rig, timeout_s=60.0)
     truth, log = _truth(rig.truth), read_run_log(rig.ap_log)
-    mpc = log["mode"] == mav.REMUS_CONTROLLER_LPV_MPC
+    return seen, truth, log, log["mode"] == mav.REMUS_CONTROLLER_LPV_MPC
+
+
+def _assert_tracks(truth: dict[str, np.ndarray], when: np.ndarray) -> None:
+    """Pitch and yaw rate within 1 deg/s of Q_REF and R_REF on average over the rows `when`."""
+    assert np.mean(np.abs(truth["q"][when] - Q_REF)) < math.radians(1.0)
+    assert np.mean(np.abs(truth["r"][when] - R_REF)) < math.radians(1.0)
+
+
+def test_injected_qp_failures_are_counted_and_the_vehicle_stays_controlled(rig: Rig) -> None:
+    seen, truth, log, mpc = _fly_with_solver_faults(rig, 8.0, "--solver-failure-every", "4")
     fallbacks = int(np.sum(log["fallback"][mpc]))
     assert fallbacks >= 0.2 * np.sum(mpc)  # every 4th solve fails
     reported = [int(m.fallback_count) for m in seen if mav.msg_type(m) == "REMUS_MPC_STATUS"]
     assert reported and max(reported) >= 0.9 * fallbacks  # counted in REMUS_MPC_STATUS (10 Hz samples)
-    t = truth["t_s"]
-    assert np.mean(np.abs(truth["q"][t > 4] - Q_REF)) < math.radians(1.0)
-    assert np.mean(np.abs(truth["r"][t > 4] - R_REF)) < math.radians(1.0)
+    _assert_tracks(truth, truth["t_s"] > 4)
     print(f"QP failures injected: {fallbacks} fallbacks in {int(np.sum(mpc))} MPC ticks")
 
 
@@ -227,11 +239,7 @@ def test_a_stuck_rudder_is_detected_and_reported(rig: Rig) -> None:
 
 
 def test_injected_deadline_overruns_are_counted_and_the_vehicle_stays_controlled(rig: Rig) -> None:
-    rig.start_sitl("--wait-armed", "--duration", "6")
-    rig.start_autopilot("--telemetry-clock", "vehicle", "--deadline-overrun-every", "3", module=FAULTS)
-    seen = _play_lockstep(rig, timeout_s=60.0)
-    truth, log = _truth(rig.truth), read_run_log(rig.ap_log)
-    mpc = log["mode"] == mav.REMUS_CONTROLLER_LPV_MPC
+    seen, truth, log, mpc = _fly_with_solver_faults(rig, 6.0, "--deadline-overrun-every", "3")
     overruns = int(np.sum(log["solver_status"][mpc] == mav.REMUS_SOLVER_STATUS_DEADLINE_OVERRUN))
     fallbacks = int(np.sum(log["fallback"][mpc]))
     assert overruns >= 0.3 * np.sum(mpc)  # every 3rd solve is slower than its 2 ms budget
@@ -240,9 +248,7 @@ def test_injected_deadline_overruns_are_counted_and_the_vehicle_stays_controlled
     reported = [int(m.solver_status) for m in status]
     assert reported.count(mav.REMUS_SOLVER_STATUS_DEADLINE_OVERRUN) > 0  # reported as DEADLINE_OVERRUN (3)
     assert max(int(m.fallback_count) for m in status) >= 0.9 * fallbacks  # counted in REMUS_MPC_STATUS
-    t = truth["t_s"]
-    assert np.mean(np.abs(truth["q"][t > 3] - Q_REF)) < math.radians(1.0)
-    assert np.mean(np.abs(truth["r"][t > 3] - R_REF)) < math.radians(1.0)
+    _assert_tracks(truth, truth["t_s"] > 3)
     print(
         f"deadline overruns injected: {overruns} overruns, {fallbacks} fallbacks in {int(np.sum(mpc))} MPC ticks; "
         f"{reported.count(mav.REMUS_SOLVER_STATUS_DEADLINE_OVERRUN)} of {len(status)} REMUS_MPC_STATUS say overrun"
@@ -303,9 +309,7 @@ def test_autopilot_restart_is_noticed_and_resumes_disarmed_until_rearmed(rig: Ri
     assert first_armed > 50 and np.all(armed[:first_armed] == 0)  # disarmed until the GCS re-armed
     assert np.all(neutral == 0.0) and np.all(thrust == 0.0)  # neutral commands meanwhile
     assert np.sum(armed == 1) > 300  # armed again: the run resumed
-    tail = t > t[-1] - 2.0
-    assert np.mean(np.abs(truth["q"][tail] - Q_REF)) < math.radians(1.0)
-    assert np.mean(np.abs(truth["r"][tail] - R_REF)) < math.radians(1.0)
+    _assert_tracks(truth, t > t[-1] - 2.0)
     print(
         f"autopilot kill -9 at t={t_kill:.2f} s; new HELLO at step {k_restart} after {resends} resends; "
         f"{first_armed} neutral steps until re-armed; {int(np.sum(armed == 1))} armed steps after"
