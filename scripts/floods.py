@@ -24,18 +24,23 @@ import argparse
 import json
 import math
 import re
-import subprocess
 import sys
 import tempfile
 import time
 from collections.abc import Callable
 from pathlib import Path
+from subprocess import Popen
 from typing import Any
 
 from messages import mav
 from messages.mav import Message
-from sitl.gcs import GCS_FOCUS, Fuzzer, RawGcs
-from sitl.procrun import command, free_port, setpoint, stop_process
+from sitl.procrun import free_port, stop_process
+from sitl.setpoints import command, setpoint
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # the checkout: test doubles live in tests.support
+from tests.support.fuzz import GCS_FOCUS, Fuzzer
+from tests.support.gcs import RawGcs, try_arm
+from tests.support.procs import realtime_pair
 
 DEBUG_COUNTS = re.compile(r"(\d+) hellos, (\d+) steps without a fresh command")
 SITL_COUNTS = re.compile(r"sitl: (\d+) steps.* (\d+) actuator timeouts")
@@ -64,85 +69,78 @@ def attack_frames(kind: str, seed: int) -> tuple[float, Callable[[int], bytes]]:
     raise ValueError(kind)
 
 
-def _arm(gcs: RawGcs, timeout_s: float = 60.0) -> bool:
-    deadline = time.monotonic() + timeout_s
-    while time.monotonic() < deadline:
-        gcs.send(command(mav.MAV_CMD_COMPONENT_ARM_DISARM, 1.0))
-        gcs.send(setpoint(0.0, 0.0))
-        ack = gcs.wait(lambda m: mav.msg_type(m) == "COMMAND_ACK" and m.command == 400, 1.0)
-        if ack is not None and ack.result == mav.MAV_RESULT_ACCEPTED:
-            return True
-        time.sleep(0.3)
-    return False
-
-
 def run_attack(kind: str, seconds: float, seed: int, out: Path) -> dict[str, Any]:
+    out = out / kind
+    out.mkdir()
     gcs_port, sitl_port = free_port(), free_port()
     gcs = RawGcs(gcs_port)
-    sitl = [sys.executable, "-m", "sitl.vehicle_sim", "--link", f"udpin:127.0.0.1:{sitl_port}", "--realtime"]
-    sitl += ["--scenario", "paper", "--duration", f"{seconds + 90:.0f}", "--debug-events"]
-    ap = [sys.executable, "-m", "autopilot.cli", "--mavlink", f"udp:{gcs_port}", "--realtime", "--ballast-n", "0"]
-    ap += ["--vehicle", f"udpout:127.0.0.1:{sitl_port}"]
-    procs: dict[str, subprocess.Popen[bytes]] = {}
-    texts: list[str] = []
-    sent = 0
     try:
-        for name, cmd in (("sitl", sitl), ("autopilot", ap)):
-            with (out / f"{kind}-{name}.err").open("wb") as log:
-                procs[name] = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=log)
-        if gcs.wait(lambda m: mav.msg_type(m) == "HEARTBEAT", 30.0) is None or not _arm(gcs):
-            return {"attack": kind, "error": "autopilot did not come up / arm"}
-        gcs.send(command(mav.MAV_CMD_DO_CHANGE_SPEED, 1.0, 1.5, -1.0))
-        settle_end = time.monotonic() + 5.0
-        while time.monotonic() < settle_end:  # fly nominally first: speed up, controller engaged
+        with realtime_pair(out, gcs_port, sitl_port, sitl_port, seconds + 90, sitl_args=["--debug-events"]) as procs:
+            if gcs.wait(lambda m: mav.msg_type(m) == "HEARTBEAT", 30.0) is None:
+                return {"attack": kind, "error": "autopilot did not come up"}
             gcs.send(setpoint(0.0, 0.0))
-            gcs.poll(0.1)
-        gcs.texts.clear()
-        rate, frame = attack_frames(kind, seed)
-        start = time.monotonic()
-        next_sp = 0.0
-        while (now := time.monotonic()) - start < seconds:
-            for _ in range(50 if kind != "none" else 1):
-                data = frame(sent)
-                if data:
-                    gcs.send_raw(data)
-                    sent += 1
-            if now >= next_sp:
-                next_sp = now + 0.1
-                gcs.send(setpoint(0.0, 0.0))
-                gcs.poll(0.0)
-            lag = start + sent / rate - time.monotonic() if kind != "none" else 0.01
-            if lag > 0:
-                time.sleep(lag)
-        elapsed = time.monotonic() - start
-        gcs.poll(0.5)
-        texts = list(gcs.texts)
-        alive = procs["autopilot"].poll() is None
-        for p in procs.values():
-            stop_process(p)
-        err = (out / f"{kind}-sitl.err").read_text()
-        debug, counts = DEBUG_COUNTS.search(err), SITL_COUNTS.search(err)
-        if debug is None or counts is None:
-            return {"attack": kind, "error": "no SITL summary", "sitl_stderr": err[-500:]}
-        steps, missed = int(counts.group(1)), int(debug.group(2))
-        return {
-            "attack": kind,
-            "frames_sent": sent,
-            "rate_achieved_hz": sent / elapsed,
-            "seconds": elapsed,
-            "autopilot_alive": alive,
-            "sitl_steps": steps,
-            "steps_without_fresh_command": missed,
-            "fresh_fraction": 1.0 - missed / steps if steps else 0.0,
-            "actuator_timeouts": int(counts.group(2)),
-            "estimator_failsafes": sum("failsafe: estimator" in t for t in texts),
-            "fin_fault_alarms": sum("not responding" in t for t in texts),
-            "statustexts": sorted(set(texts))[:20],
-        }
+            if not try_arm(gcs, 60.0):
+                return {"attack": kind, "error": "autopilot did not arm"}
+            return _attack(kind, seconds, seed, gcs, procs) | _sitl_counts(out, procs)
     finally:
-        for p in procs.values():
-            stop_process(p)
         gcs.close()
+
+
+def _attack(kind: str, seconds: float, seed: int, gcs: RawGcs, procs: dict[str, Popen[bytes]]) -> dict[str, Any]:
+    """Fly nominally for 5 s, then run the attack for `seconds`: what was sent and what the GCS was told."""
+    gcs.send(command(mav.MAV_CMD_DO_CHANGE_SPEED, 1.0, 1.5, -1.0))
+    settle_end = time.monotonic() + 5.0
+    while time.monotonic() < settle_end:  # fly nominally first: speed up, controller engaged
+        gcs.send(setpoint(0.0, 0.0))
+        gcs.poll(0.1)
+    gcs.texts.clear()
+    rate, frame = attack_frames(kind, seed)
+    start = time.monotonic()
+    next_sp = 0.0
+    sent = 0
+    while (now := time.monotonic()) - start < seconds:
+        for _ in range(50 if kind != "none" else 1):
+            data = frame(sent)
+            if data:
+                gcs.send_raw(data)
+                sent += 1
+        if now >= next_sp:
+            next_sp = now + 0.1
+            gcs.send(setpoint(0.0, 0.0))
+            gcs.poll(0.0)
+        lag = start + sent / rate - time.monotonic() if kind != "none" else 0.01
+        if lag > 0:
+            time.sleep(lag)
+    elapsed = time.monotonic() - start
+    gcs.poll(0.5)
+    texts = list(gcs.texts)
+    return {
+        "attack": kind,
+        "frames_sent": sent,
+        "rate_achieved_hz": sent / elapsed,
+        "seconds": elapsed,
+        "autopilot_alive": procs["autopilot"].poll() is None,
+        "estimator_failsafes": sum("failsafe: estimator" in t for t in texts),
+        "fin_fault_alarms": sum("not responding" in t for t in texts),
+        "statustexts": sorted(set(texts))[:20],
+    }
+
+
+def _sitl_counts(out: Path, procs: dict[str, Popen[bytes]]) -> dict[str, Any]:
+    """Stop both processes and read the SITL's summary: its steps, those without a fresh command, timeouts."""
+    for p in procs.values():
+        stop_process(p)
+    err = (out / "sitl.err").read_text()
+    debug, counts = DEBUG_COUNTS.search(err), SITL_COUNTS.search(err)
+    if debug is None or counts is None:
+        return {"error": "no SITL summary", "sitl_stderr": err[-500:]}
+    steps, missed = int(counts.group(1)), int(debug.group(2))
+    return {
+        "sitl_steps": steps,
+        "steps_without_fresh_command": missed,
+        "fresh_fraction": 1.0 - missed / steps if steps else 0.0,
+        "actuator_timeouts": int(counts.group(2)),
+    }
 
 
 def main() -> int:

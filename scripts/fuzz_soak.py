@@ -11,10 +11,10 @@ from __future__ import annotations
 
 import argparse
 import re
-import subprocess
 import sys
 import tempfile
 import time
+from contextlib import closing
 from pathlib import Path
 
 from messages import mav
@@ -24,6 +24,7 @@ from sitl.setpoints import command, setpoint
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # the checkout: test doubles live in tests.support
 from tests.support.fuzz import GCS_FOCUS, VEHICLE_FOCUS, Fuzzer
 from tests.support.gcs import RawGcs, try_arm
+from tests.support.procs import realtime_pair
 from tests.support.relay import UdpRelay
 
 SITL_COUNTS = re.compile(r"(\d+) steps.* (\d+) non-finite commands, (\d+) out-of-limit commands")
@@ -33,15 +34,7 @@ def run(frames: int, rate_hz: float, seed: int, out: Path) -> int:
     gcs_port, sitl_port = free_port(), free_port()
     gcs, relay = RawGcs(gcs_port), UdpRelay(sitl_port)
     duration = frames / rate_hz + 120
-    sitl = [sys.executable, "-m", "sitl.vehicle_sim", "--link", f"udpin:127.0.0.1:{sitl_port}", "--realtime"]
-    sitl += ["--scenario", "paper", "--duration", f"{duration:.0f}"]
-    ap = [sys.executable, "-m", "autopilot.cli", "--mavlink", f"udp:{gcs_port}", "--realtime", "--ballast-n", "0"]
-    ap += ["--vehicle", f"udpout:127.0.0.1:{relay.port}"]
-    procs: dict[str, subprocess.Popen[bytes]] = {}
-    try:
-        for name, cmd in (("sitl", sitl), ("autopilot", ap)):
-            with (out / f"{name}.err").open("wb") as err:
-                procs[name] = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=err)
+    with closing(gcs), closing(relay), realtime_pair(out, gcs_port, sitl_port, relay.port, duration) as procs:
         if gcs.wait(lambda m: mav.msg_type(m) == "HEARTBEAT", 30.0) is None or not try_arm(gcs):
             print("autopilot did not come up / arm", file=sys.stderr)
             return 1
@@ -89,11 +82,6 @@ def run(frames: int, rate_hz: float, seed: int, out: Path) -> int:
         steps, nonfinite, out_of_limit = (int(g) for g in found.groups())
         print(f"sitl: {steps} steps, {nonfinite} non-finite and {out_of_limit} out-of-limit commands received")
         return 0 if alive and nonfinite == 0 and out_of_limit == 0 else 1
-    finally:
-        for p in procs.values():
-            stop_process(p)
-        relay.close()
-        gcs.close()
 
 
 def main() -> int:

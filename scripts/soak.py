@@ -18,10 +18,10 @@ import csv
 import math
 import random
 import re
-import subprocess
 import sys
 import tempfile
 import time
+from contextlib import closing
 from pathlib import Path
 
 import numpy as np
@@ -34,6 +34,7 @@ from sitl.setpoints import command, setpoint
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # the checkout: test doubles live in tests.support
 from tests.support.fuzz import GCS_FOCUS, Fuzzer
 from tests.support.gcs import RawGcs, try_arm
+from tests.support.procs import realtime_pair
 
 SITL_COUNTS = re.compile(r"(\d+) steps.* (\d+) non-finite commands, (\d+) out-of-limit commands")
 CHANGE_EVERY_S = 20.0
@@ -93,21 +94,16 @@ def run(args: argparse.Namespace, out: Path) -> int:
     gcs_port, sitl_port = free_port(), free_port()
     gcs = RawGcs(gcs_port)
     truth, ap_log = out / "truth.csv", out / "autopilot.csv"
-    sitl = [sys.executable, "-m", "sitl.vehicle_sim", "--link", f"udpin:127.0.0.1:{sitl_port}", "--wait-armed"]
-    sitl += ["--scenario", "paper", "--duration", f"{sim_s}", "--noise-scale", f"{args.noise_scale}"]
-    sitl += ["--seed", str(args.seed), "--log", str(truth)]
-    ap = [sys.executable, "-m", "autopilot.cli", "--mavlink", f"udp:{gcs_port}", "--telemetry-clock", "vehicle"]
-    ap += ["--vehicle", f"udpout:127.0.0.1:{sitl_port}", "--log", str(ap_log)]
-    ap += ["--ballast-n", "0"]  # the paper scenario's neutral ballast: the autopilot's model must match it
-    procs: dict[str, subprocess.Popen[bytes]] = {}
+    sitl_args, ap_args = ["--noise-scale", f"{args.noise_scale}", "--seed", str(args.seed)], ["--log", str(ap_log)]
+    # Lockstep, the paper scenario, neutral ballast; the SITL's truth log is out/truth.csv.
+    pair = realtime_pair(
+        out, gcs_port, sitl_port, sitl_port, sim_s, realtime=False, sitl_args=sitl_args, autopilot_args=ap_args
+    )
     rng = random.Random(args.seed)
     owner = (255, 190) if args.fuzz_as_owner else (200, 1)
     fuzz = Fuzzer(args.seed, GCS_FOCUS, owner=owner)
     rss: list[tuple[float, float, float, float]] = []
-    try:
-        for name, cmd in (("sitl", sitl), ("autopilot", ap)):
-            with (out / f"{name}.err").open("wb") as err:
-                procs[name] = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=err)
+    with closing(gcs), pair as procs:
         if gcs.wait(lambda m: mav.msg_type(m) == "HEARTBEAT", 30.0) is None:
             print("no autopilot heartbeat", file=sys.stderr)
             return 1
@@ -185,10 +181,6 @@ def run(args: argparse.Namespace, out: Path) -> int:
         steps, nonfinite, out_of_limit = (int(g) for g in found.groups())
         print(f"sitl: {steps} steps, {nonfinite} non-finite and {out_of_limit} out-of-limit commands received")
         return 0 if nonfinite == 0 and out_of_limit == 0 else 1
-    finally:
-        for p in procs.values():
-            stop_process(p)
-        gcs.close()
 
 
 def main() -> int:

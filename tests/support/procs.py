@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import subprocess
 import sys
-from collections.abc import Iterator
+from collections.abc import Iterator, Sequence
 from contextlib import ExitStack, contextmanager
 from pathlib import Path
 
@@ -21,13 +21,15 @@ def realtime_pair(
     mavlink: str | None = None,
     scenario: str = "paper",
     realtime: bool = True,
+    sitl_args: Sequence[str] = (),
+    autopilot_args: Sequence[str] = (),
 ) -> Iterator[dict[str, subprocess.Popen[bytes]]]:
     """SITL listening on `sitl_port`, autopilot sending to `autopilot_vehicle_port` (the same port, or a relay's)
     and to the GCS on `gcs_port` (or on the `--mavlink` connection string `mavlink`, e.g. a serial device); both
     in real time, the SITL from `scenario` (name or TOML file; default paper), neutral ballast. stderr goes to
     tmp_path. `realtime=False`: lockstep instead (the SITL holds at its first step until armed, then waits for
     every actuator command; the autopilot's telemetry is paced in vehicle time), independent of the machine's
-    load."""
+    load. `sitl_args` and `autopilot_args` go at the end of each command line."""
     pace = ["--realtime"] if realtime else []
     cmds = {
         "sitl": [sys.executable, "-m", "sitl.vehicle_sim", "--link", f"udpin:127.0.0.1:{sitl_port}", *pace],
@@ -38,6 +40,8 @@ def realtime_pair(
         cmds["autopilot"] += ["--telemetry-clock", "vehicle"]
     cmds["sitl"] += ["--scenario", scenario, "--duration", f"{duration_s}", "--log", str(tmp_path / "truth.csv")]
     cmds["autopilot"] += ["--vehicle", f"udpout:127.0.0.1:{autopilot_vehicle_port}", "--ballast-n", "0"]
+    cmds["sitl"] += sitl_args
+    cmds["autopilot"] += autopilot_args
     procs: dict[str, subprocess.Popen[bytes]] = {}
     with ExitStack() as files:
         try:
