@@ -84,7 +84,7 @@ def test_packed_message_checks_fields_like_message() -> None:
         mav.packed_message("REMUS_DVL", time_usec=-1, vx=0.0, vy=0.0, vz=0.0, fom=0.0, valid=0)
     with pytest.raises(ValueError):
         mav.packed_message("NO_SUCH_MESSAGE")
-    m = mav.packed_message("HIL_SENSOR", **{f: 0 for f in mav._layout("HIL_SENSOR").fields - {"id"}})
+    m = mav.packed_message("HIL_SENSOR", **{f: 0 for f, _, _ in mav.message_fields("HIL_SENSOR") if f != "id"})
     assert m.id == 0 and mav.msg_type(m) == "HIL_SENSOR"  # extension field defaulted as in pymavlink
 
 

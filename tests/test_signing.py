@@ -11,7 +11,7 @@ from autopilot.cli import exposure_warning
 from autopilot.cli import main as autopilot_main
 from autopilot.links.signing import SigningKeyError, load_signing_key
 from autopilot.links.vehicle import exposed_host
-from messages import mav
+from messages import codec, mav
 from sitl.setpoints import command
 from tests.support.keys import KEY, PASSPHRASE, PASSPHRASE_KEY, key_file
 
@@ -81,7 +81,7 @@ def test_unsigned_link_open_to_the_network_is_warned_about(tmp_path: Path) -> No
 # ------------------------------------------------------------------------------------------- replay after a restart
 def test_a_frame_signed_before_the_receiver_started_is_refused(monkeypatch: pytest.MonkeyPatch) -> None:
     clock = iter(range(1_000_000, 10**9, 1000))
-    monkeypatch.setattr(mav, "_signing_now", lambda: next(clock))
+    monkeypatch.setattr(codec, "_signing_now", lambda: next(clock))
     before_restart = mav.Codec(1, 1)  # the autopilot that was running: accepts it once
     before_restart.enable_signing(KEY, 0)
     gcs = mav.Codec(255, 190)
