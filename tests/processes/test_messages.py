@@ -61,7 +61,7 @@ def test_tlog_is_readable_by_mavutil(tmp_path: Path, udp_pair: tuple[mav.Connect
 
 
 def test_importing_mavutil_leaves_environment_alone() -> None:
-    code = "import os, messages.mav as m; m._mavutil(); print(sorted(k for k in os.environ if 'MAVLINK' in k))"
+    code = "import os, messages.connection as m; m._mavutil(); print(sorted(k for k in os.environ if 'MAVLINK' in k))"
     env = {k: v for k, v in os.environ.items() if "MAVLINK" not in k}
     out = subprocess.run([sys.executable, "-c", code], check=True, capture_output=True, text=True, env=env)
     assert out.stdout.strip() == "[]"
