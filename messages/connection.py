@@ -147,6 +147,22 @@ class Connection:
         out = self._drain(max_reads)
         return out, self._exhausted
 
+    def discard(self, max_reads: int) -> int:
+        """Without waiting: read and drop at most `max_reads` datagrams undecoded (a flood the reader has no time
+        for); returns how many. A stream link (tcp, serial) drops nothing: its framing would be lost."""
+        if self.codec.stream:
+            return 0
+        n = 0
+        while n < max_reads:
+            try:
+                data = self._conn.recv(_MAX_READ)
+            except OSError:
+                break
+            if not data:
+                break
+            n += 1
+        return n
+
     def _drain(self, limit: int | None = None) -> list[Message]:
         out: list[Message] = []
         reads = 0

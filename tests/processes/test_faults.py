@@ -18,6 +18,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from autopilot.estimation.fins import FIN_RESIDUAL_LIMIT_RAD_S
 from autopilot.estimation.readiness import CONVERGE_WINDOW_S
 from autopilot.model.vehicle import load_vehicle
 from autopilot.runlog import read_run_log
@@ -31,6 +32,8 @@ Q_REF, R_REF = math.radians(2.0), math.radians(-3.0)
 FS_ESTIMATOR_BIT = 4
 """The estimator failsafe in the run log's `failsafes` column."""
 FIN_TRAVEL_RAD = load_vehicle(None).limits.fin_max_rad
+MISMATCHED = Path(__file__).resolve().parents[2] / "sitl" / "plants" / "remus100_coeff20.toml"
+"""The +-20 % vehicle (issue 12's model mismatch)."""
 
 FAULTS = "tests.support.solver_faults"
 """The autopilot launcher with QP faults injected (test doubles stay out of the product)."""
@@ -240,6 +243,27 @@ def test_a_stuck_rudder_is_detected_and_reported(rig: Rig) -> None:
     over = log["t_s"][np.abs(log["res_r"]) > 0.015]
     assert over.size and over[0] > 2.5
     print(f"stuck rudder at 2.5 s: residual over the limit from {over[0]:.2f} s, reported 1 s later")
+
+
+def test_the_fin_monitor_is_quiet_on_a_mismatched_plant_and_still_sees_a_jam_there(rig: Rig) -> None:
+    # The +-20 % vehicle (every hydrodynamic coefficient off) against the autopilot's nominal model; a rudder
+    # jammed at +5 deg from 7 s: quiet for the 5 s the monitor listens before it, then reported.
+    rig.start_sitl("--wait-armed", "--duration", "11", "--vehicle-file", str(MISMATCHED), "--stuck-fin", "rudder:5:7")
+    rig.start_autopilot("--telemetry-clock", "vehicle")
+    _play_lockstep(rig, timeout_s=90.0)
+    assert not any("stern plane not responding" in t for t in rig.gcs.texts), rig.gcs.texts
+    assert any("rudder not responding" in t for t in rig.gcs.texts), rig.gcs.texts
+    log = read_run_log(rig.ap_log)
+    before = log["t_s"] < 7.0
+    res_q, res_r = np.max(np.abs(log["res_q"][before])), np.max(np.abs(log["res_r"][before]))
+    limit_q, limit_r = FIN_RESIDUAL_LIMIT_RAD_S
+    assert res_q < limit_q and res_r < limit_r  # quiet before the jam
+    over = log["t_s"][np.abs(log["res_r"]) > limit_r]
+    assert over.size and over[0] > 7.0
+    print(
+        f"+-20 % plant: filtered residual q {res_q:.4f} (limit {limit_q}), r {res_r:.4f} (limit {limit_r}) rad/s "
+        f"before the jam; rudder jam at 7 s over the limit from {over[0]:.2f} s"
+    )
 
 
 def test_injected_deadline_overruns_are_counted_and_the_vehicle_stays_controlled(rig: Rig) -> None:
