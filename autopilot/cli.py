@@ -15,7 +15,7 @@ from autopilot.links.vehicle import exposed_host, gcs_connection_string, open_ve
 from autopilot.manager.params import ParamTable
 from autopilot.model.vehicle import VehicleFileError, load_vehicle
 from autopilot.shutdown import StopSignals, exit_code
-from autopilot.spin import SpinCpuError, non_negative_int, spin_cpu_option
+from autopilot.spin import SpinCpuError, add_spin_arguments, spin_cpu_option
 from messages import mav
 
 EPILOG = """\
@@ -101,20 +101,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--ballast-n", type=cliargs.number_type(-100.0, 100.0), default=None, help="W - B override (N)")
     p.add_argument("--sysid", type=cliargs.sysid, default=1, help="MAVLink system id 1..255 (default 1)")
     p.add_argument("--realtime", action="store_true", help="vehicle link in real time (enables sensor-stale failsafe)")
-    p.add_argument(
-        "--spin-us",
-        type=non_negative_int,
-        default=0,
-        metavar="N",
-        help="lockstep simulation speed: busy-poll the vehicle link up to N us before sleeping (costs a core; "
+    add_spin_arguments(
+        p,
+        "lockstep simulation speed: busy-poll the vehicle link up to N us before sleeping (costs a core; "
         "default 0 = never; not with --realtime; see below)",
-    )
-    p.add_argument(
-        "--spin-cpu",
-        type=non_negative_int,
-        default=None,
-        metavar="C",
-        help="with --spin-us: run the polling main thread alone on CPU C and the links' threads on the others",
+        "with --spin-us: run the polling main thread alone on CPU C and the links' threads on the others",
     )
     p.add_argument(
         "--telemetry-clock",

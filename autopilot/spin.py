@@ -61,6 +61,13 @@ def spin_cpu_option(parser: argparse.ArgumentParser, cpu: int | None, spin_us: i
         parser.error(str(exc))
 
 
+def add_spin_arguments(parser: argparse.ArgumentParser, spin_help: str, cpu_help: str) -> None:
+    """--spin-us N (busy-poll the link up to N us, default 0 = never) and --spin-cpu C (with it: where), as both
+    lockstep peers take them; each shell says in its help what polling means for it."""
+    parser.add_argument("--spin-us", type=non_negative_int, default=0, metavar="N", help=spin_help)
+    parser.add_argument("--spin-cpu", type=non_negative_int, default=None, metavar="C", help=cpu_help)
+
+
 def non_negative_int(text: str) -> int:
     """argparse type: a whole number >= 0 (also used by `sitl vehicle`)."""
     try:

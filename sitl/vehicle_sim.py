@@ -30,7 +30,7 @@ from autopilot.links.signing import SigningKeyError, load_signing_key
 from autopilot.links.vehicle import VehicleLink, open_vehicle_link
 from autopilot.model.vehicle import VehicleFileError, load_vehicle
 from autopilot.shutdown import StopSignals, exit_code
-from autopilot.spin import SPIN_IDLE_S, SpinCpuError, non_negative_int, spin_cpu_option
+from autopilot.spin import SPIN_IDLE_S, SpinCpuError, add_spin_arguments, non_negative_int, spin_cpu_option
 from messages import mav
 from messages.mav import Message
 from sitl.faults import FaultyLink, parse_link_faults, parse_stuck_fin
@@ -156,21 +156,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--seed", type=non_negative_int, default=None, help="sensor noise seed; default the scenario's")
     p.add_argument("--noise-scale", type=cliargs.number_type(0.0, 100.0), default=1.0, help="sensor noise multiplier")
     p.add_argument("--realtime", action="store_true", help="wall-clock paced instead of lockstep")
-    p.add_argument(
-        "--spin-us",
-        type=non_negative_int,
-        default=0,
-        metavar="N",
-        help="lockstep simulation speed: busy-poll the link up to N us before sleeping, which saves a wake-up per "
+    add_spin_arguments(
+        p,
+        "lockstep simulation speed: busy-poll the link up to N us before sleeping, which saves a wake-up per "
         "step and keeps a core busy (give the SITL a core of its own: --spin-cpu); a Zenoh link is then polled "
         "from the main thread over zenoh's low-latency transport; default 0 = never; not with --realtime",
-    )
-    p.add_argument(
-        "--spin-cpu",
-        type=non_negative_int,
-        default=None,
-        metavar="C",
-        help="with --spin-us: run the polling main thread alone on CPU C and the link's threads (zenoh's runtime) "
+        "with --spin-us: run the polling main thread alone on CPU C and the link's threads (zenoh's runtime) "
         "on the other CPUs",
     )
     p.add_argument("--wait-armed", action="store_true", help="lockstep: hold at step 0 until an armed command")
