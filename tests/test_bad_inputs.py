@@ -98,16 +98,65 @@ VEHICLE_ARGS = [
 ]
 
 
-MAINS: dict[str, Main] = {"autopilot": autopilot_main, "sitl vehicle": main_vehicle}
-"""The process shells whose bad arguments and files are tabled here, by the name their errors start with."""
+SITL_ARGS = [
+    (["run", "--scenario", "{not_utf8}"], "not UTF-8"),
+    (["run", "--scenario", "nosuch"], "nosuch"),
+    (["run", "--scenario", "{good}", "--out", "{file}"], "a_file"),
+    (["run", "--scenario", "{good}", "--out", "{under_file}"], "a_file"),
+    (["run", "--scenario", "{good}", "--out", "/proc/nosuch-dir"], "/proc/nosuch-dir"),
+    (["run", "--noise-scale", "nan"], "--noise-scale"),
+    (["run", "--noise-scale", "-1"], "--noise-scale"),
+    (["run", "--controller", "lqr"], "--controller"),
+    (["validate", "--vehicle", "{not_utf8}"], "not UTF-8"),
+    (["nosuch"], "nosuch"),
+]
+
+
+GCS_ARGS = [
+    (["--connect", "bogus"], "--connect"),
+    (["--connect", "udpin:127.0.0.1:notaport"], "--connect"),
+    (["--speed", "nan"], "--speed"),
+    (["--rates", "1", "inf"], "--rates"),
+    (["--timeout", "0"], "--timeout"),
+    (["--duration", "-1"], "--duration"),
+    (["--tlog", "{dir}"], "--tlog"),
+    (["--param-set", "MPC_N", "nan"], "--param-set"),
+    (["--scenario", "{not_utf8}"], "not UTF-8"),
+]
+
+
+CAMPAIGN_ARGS = [
+    (["{missing}"], "nosuch.toml"),
+    (["{not_utf8}"], "not UTF-8"),
+    (["{good}", "--workers", "-1"], "--workers"),
+    (["{good}", "--runs", "0"], "--runs"),
+]
+
+
+MAINS: dict[str, Main] = {
+    "autopilot": autopilot_main,
+    "sitl vehicle": main_vehicle,
+    "sitl": sitl_main,
+    "sitl gcs": main_gcs,
+    "sitl campaign": main_campaign,
+}
+"""The command lines whose bad arguments and files are tabled here, by the name their errors start with."""
+ERROR_START = {name: f"{name}: error:" for name in ("autopilot", "sitl vehicle", "sitl gcs")}
+"""How each one's error line starts; for `sitl` and `sitl campaign` only their name is checked."""
 BAD_ARGS = [("autopilot", argv, needle) for argv, needle in AUTOPILOT_ARGS]
 BAD_ARGS += [("sitl vehicle", argv, needle) for argv, needle in VEHICLE_ARGS]
+BAD_ARGS += [("sitl", argv, needle) for argv, needle in SITL_ARGS]
+BAD_ARGS += [("sitl gcs", argv, needle) for argv, needle in GCS_ARGS]
+BAD_ARGS += [("sitl campaign", argv, needle) for argv, needle in CAMPAIGN_ARGS]
 
 
 @pytest.mark.parametrize(("prog", "argv", "needle"), BAD_ARGS, ids=[f"{p}: {' '.join(a)}" for p, a, _ in BAD_ARGS])
-def test_bad_argument(prog: str, argv: list[str], needle: str, capsys: pytest.CaptureFixture[str]) -> None:
-    line = one_error_line(MAINS[prog], argv, capsys)
-    assert line.startswith(f"{prog}: error:") and needle in line
+def test_bad_argument(
+    prog: str, argv: list[str], needle: str, files: dict[str, str], capsys: pytest.CaptureFixture[str]
+) -> None:
+    """`{name}` in an argument is the path of that bad file (the `files` fixture)."""
+    line = one_error_line(MAINS[prog], [a.format(**files) for a in argv], capsys)
+    assert line.startswith(ERROR_START.get(prog, prog)) and needle in line
 
 
 BAD_FILES = [
@@ -179,62 +228,3 @@ def test_sitl_run_bad_scenario_field(
     path.write_text(_scenario_text(field))
     line = one_error_line(sitl_main, ["run", "--in-process", "--scenario", str(path), "--out", str(tmp_path)], capsys)
     assert line.startswith("sitl: error:") and f"bad.toml: {needle}" in line
-
-
-@pytest.mark.parametrize(
-    ("argv", "needle"),
-    [
-        (["run", "--scenario", "{not_utf8}"], "not UTF-8"),
-        (["run", "--scenario", "nosuch"], "nosuch"),
-        (["run", "--scenario", "{good}", "--out", "{file}"], "a_file"),
-        (["run", "--scenario", "{good}", "--out", "{under_file}"], "a_file"),
-        (["run", "--scenario", "{good}", "--out", "/proc/nosuch-dir"], "/proc/nosuch-dir"),
-        (["run", "--noise-scale", "nan"], "--noise-scale"),
-        (["run", "--noise-scale", "-1"], "--noise-scale"),
-        (["run", "--controller", "lqr"], "--controller"),
-        (["validate", "--vehicle", "{not_utf8}"], "not UTF-8"),
-        (["nosuch"], "nosuch"),
-    ],
-)
-def test_sitl_bad_argument(
-    argv: list[str], needle: str, files: dict[str, str], capsys: pytest.CaptureFixture[str]
-) -> None:
-    line = one_error_line(sitl_main, [a.format(**files) for a in argv], capsys)
-    assert line.startswith("sitl") and needle in line
-
-
-@pytest.mark.parametrize(
-    ("argv", "needle"),
-    [
-        (["--connect", "bogus"], "--connect"),
-        (["--connect", "udpin:127.0.0.1:notaport"], "--connect"),
-        (["--speed", "nan"], "--speed"),
-        (["--rates", "1", "inf"], "--rates"),
-        (["--timeout", "0"], "--timeout"),
-        (["--duration", "-1"], "--duration"),
-        (["--tlog", "{dir}"], "--tlog"),
-        (["--param-set", "MPC_N", "nan"], "--param-set"),
-        (["--scenario", "{not_utf8}"], "not UTF-8"),
-    ],
-)
-def test_sitl_gcs_bad_argument(
-    argv: list[str], needle: str, files: dict[str, str], capsys: pytest.CaptureFixture[str]
-) -> None:
-    line = one_error_line(main_gcs, [a.format(**files) for a in argv], capsys)
-    assert line.startswith("sitl gcs: error:") and needle in line
-
-
-@pytest.mark.parametrize(
-    ("argv", "needle"),
-    [
-        (["{missing}"], "nosuch.toml"),
-        (["{not_utf8}"], "not UTF-8"),
-        (["{good}", "--workers", "-1"], "--workers"),
-        (["{good}", "--runs", "0"], "--runs"),
-    ],
-)
-def test_sitl_campaign_bad_argument(
-    argv: list[str], needle: str, files: dict[str, str], capsys: pytest.CaptureFixture[str]
-) -> None:
-    line = one_error_line(main_campaign, [a.format(**files) for a in argv], capsys)
-    assert line.startswith("sitl campaign") and needle in line
