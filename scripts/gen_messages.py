@@ -10,6 +10,7 @@ temporary directory. mavgen embeds only base names and no timestamps, so the out
 
 from __future__ import annotations
 
+import argparse
 import contextlib
 import io
 import shutil
@@ -67,8 +68,9 @@ def generate(out_dir: Path) -> Path:
 
 
 def main(argv: list[str]) -> int:
-    out = Path(argv[1]) if len(argv) > 1 else DEFAULT_OUT
-    print(f"wrote {generate(out)}")
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0] if __doc__ else None)
+    p.add_argument("out", nargs="?", type=Path, default=DEFAULT_OUT, help=f"output directory (default {DEFAULT_OUT})")
+    print(f"wrote {generate(p.parse_args(argv[1:]).out)}")
     return 0
 
 

@@ -7,6 +7,7 @@ stored data still agrees with the scenario and that the autopilot's closed loop 
 
 from __future__ import annotations
 
+import argparse
 import sys
 from pathlib import Path
 
@@ -37,6 +38,7 @@ def evaluate(scenario: Scenario) -> ScenarioData:
 
 
 def main() -> int:
+    argparse.ArgumentParser(description=__doc__).parse_args()  # --help only: no options
     data = evaluate(load_scenario("paper"))
     save_scenario(DATA_PATH, data)
     print(f"wrote {DATA_PATH.relative_to(ROOT)} ({DATA_PATH.stat().st_size} bytes, {data.refs.shape[0]} ticks)")

@@ -11,6 +11,7 @@ N = 10/50/100: 288 / 2514 / 14483 µs (25 / 75 / 275 ADMM iterations) against th
     .venv/bin/python scripts/sparse_probe.py
 """
 
+import argparse
 import time
 
 import numpy as np
@@ -22,6 +23,8 @@ from autopilot.control.mpc import Backend, LpvMpc
 from autopilot.model.lpv import RemusLpv
 from autopilot.model.state import TRACKED
 from autopilot.replay import closed_loop, load_scenario, scenario_controller
+
+argparse.ArgumentParser(description=__doc__).parse_args()  # --help only: no options
 
 _data = load_scenario()  # the paper scenario's closed loop (autopilot bench's), 400 ticks from 10 s on
 _run = closed_loop(_data, scenario_controller(_data, Kind.LPV_MPC), ticks=1400)
