@@ -156,19 +156,13 @@ class GroundStation:
         self.core.timed_setpoint(sp)
 
     # ---------------------------------------------------------------- commands
-    def _ack(self, m: Message, result: int) -> None:
+    def _reply(self, m: Message, kind: str, **fields: mav.FieldValue) -> None:
+        """Send message `kind` with `fields`, addressed to the sender of `m`."""
         src_sys, src_comp = mav.source(m)
-        self.conn.send(
-            mav.message(
-                "COMMAND_ACK",
-                command=int(m.command),
-                result=result,
-                progress=0,
-                result_param2=0,
-                target_system=src_sys,
-                target_component=src_comp,
-            )
-        )
+        self.conn.send(mav.message(kind, target_system=src_sys, target_component=src_comp, **fields))
+
+    def _ack(self, m: Message, result: int) -> None:
+        self._reply(m, "COMMAND_ACK", command=int(m.command), result=result, progress=0, result_param2=0)
 
     def _on_command(self, m: Message) -> None:
         self._command(m, [float(getattr(m, f"param{i}")) for i in range(1, 8)])
@@ -260,17 +254,7 @@ class GroundStation:
 
     def _param_error(self, m: Message, name: str, index: int, error: int) -> None:
         """PARAM_ERROR: the parameter protocol's answer to a request it cannot serve (never silence)."""
-        src_sys, src_comp = mav.source(m)
-        self.conn.send(
-            mav.message(
-                "PARAM_ERROR",
-                target_system=src_sys,
-                target_component=src_comp,
-                param_id=name,
-                param_index=index,
-                error=error,
-            )
-        )
+        self._reply(m, "PARAM_ERROR", param_id=name, param_index=index, error=error)
 
     def _on_param_list(self, _m: Message) -> None:
         for name in self.core.params.names:
@@ -328,29 +312,11 @@ class GroundStation:
 
     # ---------------------------------------------------------------- missions and logs: none, said at once
     def _mission_ack(self, m: Message, result: int) -> None:
-        src_sys, src_comp = mav.source(m)
-        self.conn.send(
-            mav.message(
-                "MISSION_ACK",
-                target_system=src_sys,
-                target_component=src_comp,
-                type=result,
-                mission_type=int(m.mission_type),
-            )
-        )
+        self._reply(m, "MISSION_ACK", type=result, mission_type=int(m.mission_type))
 
     def _on_mission_request_list(self, m: Message) -> None:
         """No mission on board: MISSION_COUNT 0 (the download ends there)."""
-        src_sys, src_comp = mav.source(m)
-        self.conn.send(
-            mav.message(
-                "MISSION_COUNT",
-                target_system=src_sys,
-                target_component=src_comp,
-                count=0,
-                mission_type=int(m.mission_type),
-            )
-        )
+        self._reply(m, "MISSION_COUNT", count=0, mission_type=int(m.mission_type))
 
     def _on_mission_count(self, m: Message) -> None:
         """Mission upload: not supported (MISSION_ACK UNSUPPORTED); an empty upload is accepted."""
