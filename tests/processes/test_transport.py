@@ -9,6 +9,7 @@ from autopilot.transport import (
     ZenohTransport,
 )
 from tests.support import free_port
+from tests.support.procs import reaped
 from tests.support.wait import collect, wait_until
 
 CHILD = Path(__file__).with_name("zenoh_peer_child.py")
@@ -17,12 +18,8 @@ CHILD = Path(__file__).with_name("zenoh_peer_child.py")
 def test_zenoh_peer_in_child_process_exchanges_frames_and_exits_on_sigterm() -> None:
     endpoint = f"tcp/127.0.0.1:{free_port()}"
     with ZenohTransport("remus2", "autopilot", [endpoint], []) as autopilot:
-        child = subprocess.Popen(
-            [sys.executable, str(CHILD), "remus2", "sitl", "", endpoint],
-            stdout=subprocess.PIPE,
-            stderr=subprocess.PIPE,
-        )
-        try:
+        cmd = [sys.executable, str(CHILD), "remus2", "sitl", "", endpoint]
+        with reaped(subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE)) as child:
             assert autopilot.wait_for_peer(10.0)
             for i in range(100):
                 autopilot.send("actuator", bytes([i]))
@@ -31,10 +28,6 @@ def test_zenoh_peer_in_child_process_exchanges_frames_and_exits_on_sigterm() -> 
             assert wait_until(lambda: not autopilot.peer_alive(), 5.0)
             _, err = child.communicate(timeout=10.0)
             assert child.returncode == 0, err.decode()
-        finally:
-            if child.poll() is None:
-                child.kill()
-                child.communicate()
 
 
 def test_process_that_forgets_close_still_exits() -> None:
@@ -42,11 +35,6 @@ def test_process_that_forgets_close_still_exits() -> None:
         "from autopilot.transport import ZenohTransport\n"
         f"t = ZenohTransport('remus3', 'sitl', ['tcp/127.0.0.1:{free_port()}'], [])\n"
     )
-    proc = subprocess.Popen([sys.executable, "-c", code], stderr=subprocess.PIPE)
-    try:
+    with reaped(subprocess.Popen([sys.executable, "-c", code], stderr=subprocess.PIPE)) as proc:
         _, err = proc.communicate(timeout=10.0)
         assert proc.returncode == 0, err.decode()
-    finally:
-        if proc.poll() is None:
-            proc.kill()
-            proc.communicate()

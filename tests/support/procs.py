@@ -12,6 +12,17 @@ from sitl.procrun import stop_process
 
 
 @contextmanager
+def reaped(proc: subprocess.Popen[bytes]) -> Iterator[subprocess.Popen[bytes]]:
+    """`proc`, killed and reaped on leaving the block if it is still running (also when the block fails)."""
+    try:
+        yield proc
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.communicate()
+
+
+@contextmanager
 def realtime_pair(
     tmp_path: Path,
     gcs_port: int,
