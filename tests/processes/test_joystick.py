@@ -32,6 +32,7 @@ from messages import mav
 from messages.mav import Message
 from sitl.procrun import free_port
 from sitl.setpoints import command, setpoint
+from tests.support.gcs import arm_retrying
 from tests.support.procs import realtime_pair
 
 pytestmark = pytest.mark.processes
@@ -142,11 +143,7 @@ class Pilot:
         self.wait(lambda m: mav.msg_type(m) == "PARAM_VALUE" and str(m.param_id) == name)
 
     def arm(self) -> None:
-        for _ in range(80):
-            if self.command(mav.MAV_CMD_COMPONENT_ARM_DISARM, 1.0) == mav.MAV_RESULT_ACCEPTED:
-                return
-            time.sleep(0.25)
-        raise AssertionError("arming refused")
+        arm_retrying(self, 80)
 
 
 def _wrap_deg(a: np.ndarray) -> np.ndarray:
