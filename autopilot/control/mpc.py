@@ -21,7 +21,7 @@ import math
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
-from typing import Protocol, runtime_checkable
+from typing import Protocol
 
 import numpy as np
 from numba import njit
@@ -39,14 +39,25 @@ from autopilot.control.qp import (
     gi_iter_limit,
 )
 from autopilot.control.riccati import RiccatiSolver
+from autopilot.control.tick import (
+    F_C0,
+    F_COST,
+    I_ACTIVE,
+    I_CLIPPED,
+    I_FLAG,
+    I_HAS_PLAN,
+    I_ITERATIONS,
+    I_SOLVED,
+    TickBuffers,
+    all_finite,
+    bind_compiled_tick,
+    finish_tick,
+    prepare_tick,
+)
 
 Array = NDArray[np.float64]
 IntArray = NDArray[np.int64]
 WeightSpec = Sequence[float] | Sequence[Sequence[float]]
-
-# A final clip that moves the command by more than this fraction of du_max counts as a constraint violation;
-# smaller moves are within the QP solver's own tolerance.
-_CLIP_FRACTION = 1e-3
 
 
 class LpvModel(Protocol):
@@ -144,7 +155,7 @@ class MpcSettings:
     """Largest |Δu| per step, one per input (rad, rad, N for REMUS)."""
     backend: Backend = Backend.AUTO
     """QP backend. AUTO (the default) runs GI (compiled Goldfarb-Idnani: exact on the active set, and with a
-    model that implements CompiledLpvModel (REMUS) the whole tick is one compiled call) below
+    the REMUS model the whole tick is one compiled call, autopilot.control.tick) below
     RICCATI_MIN_HORIZON and the stage-wise RICCATI interior point from there on. DAQP gives the same
     solutions."""
     schedule_iterations: int = 1
@@ -249,51 +260,6 @@ def make_solver(settings: MpcSettings, nu: int) -> QpSolver:
     return AnalyticSolver(nu, N)
 
 
-class TickBuffers:
-    """Every array one LPV-MPC tick reads or writes, preallocated and grouped by shape so that the compiled tick
-    (``CompiledLpvModel.bind_compiled_tick``) takes few arguments: a compiled call costs ~60 ns per array argument.
-    The named attributes are views into the groups."""
-
-    def __init__(self, horizon: int, nx: int, nu: int, qp: CondensedQp, nd: int = 0) -> None:
-        N, m = horizon, horizon * nu
-        self.qp = qp
-        self.x_aug = np.zeros(nx + nu)  # x̃_k = [x_k; u_{k-1}] (eq. 22)
-        self.r = np.zeros((N, qp.y_free.size // N))
-        self.dist = np.zeros(nd)  # the disturbance d the model predicts with (given + observed bias)
-        self.Ad = np.zeros((N, nx, nx))
-        self.Bd = np.zeros((N, nx, nu))
-        self.Ed = np.zeros((N, nx))
-        self.plans = np.zeros((3, N, nu))
-        self.plan, self.shifted, self.guess = self.plans  # ΔU held; the last one shifted (schedule, warm start,
-        # fallback); the plan the model is scheduled along
-        self.vec_nu = np.zeros((5, nu))
-        self.u_min, self.u_max, self.du_max, self.u_out, self.du_out = self.vec_nu
-        self.vec_m = np.zeros((9, m))
-        self.lb_box, self.ub_box, self.lb_cum, self.ub_cum, self.x_qp = self.vec_m[:5]
-        # vec_m rows 5..8: d, z, r, λ of the compiled QP (gi_solve's work)
-        self.gi_mats = np.zeros((3, m, m))  # L, J, R of the compiled QP
-        self.gi_active = np.zeros((2, m), dtype=np.int64)
-        self.ints = np.zeros(6, dtype=np.int64)  # QP flag, iterations, active rows, solved, has_plan, clipped
-        self.floats = np.zeros(2)  # c0, QP cost
-
-
-# TickBuffers.ints / .floats fields
-I_FLAG, I_ITERATIONS, I_ACTIVE, I_SOLVED, I_HAS_PLAN, I_CLIPPED = range(6)
-F_C0, F_COST = range(2)
-
-
-@runtime_checkable
-class CompiledLpvModel(LpvModel, Protocol):
-    """An LpvModel that also runs a whole tick with the compiled Goldfarb-Idnani QP in one call."""
-
-    def bind_compiled_tick(self, b: TickBuffers) -> Callable[[float, int, int, bool], None]:
-        """tick(dt, iterations, iter_limit, finish) on the buffers b: prepare, schedule + condense + solve
-        (``iterations`` passes) and, if ``finish``, accept the plan or fall back and apply the increment
-        (finish_tick). The same arithmetic as LpvMpc's generic path with the GI backend; results in b.ints,
-        b.floats, b.u_out, b.du_out. Bound once, so that a tick does not look up its ~30 arrays again."""
-        ...
-
-
 class LpvMpc:
     """The LPV-MPC controller: schedule → condense → solve → apply Δu_k, with a bounded fallback.
 
@@ -302,7 +268,7 @@ class LpvMpc:
     (ticks whose command the final clip moved by more than 0.1 % of du_max: a constraint violation by the
     solution or, with the ANALYTIC backend, a saturation).
 
-    With the GI backend and a model that implements CompiledLpvModel, a tick is one compiled call (two with
+    With the GI backend and the REMUS model, a tick is one compiled call (control.tick; two with
     a deadline); its time is reported as ``solve_us`` (``build_us`` = 0). With RICCATI nothing is condensed:
     ``build_us`` is the schedule, ``solve_us`` the stage-wise interior point.
     """
@@ -336,8 +302,8 @@ class LpvMpc:
         if len(bias_rows) > nd or not all(0 <= i < nx for i in bias_rows):
             raise ValueError(f"bias_rows must be at most nd = {nd} state indices, got {bias_rows}")
         self._b = b = TickBuffers(N, nx, nu, self._qp, nd)
-        compiled = solver is None and backend is Backend.GI and isinstance(model, CompiledLpvModel)
-        self._compiled = model.bind_compiled_tick(b) if compiled else None  # type: ignore[attr-defined]
+        compiled = solver is None and backend is Backend.GI
+        self._compiled = bind_compiled_tick(model, b) if compiled else None
         self._nx, self._nu, self._nd = nx, nu, nd
         # Lumped-disturbance observer: the biases on bias_rows (the last entries of d), the one-tick-ahead
         # prediction of the state it compares with, and whether that prediction is valid.
@@ -473,7 +439,7 @@ class LpvMpc:
             build_ns += t1 - t0
             solve_ns += t2 - t1
             status = result.status
-            if status is SolveStatus.OK and not _all_finite(result.x):
+            if status is SolveStatus.OK and not all_finite(result.x):
                 status = SolveStatus.FAILED
             b.ints[I_ITERATIONS], b.ints[I_ACTIVE] = result.iterations, result.active_constraints
             b.floats[F_COST] = result.cost
@@ -525,74 +491,3 @@ def predict_next(Ad0: Array, Bd0: Array, Ed0: Array, x: Array, u: Array, x_pred:
         for k in range(u.size):
             acc += Bd0[a, k] * u[k]
         x_pred[a] = acc
-
-
-@njit(cache=True)
-def prepare_tick(plans: Array, u_prev: Array, vec_nu: Array, lb_cum: Array, ub_cum: Array) -> None:
-    """shifted = guess = the last plan one stage on (last stage Δu = 0); the cumulative bounds of eq. 32.
-    plans = (plan, shifted, guess), vec_nu = (u_min, u_max, ...) (TickBuffers)."""
-    plan, shifted, guess = plans[0], plans[1], plans[2]
-    u_min, u_max = vec_nu[0], vec_nu[1]
-    N, nu = plan.shape
-    for i in range(N):
-        for b in range(nu):
-            v = plan[i + 1, b] if i + 1 < N else 0.0
-            shifted[i, b] = v
-            guess[i, b] = v
-            lb_cum[i * nu + b] = u_min[b] - u_prev[b]
-            ub_cum[i * nu + b] = u_max[b] - u_prev[b]
-
-
-@njit(cache=True)
-def _all_finite(x: Array) -> bool:
-    """No NaN or ±inf in x (a sum of finite entries can only overflow beyond ~1e308, also rejected)."""
-    return bool(np.isfinite(np.sum(x)))
-
-
-@njit(cache=True)
-def finish_tick(fallback: bool, plans: Array, u_prev: Array, vec_nu: Array, ints: IntArray) -> None:
-    """Accept the solved plan (guess) or fall back, then apply its first increment (eq. 24 with clips).
-
-    Fallback: keep following the previous plan shifted if its next increment is admissible, else hold the
-    last command (plan cleared). Writes u_out, du_out (vec_nu rows 3, 4), ints[I_HAS_PLAN], ints[I_CLIPPED].
-    """
-    plan, shifted, guess = plans[0], plans[1], plans[2]
-    u_min, u_max, du_max, u, du = vec_nu[0], vec_nu[1], vec_nu[2], vec_nu[3], vec_nu[4]
-    if not fallback:
-        plan[:, :] = guess
-        ints[I_HAS_PLAN] = 1
-    elif ints[I_HAS_PLAN] and _admissible(shifted[0], u_prev, u_min, u_max, du_max):
-        plan[:, :] = shifted
-    else:
-        plan[:, :] = 0.0
-        ints[I_HAS_PLAN] = 0
-    ints[I_CLIPPED] = _apply_increment(plan[0], u_prev, u_min, u_max, du_max, u, du)
-
-
-@njit(cache=True)
-def _admissible(du: Array, u_prev: Array, u_min: Array, u_max: Array, du_max: Array) -> bool:
-    """Δu within the limits up to the clip tolerance (the final clip removes the rest)."""
-    for b in range(du.size):
-        tol = _CLIP_FRACTION * du_max[b]
-        u = u_prev[b] + du[b]
-        if not (abs(du[b]) <= du_max[b] + tol and u_min[b] - tol <= u <= u_max[b] + tol):
-            return False
-    return True
-
-
-@njit(cache=True)
-def _apply_increment(
-    du: Array, u_prev: Array, u_min: Array, u_max: Array, du_max: Array, u: Array, du_out: Array
-) -> bool:
-    """The last line of defence, eq. 24 with clips: u = clip(u_{k-1} + clip(Δu, ±Δu_max), u_min, u_max),
-    du_out = u − u_{k-1}, then u_{k-1} ← u. True when a clip moved the command by more than
-    _CLIP_FRACTION·Δu_max (a constraint violation by the solution)."""
-    violated = False
-    for b in range(u.size):
-        want = u_prev[b] + du[b]
-        v = min(max(u_prev[b] + min(max(du[b], -du_max[b]), du_max[b]), u_min[b]), u_max[b])
-        violated |= abs(v - want) > _CLIP_FRACTION * du_max[b]
-        u[b] = v
-        du_out[b] = v - u_prev[b]
-        u_prev[b] = v
-    return violated

@@ -30,35 +30,15 @@ The kernels are numba-compiled: the MPC evaluates them N times per 10 ms tick.
 
 from __future__ import annotations
 
-import functools
-from collections.abc import Callable
-from typing import Any
-
 import numpy as np
 from numba import njit
 from numpy.typing import NDArray
 
-from autopilot.control.condense import condense_kernel
-from autopilot.control.mpc import (
-    F_C0,
-    F_COST,
-    I_ACTIVE,
-    I_FLAG,
-    I_SOLVED,
-    TickBuffers,
-    finish_tick,
-    prepare_tick,
-)
-from autopilot.control.qp import gi_solve
 from autopilot.model.dynamics import mass_matrix_inv
 from autopilot.model.vehicle import Vehicle
 
 Array = NDArray[np.float64]
 IntArray = NDArray[np.int64]
-
-# numba's on-disk cache of _compiled_tick keeps the kernels it was compiled with (gi_solve, condense_kernel, ...)
-# and is invalidated only when this file changes: bump this after changing one of them in another file.
-_KERNELS_REVISION = 3  # 2: gi_solve warm-starts from the last active set; 3: condense_kernel in control/condense.py
 
 U_SCHED_MIN = 0.2  # m/s: the factorisation is exact for |u| >= this
 THRUST_STATE = 9  # index of the actual thrust (N) in the prediction state when the model has the thrust lag
@@ -228,7 +208,7 @@ def _continuous(
 
 
 @njit(cache=True)
-def _schedule(
+def schedule_kernel(
     x0: Array,
     u_prev: Array,
     du_plan: Array,
@@ -338,7 +318,7 @@ class RemusLpv:
     ) -> None:
         """Fill Ad (N,9,9), Bd (N,9,3), Ed (N,9) along the trajectory predicted with u_prev + cumsum(du_plan)
         under the disturbance d (ND,)."""
-        _schedule(
+        schedule_kernel(
             np.ascontiguousarray(x0[: self.nx], dtype=np.float64),
             np.ascontiguousarray(u_prev, dtype=np.float64),
             np.ascontiguousarray(du_plan, dtype=np.float64),
@@ -355,88 +335,7 @@ class RemusLpv:
             Ed,
         )
 
-    def bind_compiled_tick(self, b: TickBuffers) -> Callable[[float, int, int, bool], None]:
-        """One LPV-MPC tick in one compiled call on the buffers b (autopilot.control.mpc.CompiledLpvModel)."""
-        model: tuple[Any, ...] = (self._k, self._Minv, self._A1, self._B1, self._e1, self.thrust_tau_s)
-        tick: tuple[Any, ...] = (
-            b.x_aug,
-            b.r,
-            b.dist,
-            b.Ad,
-            b.Bd,
-            b.Ed,
-            b.plans,
-            b.vec_nu,
-            b.vec_m,
-            b.gi_mats,
-            b.gi_active,
-            b.ints,
-            b.floats,
-        )
-        return functools.partial(_compiled_tick, *model, *tick, *b.qp.weights, *b.qp.buffers)
-
-
-@njit(cache=True)
-def _compiled_tick(
-    k: Array,
-    Minv: Array,
-    A1: Array,
-    B1: Array,
-    e1: Array,
-    thrust_tau: float,
-    x_aug: Array,
-    r: Array,
-    dist: Array,
-    Ad: Array,
-    Bd: Array,
-    Ed: Array,
-    plans: Array,
-    vec_nu: Array,
-    vec_m: Array,
-    gi_mats: Array,
-    gi_active: IntArray,
-    ints: IntArray,
-    floats: Array,
-    tracked: IntArray,
-    Q_stage: Array,
-    Q_diag: bool,
-    R: Array,
-    Gamma: Array,
-    H: Array,
-    f: Array,
-    y_free: Array,
-    Z: Array,
-    QG: Array,
-    xf: Array,
-    dt: float,
-    iterations: int,
-    iter_limit: int,
-    finish: bool,
-) -> None:  # pragma: no cover - compiled
-    """LpvMpc's generic tick with the GI backend (prepare, schedule, condense, solve, finish), compiled as one
-    function: the same kernels in the same order, so the results are the generic path's to the last bit."""
-    nx, nu = Bd.shape[1], Bd.shape[2]
-    u_prev = x_aug[nx:]
-    lb_box, ub_box, lb_cum, ub_cum, x_qp = vec_m[0], vec_m[1], vec_m[2], vec_m[3], vec_m[4]
-    guess = plans[2]
-    prepare_tick(plans, u_prev, vec_nu, lb_cum, ub_cum)
-    solved = False
-    for _ in range(iterations):
-        _schedule(x_aug[:nx], u_prev, guess, dt, dist, k, Minv, A1, B1, e1, thrust_tau, Ad, Bd, Ed)
-        floats[F_C0] = condense_kernel(
-            Ad, Bd, Ed, tracked, Q_stage, Q_diag, R, x_aug, r, Gamma, H, f, y_free, Z, QG, xf
-        )  # fmt: skip
-        flag = gi_solve(
-            H, f, lb_box, ub_box, lb_cum, ub_cum, nu, iter_limit, gi_mats[0], gi_mats[1], gi_mats[2], x_qp,
-            vec_m[5:], gi_active, ints[I_FLAG + 1 : I_ACTIVE + 1], floats[F_COST : F_COST + 1],
-        )  # fmt: skip
-        ints[I_FLAG] = flag
-        solved = flag == 0 and np.isfinite(np.sum(x_qp))
-        if not solved:
-            break
-        for i in range(guess.shape[0]):
-            for j in range(nu):
-                guess[i, j] = x_qp[i * nu + j]
-    ints[I_SOLVED] = solved
-    if finish:
-        finish_tick(not solved, plans, u_prev, vec_nu, ints)
+    def schedule_kernel_args(self) -> tuple[Array, Array, Array, Array, Array, float]:
+        """The model's arguments of ``schedule_kernel`` after (x0, u_prev, du_plan, dt, d): its parameters and
+        work arrays, for a compiled caller (the fused tick, autopilot.control.tick)."""
+        return self._k, self._Minv, self._A1, self._B1, self._e1, self.thrust_tau_s
