@@ -13,8 +13,8 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 PRODUCT = ("autopilot", "sitl", "messages")
 
-# What each autopilot package may import from the autopilot (besides itself); the shell modules (app, cli,
-# bench, replay, ...) may import any of them.
+# What each autopilot package may import from the autopilot (besides itself and the leaf helpers, is_leaf); the
+# shell modules (app, cli, bench, replay, ...) may import any of them.
 ALLOWED: dict[str, set[str]] = {
     "autopilot.model": set(),
     "autopilot.control": {"autopilot.model"},
@@ -57,8 +57,8 @@ def sources() -> dict[str, Path]:
 
 @cache
 def imports(module: str) -> frozenset[str]:
-    """Every module named by an import statement of `module`, anywhere in the file (`from a import b` names a
-    and a.b: b may be a module)."""
+    """Every module named by an import statement of `module`, anywhere in the file (`from a import b` names a,
+    and a.b too when that is a product module)."""
     names: set[str] = set()
     tree = ast.parse(sources()[module].read_text(), str(sources()[module]))
     for node in ast.walk(tree):
@@ -66,12 +66,18 @@ def imports(module: str) -> frozenset[str]:
             names.update(a.name for a in node.names)
         elif isinstance(node, ast.ImportFrom) and node.module is not None and node.level == 0:
             names.add(node.module)
-            names.update(f"{node.module}.{a.name}" for a in node.names)
+            names.update(f"{node.module}.{a.name}" for a in node.names if f"{node.module}.{a.name}" in sources())
     return frozenset(names)
 
 
 def within(name: str, package: str) -> bool:
     return name == package or name.startswith(package + ".")
+
+
+def is_leaf(module: str) -> bool:
+    """A small helper every layer may use (autopilot.textfile, autopilot.jit_cache): a module of the autopilot
+    that imports nothing from it."""
+    return module in sources() and not any(within(n, "autopilot") for n in imports(module))
 
 
 def closure(module: str) -> set[str]:
@@ -94,7 +100,7 @@ def test_each_autopilot_package_imports_only_the_packages_below_it() -> None:
                 continue
             for name in imports(module):
                 inside = within(name, "autopilot") and name != "autopilot" and not within(name, package)
-                if inside and not any(within(name, a) for a in allowed):
+                if inside and not any(within(name, a) for a in allowed) and not is_leaf(name):
                     wrong.append(f"{module} imports {name}")
     assert wrong == []
 
