@@ -5,7 +5,7 @@ compiled call.
 bounds of eq. 32) and ``finish_tick`` (accept or fall back, apply the increment with clips, eq. 24) are the
 steps that ``LpvMpc``'s generic path runs from Python around its schedule, condense and solve. With the GI
 backend and the REMUS model, ``bind_compiled_tick`` binds ``compiled_tick``: the same kernels in the same order
-(prepare, ``model.lpv.schedule_kernel``, ``condense_kernel``, ``qp.gi_solve``, finish) in one call, so the
+(prepare, ``model.lpv.schedule_kernel``, ``condense_kernel``, ``gi.gi_solve``, finish) in one call, so the
 results are the generic path's to the last bit (tests/test_qp.py). The model knows nothing of this: model/
 imports nothing from control/.
 """
@@ -21,7 +21,7 @@ from numba import njit
 from numpy.typing import NDArray
 
 from autopilot.control.condense import CondensedQp, condense_kernel
-from autopilot.control.qp import gi_solve
+from autopilot.control.gi import gi_solve
 from autopilot.model.lpv import RemusLpv, schedule_kernel
 
 Array = NDArray[np.float64]
@@ -30,7 +30,8 @@ IntArray = NDArray[np.int64]
 # numba's on-disk cache of compiled_tick keeps the kernels it was compiled with (schedule_kernel, gi_solve,
 # condense_kernel, ...) and is invalidated only when this file changes: bump this after changing one of them in
 # another file.
-_KERNELS_REVISION = 4  # 2: gi_solve warm-starts; 3: condense_kernel in control/condense.py; 4: moved from model/lpv
+_KERNELS_REVISION = 5  # 2: gi_solve warm-starts; 3: condense_kernel in control/condense.py; 4: gi_solve in
+# control/gi.py; 5: this tick moved here from model/lpv.py
 
 # A final clip that moves the command by more than this fraction of du_max counts as a constraint violation;
 # smaller moves are within the QP solver's own tolerance.
