@@ -21,7 +21,7 @@ ALLOWED: dict[str, set[str]] = {
     "autopilot.estimation": {"autopilot.model"},
     "autopilot.manager": {"autopilot.model", "autopilot.control", "autopilot.estimation"},
     "autopilot.gcs": {"autopilot.model", "autopilot.control", "autopilot.estimation", "autopilot.manager"},
-    "autopilot.links": {"autopilot.transport"},
+    "autopilot.links": set(),
 }
 # Modules of the autopilot process the simulator must not load (it may use the pure model and controllers for
 # its in-process runs, the links and the small process helpers: cliargs, shutdown, spin, runlog).

@@ -7,8 +7,8 @@ from collections.abc import Iterator
 
 import pytest
 
-from autopilot import transport
-from autopilot.transport import Channel, Role, ZenohTransport
+from autopilot.links import transport
+from autopilot.links.transport import Channel, Role, ZenohTransport
 from sitl.faults import LinkFaults
 from tests.support import free_port
 from tests.support.loopback import LoopbackTransport

@@ -1,4 +1,3 @@
-"""Links: the vehicle link (MAVLink or Zenoh) and MAVLink 2 signing of both links.
-
-The transports under them (UDP through pymavlink, Zenoh sessions) are `messages.mav` and `autopilot.transport`.
+"""Links: the vehicle link (MAVLink or Zenoh), its transports (the `Transport` interface and Zenoh sessions,
+`transport`) and MAVLink 2 signing of both links. MAVLink over UDP, TCP and serial goes through `messages.mav`.
 """

@@ -7,7 +7,7 @@ from collections.abc import Sequence
 from typing import Protocol
 
 from autopilot.links.signing import VEHICLE_LINK_ID
-from autopilot.transport import Channel, Role, ZenohTransport
+from autopilot.links.transport import Channel, Role, ZenohTransport
 from messages import mav
 from messages.mav import Message
 

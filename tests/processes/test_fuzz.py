@@ -155,7 +155,7 @@ def _sitl_steps_all_commands_valid(tmp_path: Path) -> int:
 
 
 def _raw_zenoh_peer(connect: str) -> zenoh.Session:
-    """A bare zenoh session configured like autopilot.transport.zenoh_config (peer, no scouting) but with no
+    """A bare zenoh session configured like autopilot.links.transport.zenoh_config (peer, no scouting) but with no
     liveliness token, so the autopilot does not mistake it for a second SITL."""
     cfg = {
         "mode": "peer",

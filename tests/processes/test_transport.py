@@ -5,7 +5,7 @@ import subprocess
 import sys
 from pathlib import Path
 
-from autopilot.transport import (
+from autopilot.links.transport import (
     ZenohTransport,
 )
 from tests.support import free_port
@@ -32,7 +32,7 @@ def test_zenoh_peer_in_child_process_exchanges_frames_and_exits_on_sigterm() -> 
 
 def test_process_that_forgets_close_still_exits() -> None:
     code = (
-        "from autopilot.transport import ZenohTransport\n"
+        "from autopilot.links.transport import ZenohTransport\n"
         f"t = ZenohTransport('remus3', 'sitl', ['tcp/127.0.0.1:{free_port()}'], [])\n"
     )
     with reaped(subprocess.Popen([sys.executable, "-c", code], stderr=subprocess.PIPE)) as proc:

@@ -9,7 +9,7 @@ import signal
 import sys
 from typing import cast
 
-from autopilot.transport import PUBLISHES, Role, ZenohTransport
+from autopilot.links.transport import PUBLISHES, Role, ZenohTransport
 
 
 def main(vehicle_id: str, role: Role, listen: str, connect: str) -> int:

@@ -7,7 +7,7 @@ import dataclasses
 import queue
 import threading
 
-from autopilot.transport import Channel, TransportStats, check_channel, drain
+from autopilot.links.transport import Channel, TransportStats, check_channel, drain
 from sitl.faults import FaultInjector, LinkFaults
 
 

@@ -5,7 +5,7 @@ from __future__ import annotations
 import time
 from collections.abc import Callable
 
-from autopilot.transport import Channel, Transport
+from autopilot.links.transport import Channel, Transport
 
 
 def wait_until(cond: Callable[[], bool], timeout_s: float) -> bool:
