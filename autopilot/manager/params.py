@@ -12,7 +12,7 @@ import math
 from dataclasses import dataclass
 from typing import Any
 
-from autopilot.control.factory import ENGAGE_SPEED_M_S, Kind, mpc_settings
+from autopilot.control.factory import ENGAGE_SPEED_M_S, TUNED_MPC, Kind, mpc_settings
 from autopilot.control.mpc import MpcSettings
 from autopilot.model.vehicle import Vehicle
 
@@ -36,9 +36,11 @@ class ParamSpec:
 
 
 _MPC_DEFAULTS = {f.name: f.default for f in dataclasses.fields(MpcSettings)}
-_Q: Any = _MPC_DEFAULTS["Q"]
-_S: Any = _MPC_DEFAULTS["S"]
-_R: Any = _MPC_DEFAULTS["R"]
+# The weights at boot are the product's tuned ones, as every other caller of mpc_settings gets: the parameters
+# override the whole MpcSettings, so Table 1 defaults here silently replaced TUNED_MPC in the process.
+_Q: Any = TUNED_MPC["Q"]
+_S: Any = TUNED_MPC["S"]
+_R: Any = TUNED_MPC["R"]
 _DU: Any = _MPC_DEFAULTS["du_max"]
 _N: Any = _MPC_DEFAULTS["horizon"]
 

@@ -10,10 +10,8 @@ vehicle time.
 - DEPTH_HOLD: depth within ±0.2 m of the depth held and heading within ±1° through a speed change.
 - STABILIZE: pitch within ±1° of the pitch held.
 
-Known to fail (xfail, not strict): in these manoeuvres the EKF gates out its DVL or gyro for 25 steps in a row
-("failsafe: estimator unhealthy"), and the estimator failsafe then surfaces, latched, ending the flight. The same
-manoeuvres flown on the plant without the EKF hold (tests/test_modes.py); the failsafe actions are tested through
-the core in tests/test_failsafe_actions.py.
+The autopilot flies its boot parameters (the tuned LPV-MPC weights). The failsafe actions are tested through the
+core in tests/test_failsafe_actions.py.
 """
 
 from __future__ import annotations
@@ -51,9 +49,6 @@ offset = 1.0
 """
 
 MANUAL, STABILIZE, DEPTH_HOLD, GUIDED, SURFACE = 19, 0, 2, 4, 9
-TUNING = {"MPC_S_U": 50.0, "MPC_R_DS": 2.0, "MPC_R_DR": 2.0, "MPC_R_X": 0.35}
-"""The weights `sitl run` sets before arming (sitl/scenarios/paper.toml): with Table 1's fin weights the MPC
-passes the EKF's estimate noise into the fins (README: results through the processes)."""
 
 
 @dataclass
@@ -133,14 +128,6 @@ class Pilot:
         assert self.command(mav.MAV_CMD_DO_SET_MODE, float(mav.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED), float(mode)) == 0
         self.wait(lambda m: mav.msg_type(m) == "HEARTBEAT" and int(m.custom_mode) == mode)
 
-    def set_param(self, name: str, value: float) -> None:
-        self.send(
-            mav.message(
-                "PARAM_SET", target_system=1, target_component=1, param_id=name, param_value=value, param_type=9
-            )
-        )
-        self.wait(lambda m: mav.msg_type(m) == "PARAM_VALUE" and str(m.param_id) == name)
-
     def arm(self) -> None:
         for _ in range(80):
             if self.command(mav.MAV_CMD_COMPONENT_ARM_DISARM, 1.0) == mav.MAV_RESULT_ACCEPTED:
@@ -163,14 +150,11 @@ def pilot(tmp_path: Path) -> Iterator[Pilot]:
         with realtime_pair(tmp_path, gcs_port, veh_port, veh_port, 600.0, scenario=str(scenario), realtime=False):
             p = Pilot(conn)
             p.wait(lambda m: mav.msg_type(m) == "HEARTBEAT", 60.0)
-            for name, value in TUNING.items():
-                p.set_param(name, value)
             yield p
     finally:
         conn.close()
 
 
-@pytest.mark.xfail(strict=False, reason="the EKF declares itself unhealthy in these manoeuvres (module docstring)")
 def test_joystick_flies_manual_depth_hold_and_stabilize(pilot: Pilot) -> None:
     assert pilot.mode == GUIDED  # the boot mode: a ground station's setpoints, as before modes existed
     pilot.arm()
