@@ -23,11 +23,14 @@ from autopilot.control.base import Supervisor
 from autopilot.control.factory import build_controller
 from autopilot.estimation.ekf import Sensor
 from autopilot.estimation.sensor_step import SensorStepAssembler
+from autopilot.gcs.position import Origin
+from autopilot.gcs.profiles import StreamProfile
 from autopilot.gcs.protocol import GroundStation
 from autopilot.gcs.status import StatusReporter
 from autopilot.gcs.streams import LinkErrors
 from autopilot.links.vehicle import VehicleLink
 from autopilot.manager.core import StepAnswer, VehicleCore
+from autopilot.manager.param_file import save_params
 from autopilot.manager.params import ParamTable
 from autopilot.model.state import P, R, U
 from autopilot.model.vehicle import Vehicle
@@ -74,6 +77,12 @@ class AppConfig:
     session_id: int = 0
     """Random non-zero id of this process on the vehicle link (the `session` of REMUS_SIM_CONTROL and
     REMUS_ACTUATOR: the vehicle follows one autopilot session); 0: not given."""
+    stream_profile: StreamProfile | None = None
+    """Default telemetry intervals of the GCS link (gcs/profiles.py, chosen from --mavlink); None: STREAMS'."""
+    origin: Origin | None = None
+    """Where the NED origin is (--origin): GLOBAL_POSITION_INT and HOME_POSITION, dead reckoned; None: not sent."""
+    param_file: Path | None = None
+    """Parameters persisted here (--param-file), rewritten atomically after every PARAM_SET that changed one."""
 
 
 def controller_builder(cfg: AppConfig) -> Callable[[ParamTable], Supervisor]:
@@ -107,6 +116,9 @@ class Autopilot:
             self._link_errors,
             self._send_answer,
             cfg.link_warning,
+            cfg.stream_profile,
+            cfg.origin,
+            self._save_params if cfg.param_file is not None else None,
         )
         self.frames = SensorStepAssembler()
         self._sensor_wall = time.monotonic()
@@ -237,6 +249,15 @@ class Autopilot:
                 self._log_row(answer)
             if self.cfg.telemetry_clock == "vehicle":
                 self.station.send_streams(answer.time_usec * 1e-6)
+
+    def _save_params(self) -> str | None:
+        """Persist the parameter table (--param-file); why it could not be written, or None."""
+        assert self.cfg.param_file is not None
+        try:
+            save_params(self.cfg.param_file, self.core.params)
+        except OSError as exc:
+            return f"param file not written: {exc.strerror or exc}"
+        return None
 
     def _send_answer(self, answer: StepAnswer) -> None:
         """A step answered again outside a sensor step (arming): sent, then the next predict prepared."""

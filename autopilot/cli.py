@@ -10,8 +10,11 @@ from autopilot import cliargs
 from autopilot.app import AppConfig, Autopilot, ControllerHook
 from autopilot.cliargs import InputError, OneLineParser
 from autopilot.control.factory import Kind
+from autopilot.gcs.position import Origin, parse_origin
+from autopilot.gcs.profiles import PROFILES, link_kind
 from autopilot.links.signing import GCS_LINK_ID, SIGNING_ALLOW_UNSIGNED, SigningKeyError, load_signing_key
 from autopilot.links.vehicle import exposed_host, gcs_connection_string, open_vehicle_link
+from autopilot.manager.param_file import ParamFileError, load_params
 from autopilot.manager.params import ParamTable
 from autopilot.model.vehicle import VehicleFileError, load_vehicle
 from autopilot.shutdown import StopSignals, exit_code
@@ -62,6 +65,17 @@ busy polling (--spin-us N, lockstep only, default 0 = off): after each step the 
 control ownership: the GCS (sysid, compid) that armed the vehicle is the only one whose commands, setpoints
   and parameter writes count until it disarms; others get COMMAND_ACK DENIED / are ignored, with a STATUSTEXT
   (telemetry requests SET_MESSAGE_INTERVAL and REQUEST_MESSAGE stay open to all).
+
+telemetry streams: a serial device (--mavlink /dev/ttyUSB0,57600) gets the radio profile (about 10 % of a
+  57 600 baud radio, docs/ground-stations.md), a network link every stream at 10 Hz; MAV_CMD_SET_MESSAGE_INTERVAL
+  changes any stream either way.
+
+position (--origin LAT,LON[,ALT]): the EKF's position placed from the dive point LAT,LON (degrees; ALT: the
+  water surface above MSL, m) is sent as GLOBAL_POSITION_INT, the dive point as HOME_POSITION. It is DEAD
+  RECKONING (DVL and heading, no GNSS under water): it drifts. Without --origin neither message is sent.
+
+parameters (--param-file FILE): loaded at start (a bad file is refused, exit 2, naming the line and the
+  reason; its values win over --controller), rewritten atomically after every PARAM_SET that changed a value.
 
 SIGTERM / SIGINT stop the loop, close both links and exit 0.
 """
@@ -137,11 +151,32 @@ def build_parser() -> argparse.ArgumentParser:
         metavar="ENDPOINT",
         help="debug: the Zenoh vehicle link also listens on ENDPOINT (a test peer can inject frames)",
     )
+    p.add_argument(
+        "--origin",
+        type=_origin,
+        default=None,
+        metavar="LAT,LON[,ALT]",
+        help="where the NED origin (the dive point) is: GLOBAL_POSITION_INT (dead reckoning) and HOME_POSITION",
+    )
+    p.add_argument(
+        "--param-file",
+        type=cliargs.output_file,
+        default=None,
+        metavar="FILE",
+        help="parameters loaded at start and saved after every change (NAME VALUE lines, see below)",
+    )
     p.add_argument("--signing-key", metavar="FILE", default=None, help="MAVLink 2 signing key of the GCS link")
     p.add_argument(
         "--vehicle-signing-key", metavar="FILE", default=None, help="signing key of the vehicle link (the SITL's)"
     )
     return p
+
+
+def _origin(text: str) -> Origin:
+    try:
+        return parse_origin(text)
+    except ValueError as exc:
+        raise argparse.ArgumentTypeError(str(exc)) from None
 
 
 def exposure_warning(gcs_str: str, gcs_key: bytes | None) -> str | None:
@@ -170,7 +205,7 @@ def main(argv: list[str] | None = None, configure_controller: ControllerHook | N
         return main_bench(argv[1:])
     try:
         return _main(argv, configure_controller)
-    except (InputError, VehicleFileError, SigningKeyError, SpinCpuError) as exc:
+    except (InputError, VehicleFileError, SigningKeyError, SpinCpuError, ParamFileError) as exc:
         print(f"autopilot: error: {cliargs.one_line(exc)}", file=sys.stderr)
         return 2
 
@@ -185,9 +220,12 @@ def _main(argv: list[str], configure_controller: ControllerHook | None) -> int:
     vehicle = load_vehicle(args.vehicle_file)
     if args.ballast_n is not None:
         vehicle = vehicle.with_ballast(args.ballast_n)
+    params = ParamTable(vehicle, Kind(args.controller))
+    if args.param_file is not None:
+        params = load_params(args.param_file, params)
     cfg = AppConfig(
         vehicle=vehicle,
-        params=ParamTable(vehicle, Kind(args.controller)),
+        params=params,
         sysid=args.sysid,
         realtime=args.realtime,
         telemetry_clock=args.telemetry_clock,
@@ -195,6 +233,9 @@ def _main(argv: list[str], configure_controller: ControllerHook | None) -> int:
         log_path=args.log,
         vehicle_spin_s=args.spin_us * 1e-6,
         session_id=secrets.randbits(32) or 1,
+        stream_profile=PROFILES[link_kind(args.mavlink)],
+        origin=args.origin,
+        param_file=args.param_file,
     )
     stop = StopSignals()  # before any link opens: threads started from here on cannot take the signals
     source = (args.sysid, mav.MAV_COMP_ID_AUTOPILOT1)

@@ -3,18 +3,22 @@ rate limiting, the FTP NAK, routing by target and owner."""
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 import pytest
 
 from autopilot.app import AppConfig, controller_builder
 from autopilot.control.factory import Kind
 from autopilot.gcs.ftp import FTP_ERR_FILE_NOT_FOUND, FTP_ERR_UNKNOWN_COMMAND, FTP_NAK, ftp_nak
+from autopilot.gcs.position import Origin, geodetic_from_ned
 from autopilot.gcs.protocol import GroundStation
 from autopilot.gcs.status import REJECT_TEXT_PERIOD_S, StatusReporter
 from autopilot.gcs.streams import MIN_STREAM_INTERVAL_S, STREAMS, LinkErrors, StreamContext, StreamSchedule
 from autopilot.manager.core import StepAnswer, VehicleCore
 from autopilot.manager.params import ParamTable
 from autopilot.model.kinematics import J1, euler_to_quaternion
+from autopilot.model.state import PSI, X, Y, Z
 from autopilot.model.vehicle import load_vehicle
 from messages import mav
 from messages.mav import Message
@@ -70,12 +74,28 @@ def command(cmd: int, *params: float, target: int = 1) -> Message:
 
 def test_every_registered_builder_makes_an_encodable_message_of_its_name() -> None:
     gs, _out, _ = station()
-    ctx = StreamContext(gs.core, VEHICLE.limits, 1, lambda: LinkErrors(3, 2))
+    ctx = StreamContext(gs.core, VEHICLE.limits, 1, lambda: LinkErrors(3, 2), Origin(43.0, -70.7))
     codec = mav.Codec(1, 1)
     for name, spec in STREAMS.items():
         m = spec.build(ctx)
         assert mav.msg_type(m) == name
         codec.encode(m)
+
+
+def test_global_position_is_the_ekf_position_placed_from_the_origin() -> None:
+    gs, _out, _ = station()
+    origin = Origin(43.0, -70.7, 2.0)
+    x = np.zeros(12)
+    x[X], x[Y], x[Z], x[PSI] = 1000.0, -500.0, 12.5, math.radians(90.0)
+    gs.core.ekf.reset(x)
+    m = STREAMS["GLOBAL_POSITION_INT"].build(
+        StreamContext(gs.core, VEHICLE.limits, 1, lambda: LinkErrors(0, 0), origin)
+    )
+    lat, lon, _ = geodetic_from_ned(origin, 1000.0, -500.0, 12.5)
+    assert (m.lat, m.lon, m.alt, m.relative_alt) == (round(lat * 1e7), round(lon * 1e7), -10500, -12500)
+    assert m.hdg == 9000 and lat > 43.0 and lon < -70.7
+    home = STREAMS["HOME_POSITION"].build(StreamContext(gs.core, VEHICLE.limits, 1, lambda: LinkErrors(0, 0), origin))
+    assert (home.latitude, home.longitude, home.altitude) == (430000000, -707000000, 2000)
 
 
 def test_sys_status_reports_the_link_errors() -> None:

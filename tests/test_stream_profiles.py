@@ -6,6 +6,7 @@ from __future__ import annotations
 import pytest
 
 from autopilot.gcs.profiles import OFF, PROFILES, LinkKind, link_kind, link_load
+from autopilot.gcs.streams import NEEDS_ORIGIN, StreamSchedule
 from messages import mav
 
 RADIO_BAUD = 57_600
@@ -56,3 +57,21 @@ def test_off_streams_cost_nothing() -> None:
 )
 def test_link_kind_from_the_connection_string(conn: str, kind: LinkKind) -> None:
     assert link_kind(conn) is kind
+
+
+def test_a_schedule_starts_at_its_profile_and_set_message_interval_still_works() -> None:
+    radio = StreamSchedule(PROFILES[LinkKind.RADIO])
+    due = [name for t in (0.0, 0.1, 0.2, 0.3, 0.4, 0.5) for name in radio.telemetry_due(t)]
+    assert "ODOMETRY" not in due and "ACTUATOR_OUTPUT_STATUS" not in due
+    assert due.count("ATTITUDE") == 3  # 0.2 s: at 0.0 (first), 0.2 and 0.4
+    assert radio.set_interval("ODOMETRY", 100_000) == mav.MAV_RESULT_ACCEPTED
+    assert "ODOMETRY" in radio.telemetry_due(1.0)
+    assert radio.set_interval("ODOMETRY", 0) == mav.MAV_RESULT_ACCEPTED  # back to the profile's default: off
+    assert "ODOMETRY" not in [n for t in (2.0, 2.1, 2.2) for n in radio.telemetry_due(t)]
+
+
+def test_streams_without_an_origin_have_no_slot() -> None:
+    s = StreamSchedule(PROFILES[LinkKind.NETWORK], NEEDS_ORIGIN)
+    assert "GLOBAL_POSITION_INT" not in s
+    assert s.set_interval("GLOBAL_POSITION_INT", 100_000) == mav.MAV_RESULT_UNSUPPORTED
+    assert "GLOBAL_POSITION_INT" in StreamSchedule(PROFILES[LinkKind.NETWORK])

@@ -2,7 +2,8 @@
 
 A profile is data: message name → default interval (s). It is what a stream starts at and what
 MAV_CMD_SET_MESSAGE_INTERVAL with interval 0 ("default") returns it to; SET_MESSAGE_INTERVAL still sets any
-stream of the table (including one the profile leaves off) for the session. A network link (UDP, TCP) carries
+stream of the table (including one the profile leaves off) for the session. GLOBAL_POSITION_INT and
+HOME_POSITION are sent only when the autopilot has an origin (`--origin`). A network link (UDP, TCP) carries
 every stream at 10 Hz; a serial radio gets the `radio` profile, sized for 57 600 baud with at least 30 % of the
 line left for the parameter protocol, commands, status text and retries (`link_load`).
 
@@ -53,6 +54,8 @@ _NETWORK = {
     "SERVO_OUTPUT_RAW": 0.1,
     "ACTUATOR_OUTPUT_STATUS": 0.1,
     "REMUS_MPC_STATUS": 0.1,
+    "GLOBAL_POSITION_INT": 0.2,
+    "HOME_POSITION": 5.0,
 }
 
 # A radio operator needs attitude for the horizon, position for the map and the controller's health; the EKF
@@ -66,6 +69,8 @@ _RADIO = {
     "SERVO_OUTPUT_RAW": 1.0,
     "ACTUATOR_OUTPUT_STATUS": OFF,
     "REMUS_MPC_STATUS": 1.0,
+    "GLOBAL_POSITION_INT": 1.0,
+    "HOME_POSITION": 10.0,
 }
 
 PROFILES: Mapping[LinkKind, StreamProfile] = MappingProxyType(

@@ -9,8 +9,10 @@ from collections.abc import Callable
 from autopilot.gcs.commands import CommandParamError, command_params, params_of_command_int
 from autopilot.gcs.ftp import ftp_nak
 from autopilot.gcs.mode_messages import available_modes
+from autopilot.gcs.position import Origin
+from autopilot.gcs.profiles import StreamProfile
 from autopilot.gcs.status import StatusReporter
-from autopilot.gcs.streams import STREAMS, LinkErrors, StreamContext, StreamSchedule
+from autopilot.gcs.streams import NEEDS_ORIGIN, STREAMS, LinkErrors, StreamContext, StreamSchedule
 from autopilot.manager.core import StepAnswer, VehicleCore
 from autopilot.manager.modes import ModeRequestError, requested_mode, sticks_from_manual_control, sticks_from_rc
 from autopilot.manager.params import ParamError
@@ -40,7 +42,9 @@ TELEMETRY_COMMANDS = frozenset(
 
 class GroundStation:
     """Answers one GCS link for the core. `send_answer` sends a step answer the core gave outside a sensor step
-    (arming re-answers the step in hand) to the vehicle."""
+    (arming re-answers the step in hand) to the vehicle. `profile`: the link's stream profile; `origin`: where
+    the NED origin is (None: no GLOBAL_POSITION_INT or HOME_POSITION); `params_changed`: called after a PARAM_SET
+    changed a value (the shell persists the table; it returns why it could not, or None)."""
 
     def __init__(
         self,
@@ -52,11 +56,16 @@ class GroundStation:
         link_errors: Callable[[], LinkErrors],
         send_answer: Callable[[StepAnswer], None],
         link_warning: str | None = None,
+        profile: StreamProfile | None = None,
+        origin: Origin | None = None,
+        params_changed: Callable[[], str | None] | None = None,
     ) -> None:
         self.core, self.conn, self.status = core, conn, status
         self.sysid, self.compid = ids
-        self.schedule = StreamSchedule()
-        self._ctx = StreamContext(core, limits, self.sysid, link_errors)
+        self._unavailable = NEEDS_ORIGIN if origin is None else frozenset()
+        self.schedule = StreamSchedule(profile, self._unavailable)
+        self._ctx = StreamContext(core, limits, self.sysid, link_errors, origin)
+        self._params_changed = params_changed
         self._send_answer = send_answer
         self._link_warning = link_warning
         self._heard = False
@@ -234,7 +243,7 @@ class GroundStation:
             self._ack(m, mav.MAV_RESULT_ACCEPTED)
             for msg in msgs:
                 self.conn.send(msg)
-        elif name in STREAMS:
+        elif name in STREAMS and name not in self._unavailable:
             self._ack(m, mav.MAV_RESULT_ACCEPTED)
             self.send_message(name)
         else:
@@ -305,12 +314,17 @@ class GroundStation:
             self.status.reject(f"{name}: param_type {ptype}, want {want}"[:50])
             self.conn.send(self._param_value(name))
             return
+        before = core.params[name]
         try:
             core.set_param(name, mav.param_from_wire(float(m.param_value), ptype))
         except ParamError as exc:
             core.count.rejected_params += 1
             self.status.reject(str(exc)[:50])
         self.conn.send(self._param_value(name))
+        if core.params[name] != before and self._params_changed is not None:
+            why = self._params_changed()
+            if why is not None:
+                self.status.reject(why[:50])
 
     def _on_param_ext(self, m: Message) -> None:
         """The extended parameter protocol (cameras) is not offered: PARAM_EXT_ACK PARAM_ACK_FAILED at once, so a

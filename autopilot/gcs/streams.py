@@ -11,6 +11,8 @@ from dataclasses import dataclass
 
 from autopilot.control.base import Mode, Status
 from autopilot.gcs.mode_messages import current_mode
+from autopilot.gcs.position import Origin, geodetic_from_ned, heading_cdeg
+from autopilot.gcs.profiles import OFF, StreamProfile
 from autopilot.manager.core import VehicleCore
 from autopilot.manager.modes import FlightMode
 from autopilot.model.kinematics import J1, euler_to_quaternion
@@ -65,6 +67,8 @@ class StreamContext:
     limits: Limits
     sysid: int
     link_errors: Callable[[], LinkErrors]
+    origin: Origin | None = None
+    """Where the NED origin is on the earth (`--origin`); None: no GLOBAL_POSITION_INT or HOME_POSITION."""
 
 
 Builder = Callable[[StreamContext], Message]
@@ -188,6 +192,56 @@ def odometry(ctx: StreamContext) -> Message:
     )
 
 
+def _origin(ctx: StreamContext) -> Origin:
+    if ctx.origin is None:
+        raise ValueError("no origin (--origin LAT,LON)")
+    return ctx.origin
+
+
+def _deg_e7(deg: float) -> int:
+    return round(deg * 1e7)
+
+
+def global_position_int(ctx: StreamContext) -> Message:
+    """The EKF's position placed from the origin: DEAD RECKONING (no GNSS under water), drifting with the DVL's
+    and the heading's errors. alt is MSL (the origin's altitude minus depth), relative_alt is -depth (mm)."""
+    origin, x = _origin(ctx), ctx.core.ekf.x
+    lat, lon, alt = geodetic_from_ned(origin, float(x[9]), float(x[10]), float(x[Z]))
+    v_ned = J1(float(x[PHI]), float(x[THETA]), float(x[PSI])) @ x[U : W + 1]
+    vx, vy, vz = (max(-32768, min(32767, round(100.0 * float(v)))) for v in v_ned)
+    return mav.message(
+        "GLOBAL_POSITION_INT",
+        time_boot_ms=wire.boot_ms(ctx.core.time_usec()),
+        lat=_deg_e7(lat),
+        lon=_deg_e7(lon),
+        alt=round(alt * 1000.0),
+        relative_alt=round(-float(x[Z]) * 1000.0),
+        vx=vx,
+        vy=vy,
+        vz=vz,
+        hdg=heading_cdeg(float(x[PSI])),
+    )
+
+
+def home_position(ctx: StreamContext) -> Message:
+    """Home is the origin (the dive point at the surface: x = y = z = 0)."""
+    origin = _origin(ctx)
+    return mav.message(
+        "HOME_POSITION",
+        latitude=_deg_e7(origin.lat_deg),
+        longitude=_deg_e7(origin.lon_deg),
+        altitude=round(origin.alt_m * 1000.0),
+        x=0.0,
+        y=0.0,
+        z=0.0,
+        q=[1.0, 0.0, 0.0, 0.0],
+        approach_x=0.0,
+        approach_y=0.0,
+        approach_z=0.0,
+        time_usec=ctx.core.time_usec(),
+    )
+
+
 def servo_output_raw(ctx: StreamContext) -> Message:
     lim = ctx.limits
     fin = lim.fin_max_rad
@@ -255,9 +309,13 @@ STREAMS: Mapping[str, StreamSpec] = {
     "ACTUATOR_OUTPUT_STATUS": StreamSpec(actuator_output_status, 0.1),
     "REMUS_MPC_STATUS": StreamSpec(remus_mpc_status, 0.1),
     "CURRENT_MODE": StreamSpec(current_mode_msg, 2.0),
+    "GLOBAL_POSITION_INT": StreamSpec(global_position_int, 0.2),
+    "HOME_POSITION": StreamSpec(home_position, 5.0),
     "AUTOPILOT_VERSION": StreamSpec(autopilot_version, None),
 }
 """Every message the ground-station side builds, by name (MAV_CMD_REQUEST_MESSAGE asks by id)."""
+NEEDS_ORIGIN = frozenset({"GLOBAL_POSITION_INT", "HOME_POSITION"})
+"""Messages that exist only when the autopilot has an origin (`--origin`)."""
 
 
 @dataclass
@@ -270,12 +328,17 @@ class _Slot:
 class StreamSchedule:
     """When each streamed message is due, on the clock of whoever calls (wall or vehicle time, s)."""
 
-    def __init__(self) -> None:
-        self._slots = {
-            n: _Slot(s.default_interval_s, s.default_interval_s)
-            for n, s in STREAMS.items()
-            if s.default_interval_s is not None
-        }
+    def __init__(self, profile: StreamProfile | None = None, unavailable: frozenset[str] = frozenset()) -> None:
+        """Streams start at the profile's intervals (STREAMS' defaults for a stream it does not name, OFF for one
+        it turns off); an `unavailable` stream has no slot (SET_MESSAGE_INTERVAL: UNSUPPORTED)."""
+        given = profile.intervals_s if profile is not None else {}
+        self._slots: dict[str, _Slot] = {}
+        for n, spec in STREAMS.items():
+            if spec.default_interval_s is None or n in unavailable:
+                continue
+            dt = given.get(n, spec.default_interval_s)
+            dt = -1.0 if dt == OFF or dt <= 0 else dt
+            self._slots[n] = _Slot(dt, dt)
 
     def __contains__(self, name: object) -> bool:
         return name in self._slots

@@ -86,3 +86,22 @@ def test_serial_session_heartbeat_parameters_commands_and_arming(pty_pair: PtyGc
     arm_retrying(gcs, 80)  # retried until the vehicle link is up
     gcs.send(command(mav.MAV_CMD_COMPONENT_ARM_DISARM, 0.0))
     assert gcs.wait(is_msg("COMMAND_ACK", command=mav.MAV_CMD_COMPONENT_ARM_DISARM)).result == mav.MAV_RESULT_ACCEPTED
+
+
+def test_serial_link_streams_the_radio_profile_and_honours_set_message_interval(pty_pair: PtyGcs) -> None:
+    gcs = pty_pair
+    gcs.wait(is_msg("HEARTBEAT"), timeout_s=60.0)
+    kinds: list[str] = []
+    deadline = time.monotonic() + 3.0
+    while time.monotonic() < deadline:
+        try:
+            kinds.append(mav.msg_type(gcs.wait(lambda m: True, timeout_s=deadline - time.monotonic())))
+        except TimeoutError:
+            break
+    # The radio profile (autopilot/gcs/profiles.py): ATTITUDE at 5 Hz, no EKF covariance (ODOMETRY).
+    assert "ODOMETRY" not in kinds and "ACTUATOR_OUTPUT_STATUS" not in kinds
+    assert 8 <= kinds.count("ATTITUDE") <= 20, kinds.count("ATTITUDE")
+    gcs.send(command(mav.MAV_CMD_SET_MESSAGE_INTERVAL, float(mav.msg_id("ODOMETRY")), 200_000.0))
+    ack = gcs.wait(is_msg("COMMAND_ACK", command=mav.MAV_CMD_SET_MESSAGE_INTERVAL))
+    assert ack.result == mav.MAV_RESULT_ACCEPTED
+    gcs.wait(is_msg("ODOMETRY"), timeout_s=5.0)
