@@ -48,6 +48,9 @@ GCS_READS_PER_PASS = 32
 """Ground-station datagrams read per loop pass (each pass also polls the vehicle link, up to 2 ms): no input
 stream can starve the step; the rest waits in the socket (the kernel drops what overflows), passes that hit
 the budget are counted (`gcs_budget_hits`)."""
+PARAM_SAVE_MIN_INTERVAL_S = 1.0
+"""--param-file: changed parameters are written at most this often (wall clock) and at exit, so a PARAM_SET flood
+costs one fsync a second, not one per message."""
 _SENSOR_TYPES = frozenset({"ATTITUDE", "REMUS_DVL", "HIL_SENSOR"})
 
 
@@ -82,7 +85,8 @@ class AppConfig:
     origin: Origin | None = None
     """Where the NED origin is (--origin): GLOBAL_POSITION_INT and HOME_POSITION, dead reckoned; None: not sent."""
     param_file: Path | None = None
-    """Parameters persisted here (--param-file), rewritten atomically after every PARAM_SET that changed one."""
+    """Parameters persisted here (--param-file), rewritten atomically after a PARAM_SET changed one (at most once
+    a second, and at exit)."""
 
 
 def controller_builder(cfg: AppConfig) -> Callable[[ParamTable], Supervisor]:
@@ -118,8 +122,10 @@ class Autopilot:
             cfg.link_warning,
             cfg.stream_profile,
             cfg.origin,
-            self._save_params if cfg.param_file is not None else None,
+            self._params_changed if cfg.param_file is not None else None,
         )
+        self._params_dirty = False
+        self._params_saved_wall = -PARAM_SAVE_MIN_INTERVAL_S
         self.frames = SensorStepAssembler()
         self._sensor_wall = time.monotonic()
         self._hello_wall = 0.0
@@ -179,6 +185,8 @@ class Autopilot:
         self.status.report_rejections(wall, self.signing_rejections())
         if self._log is not None:
             self._log.tick()
+        if self._params_dirty and wall - self._params_saved_wall >= PARAM_SAVE_MIN_INTERVAL_S:
+            self._save_params(wall)
         self.station.heartbeat_due(wall)
         if self.cfg.telemetry_clock == "wall":
             self.station.send_streams(wall)
@@ -250,14 +258,20 @@ class Autopilot:
             if self.cfg.telemetry_clock == "vehicle":
                 self.station.send_streams(answer.time_usec * 1e-6)
 
-    def _save_params(self) -> str | None:
-        """Persist the parameter table (--param-file); why it could not be written, or None."""
+    def _params_changed(self) -> None:
+        """A PARAM_SET changed a value: written by the next housekeeping pass (PARAM_SAVE_MIN_INTERVAL_S)."""
+        self._params_dirty = True
+
+    def _save_params(self, wall: float) -> None:
+        """Persist the parameter table (--param-file); a failed write is reported and retried a second later."""
         assert self.cfg.param_file is not None
+        self._params_saved_wall = wall
         try:
             save_params(self.cfg.param_file, self.core.params)
         except OSError as exc:
-            return f"param file not written: {exc.strerror or exc}"
-        return None
+            self.status.reject(f"param file not written: {exc.strerror or exc}"[:50])
+            return
+        self._params_dirty = False
 
     def _send_answer(self, answer: StepAnswer) -> None:
         """A step answered again outside a sensor step (arming): sent, then the next predict prepared."""
@@ -282,7 +296,9 @@ class Autopilot:
         self.station.send_message(name)
 
     def close(self) -> None:
-        """Close the run log (the links belong to the caller)."""
+        """Write changed parameters, close the run log (the links belong to the caller)."""
+        if self._params_dirty:
+            self._save_params(time.monotonic())
         if self._log is not None:
             self._log.close()
             self._log = None

@@ -75,7 +75,8 @@ position (--origin LAT,LON[,ALT]): the EKF's position placed from the dive point
   RECKONING (DVL and heading, no GNSS under water): it drifts. Without --origin neither message is sent.
 
 parameters (--param-file FILE): loaded at start (a bad file is refused, exit 2, naming the line and the
-  reason; its values win over --controller), rewritten atomically after every PARAM_SET that changed a value.
+  reason; its values win over --controller), rewritten atomically (at most once a second, and at exit) after
+  a PARAM_SET changed a value.
 
 SIGTERM / SIGINT stop the loop, close both links and exit 0.
 """

@@ -44,7 +44,7 @@ class GroundStation:
     """Answers one GCS link for the core. `send_answer` sends a step answer the core gave outside a sensor step
     (arming re-answers the step in hand) to the vehicle. `profile`: the link's stream profile; `origin`: where
     the NED origin is (None: no GLOBAL_POSITION_INT or HOME_POSITION); `params_changed`: called after a PARAM_SET
-    changed a value (the shell persists the table; it returns why it could not, or None)."""
+    changed a value (the shell persists the table)."""
 
     def __init__(
         self,
@@ -58,7 +58,7 @@ class GroundStation:
         link_warning: str | None = None,
         profile: StreamProfile | None = None,
         origin: Origin | None = None,
-        params_changed: Callable[[], str | None] | None = None,
+        params_changed: Callable[[], None] | None = None,
     ) -> None:
         self.core, self.conn, self.status = core, conn, status
         self.sysid, self.compid = ids
@@ -322,9 +322,7 @@ class GroundStation:
             self.status.reject(str(exc)[:50])
         self.conn.send(self._param_value(name))
         if core.params[name] != before and self._params_changed is not None:
-            why = self._params_changed()
-            if why is not None:
-                self.status.reject(why[:50])
+            self._params_changed()
 
     def _on_param_ext(self, m: Message) -> None:
         """The extended parameter protocol (cameras) is not offered: PARAM_EXT_ACK PARAM_ACK_FAILED at once, so a
