@@ -25,11 +25,14 @@ from autopilot.control.factory import build_controller
 from autopilot.estimation.ekf import Sensor
 from autopilot.estimation.sensor_step import SensorStepAssembler
 from autopilot.gcs.intake import GcsIntake
+from autopilot.gcs.position import Origin
+from autopilot.gcs.profiles import StreamProfile
 from autopilot.gcs.protocol import GroundStation
 from autopilot.gcs.status import StatusReporter
 from autopilot.gcs.streams import LinkErrors
 from autopilot.links.vehicle import VehicleLink
 from autopilot.manager.core import StepAnswer, VehicleCore
+from autopilot.manager.param_file import save_params
 from autopilot.manager.params import ParamTable
 from autopilot.model.state import P, R, U
 from autopilot.model.vehicle import Vehicle
@@ -43,6 +46,9 @@ ControllerHook = Callable[[Supervisor], None]
 LINK_DOWN_WALL_S = 2.0
 """No sensor frame for this wall time on a link that cannot tell (UDP): the vehicle link is lost."""
 HELLO_PERIOD_S = 0.2
+PARAM_SAVE_MIN_INTERVAL_S = 1.0
+"""--param-file: changed parameters are written at most this often (wall clock) and at exit, so a PARAM_SET flood
+costs one fsync a second, not one per message."""
 _SENSOR_TYPES = frozenset({"ATTITUDE", "REMUS_DVL", "HIL_SENSOR"})
 
 
@@ -72,6 +78,13 @@ class AppConfig:
     session_id: int = 0
     """Random non-zero id of this process on the vehicle link (the `session` of REMUS_SIM_CONTROL and
     REMUS_ACTUATOR: the vehicle follows one autopilot session); 0: not given."""
+    stream_profile: StreamProfile | None = None
+    """Default telemetry intervals of the GCS link (gcs/profiles.py, chosen from --mavlink); None: STREAMS'."""
+    origin: Origin | None = None
+    """Where the NED origin is (--origin): GLOBAL_POSITION_INT and HOME_POSITION, dead reckoned; None: not sent."""
+    param_file: Path | None = None
+    """Parameters persisted here (--param-file), rewritten atomically after a PARAM_SET changed one (at most once
+    a second, and at exit)."""
 
 
 def controller_builder(cfg: AppConfig) -> Callable[[ParamTable], Supervisor]:
@@ -105,7 +118,12 @@ class Autopilot:
             self._link_errors,
             self._send_answer,
             cfg.link_warning,
+            cfg.stream_profile,
+            cfg.origin,
+            self._params_changed if cfg.param_file is not None else None,
         )
+        self._params_dirty = False
+        self._params_saved_wall = -PARAM_SAVE_MIN_INTERVAL_S
         self.frames = SensorStepAssembler()
         self.intake = GcsIntake(gcs, self.on_gcs, self._vehicle_first, time.monotonic)
         self._sensor_wall = time.monotonic()
@@ -169,6 +187,8 @@ class Autopilot:
         self.status.report_rejections(wall, self.signing_rejections())
         if self._log is not None:
             self._log.tick()
+        if self._params_dirty and wall - self._params_saved_wall >= PARAM_SAVE_MIN_INTERVAL_S:
+            self._save_params(wall)
         self.station.heartbeat_due(wall)
         if self.cfg.telemetry_clock == "wall":
             self.station.send_streams(wall)
@@ -262,6 +282,21 @@ class Autopilot:
             if self.cfg.telemetry_clock == "vehicle":
                 self.station.send_streams(answer.time_usec * 1e-6)
 
+    def _params_changed(self) -> None:
+        """A PARAM_SET changed a value: written by the next housekeeping pass (PARAM_SAVE_MIN_INTERVAL_S)."""
+        self._params_dirty = True
+
+    def _save_params(self, wall: float) -> None:
+        """Persist the parameter table (--param-file); a failed write is reported and retried a second later."""
+        assert self.cfg.param_file is not None
+        self._params_saved_wall = wall
+        try:
+            save_params(self.cfg.param_file, self.core.params)
+        except OSError as exc:
+            self.status.reject(f"param file not written: {exc.strerror or exc}"[:50])
+            return
+        self._params_dirty = False
+
     def _send_answer(self, answer: StepAnswer) -> None:
         """A step answered again outside a sensor step (arming): sent, then the next predict prepared."""
         self.link.send(answer.actuator)
@@ -285,7 +320,9 @@ class Autopilot:
         self.station.send_message(name)
 
     def close(self) -> None:
-        """Close the run log (the links belong to the caller)."""
+        """Write changed parameters, close the run log (the links belong to the caller)."""
+        if self._params_dirty:
+            self._save_params(time.monotonic())
         if self._log is not None:
             self._log.close()
             self._log = None
