@@ -191,8 +191,16 @@ def sitl_cmd(port: int, duration_s: float) -> list[str]:
     ]
 
 
-def spawn(cmd: list[str], cache_dir: Path, err: Path) -> subprocess.Popen[bytes]:
+def env_for(cache_dir: Path) -> dict[str, str]:
+    """The children's environment with a private numba cache; bytecode is written (and read) as in an installed
+    package: without .pyc files every start recompiles every module (~1 s for the generated dialect alone)."""
     env = {**child_env(), "NUMBA_CACHE_DIR": str(cache_dir)}
+    env.pop("PYTHONDONTWRITEBYTECODE", None)
+    return env
+
+
+def spawn(cmd: list[str], cache_dir: Path, err: Path) -> subprocess.Popen[bytes]:
+    env = env_for(cache_dir)
     with err.open("wb") as f:
         return subprocess.Popen(cmd, cwd=ROOT, env=env, stdout=subprocess.DEVNULL, stderr=f)
 
@@ -265,7 +273,7 @@ def import_cost(cache_dir: Path) -> tuple[float, float]:
         "import time, resource; t = time.perf_counter(); import autopilot.cli; "
         "print(time.perf_counter() - t, resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024)"
     )
-    env = {**child_env(), "NUMBA_CACHE_DIR": str(cache_dir)}
+    env = env_for(cache_dir)
     done = subprocess.run([sys.executable, "-c", code], cwd=ROOT, env=env, capture_output=True, text=True, check=True)
     wall, rss = done.stdout.split()
     return float(wall), float(rss)

@@ -17,10 +17,7 @@ import math
 from dataclasses import dataclass
 from typing import Protocol
 
-import daqp
 import numpy as np
-import osqp
-import scipy.sparse as sp
 from numba import njit
 from numpy.typing import NDArray
 from scipy.linalg.lapack import dposv
@@ -107,8 +104,15 @@ class OsqpSolver:
         max_iter: int = 200,
         check_termination: int = 5,
     ) -> None:
+        import osqp  # the peer backends load only when chosen: osqp and scipy.sparse cost the process ~25 MB
+        import scipy.sparse as sp
+
         n = nu * horizon
         self._nu = nu
+        self._status = {
+            osqp.SolverStatus.OSQP_SOLVED: SolveStatus.OK,
+            osqp.SolverStatus.OSQP_SOLVED_INACCURATE: SolveStatus.INACCURATE,
+        }
         P = sp.triu(np.ones((n, n)), format="csc")
         # Flat row-major indices of H that produce P's data array in CSC (column-major, upper) order.
         rows, cols = np.triu_indices(n)
@@ -152,16 +156,10 @@ class OsqpSolver:
             # Primal only: the duals kept from the last solve warm-start better than shifted ones (measured).
             self._solver.warm_start(x=warm)
         res = self._solver.solve(raise_error=False)
-        status = _OSQP_STATUS.get(res.info.status_val, SolveStatus.FAILED)
+        status = self._status.get(res.info.status_val, SolveStatus.FAILED)
         x = res.x
         active = count_active(x, self._nu, lb_box, ub_box, lb_cum, ub_cum)
         return QpResult(x, status, int(res.info.iter), float(res.info.obj_val), active)
-
-
-_OSQP_STATUS = {
-    osqp.SolverStatus.OSQP_SOLVED: SolveStatus.OK,
-    osqp.SolverStatus.OSQP_SOLVED_INACCURATE: SolveStatus.INACCURATE,
-}
 
 
 class DaqpSolver:
@@ -176,6 +174,9 @@ class DaqpSolver:
     """
 
     def __init__(self, nu: int, horizon: int, *, primal_tol: float = 1e-6, iter_limit: int = 1000) -> None:
+        import daqp  # loaded only when this backend is chosen
+
+        self._solve = daqp.solve
         n = nu * horizon
         self._T = cumulative_matrix(nu, horizon)
         self._bu = np.zeros(2 * n)  # DAQP convention: the first n entries are simple bounds on x
@@ -198,7 +199,7 @@ class DaqpSolver:
         self._bl[:n], self._bl[n:] = lb_box, lb_cum
         self._bu[:n], self._bu[n:] = ub_box, ub_cum
         self._sense[:] = 0
-        x, fval, exitflag, info = daqp.solve(
+        x, fval, exitflag, info = self._solve(
             H, f, self._T, self._bu, self._bl, self._sense,
             primal_tol=self._primal_tol, iter_limit=self._iter_limit, dual_start=self._lam,
         )  # fmt: skip

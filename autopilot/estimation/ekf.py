@@ -28,11 +28,11 @@ from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 
 import numpy as np
-from filterpy.kalman import ExtendedKalmanFilter
 from numba import njit
 from numpy.typing import NDArray
-from scipy.stats import chi2
+from scipy.special import gammaincinv
 
+from autopilot.estimation.filterpy_ekf import ExtendedKalmanFilter
 from autopilot.model.kinematics import wrap_pi
 from autopilot.model.plant_jit import JitPlant, rk4_into, rk4_linearised_into
 from autopilot.model.state import NU_IN, NX, PHI, PSI, THETA, P, U, X, Y, Z
@@ -339,6 +339,12 @@ class _Prediction:
     """filterpy's own copies of the prior, installed as they are (the same as an unprepared predict)."""
 
 
+def chi2_quantile(probability: float, dof: int) -> float:
+    """The chi-square quantile (scipy.stats.chi2.ppf) as scipy.stats computes it, 2 P^-1(dof / 2, probability)
+    with P the regularised lower incomplete gamma, without importing scipy.stats (~45 MB, issue 16)."""
+    return float(2.0 * gammaincinv(0.5 * dof, probability))
+
+
 class _PlantEkf(ExtendedKalmanFilter):  # type: ignore[misc]  # filterpy is untyped
     """filterpy's EKF whose state prediction is the plant's RK4 step, computed beforehand by Estimator.predict."""
 
@@ -374,7 +380,7 @@ class Estimator:
             sensor: Sensor, first: int, std: list[float], residual: Callable[[Array, Array], Array], slot: int
         ) -> _Channel:
             R = np.diag(np.square(std))
-            return _Channel(sensor, first, R, float(chi2.ppf(s.gate_probability, len(std))), residual, slot)
+            return _Channel(sensor, first, R, chi2_quantile(s.gate_probability, len(std)), residual, slot)
 
         rp, g, d = s.roll_pitch_std_rad, s.gyro_std_rad_s, s.dvl_std_m_s
         # Slots in state order: a model's rows are its channels in slot order, whatever order they come in.

@@ -6,6 +6,7 @@ Each builder reads the vehicle core (and the links' error counters) and returns 
 from __future__ import annotations
 
 import importlib.metadata
+import math
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 
@@ -276,6 +277,9 @@ class StreamSchedule:
             for n, s in STREAMS.items()
             if s.default_interval_s is not None
         }
+        # telemetry_due is asked on every loop pass (~200 a second) and is due ~10 times a second: between
+        # [_quiet_from, _quiet_until) no telemetry slot can be due nor see its clock go back, so it returns at once.
+        self._quiet_from, self._quiet_until = math.inf, -math.inf
 
     def __contains__(self, name: object) -> bool:
         return name in self._slots
@@ -283,6 +287,8 @@ class StreamSchedule:
     def take_due(self, name: str, now: float) -> bool:
         """True when stream `name` is due at `now`; it is then scheduled for its next slot."""
         s = self._slots[name]
+        if name != "HEARTBEAT":
+            self._quiet_from = math.inf  # recomputed by the next telemetry_due
         if now < s.due - 2 * s.interval_s:
             s.due = now  # the clock went back (vehicle restart)
         if s.interval_s <= 0 or now < s.due:
@@ -292,7 +298,13 @@ class StreamSchedule:
 
     def telemetry_due(self, now: float) -> list[str]:
         """The streams other than HEARTBEAT due at `now`, in registry order (each then rescheduled)."""
-        return [name for name in self._slots if name != "HEARTBEAT" and self.take_due(name, now)]
+        if self._quiet_from <= now < self._quiet_until:
+            return []
+        due = [name for name in self._slots if name != "HEARTBEAT" and self.take_due(name, now)]
+        live = [s for n, s in self._slots.items() if n != "HEARTBEAT" and s.interval_s > 0]
+        self._quiet_from = max((s.due - 2 * s.interval_s for s in live), default=-math.inf)
+        self._quiet_until = min((s.due for s in live), default=math.inf)
+        return due
 
     def set_interval(self, name: str, interval_us: float) -> int:
         """MAV_CMD_SET_MESSAGE_INTERVAL: 0 the default, < 0 off, else at most MIN_STREAM_INTERVAL_S; MAV_RESULT_*."""
@@ -307,4 +319,5 @@ class StreamSchedule:
         else:
             slot.interval_s = -1.0 if interval_us < 0 else max(interval_us * 1e-6, MIN_STREAM_INTERVAL_S)
         slot.due = 0.0
+        self._quiet_from = math.inf
         return mav.MAV_RESULT_ACCEPTED
