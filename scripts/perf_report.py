@@ -30,6 +30,8 @@ import matplotlib.pyplot as plt
 import numpy as np
 
 ROOT = Path(__file__).resolve().parent.parent
+PROCESS_COST_DOC = ROOT / "docs" / "process_cost.md"
+"""The process-cost section (scripts/process_cost.py, measured on its own: real-time processes), kept verbatim."""
 sys.path.insert(0, str(ROOT))
 
 import perf_sections as sections  # noqa: E402  (scripts/ is on sys.path: this file's own folder)
@@ -371,6 +373,7 @@ def write_report(out_dir: Path, data: dict[str, Any], plan: Plan, elapsed_s: flo
         *sections.fleet_section(data["fleet"], plan.fleet_ticks),
         *sections.throughput_section(data["inproc"], data["procs"]),
         *sections.gc_section(data["gc"], data["compare"], data["memory"], f"{duration}; GI study over {gc_duration}"),
+        *(["", *PROCESS_COST_DOC.read_text().splitlines()] if PROCESS_COST_DOC.exists() else []),
     ]
     (out_dir / "performance.md").write_text("\n".join(lines))
 

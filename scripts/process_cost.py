@@ -10,9 +10,11 @@ loopback (free ports); this process is the ground station. Measured from /proc (
   disarmed (nothing sent but the GCS heartbeat), then armed with live setpoints at 50 Hz (DO_CHANGE_SPEED once,
   SET_ATTITUDE_TARGET), as the real-time process tests fly it. Each window starts 2 s after the previous event.
 - RSS: steady (VmRSS at the end of the armed window) and peak (VmHWM).
-- Start: wall time from spawning the autopilot to the first HEARTBEAT on the GCS link, with an empty numba
-  cache directory (cold: every kernel compiled) and again with the cache the cold start wrote (warm). Both use a
-  private NUMBA_CACHE_DIR, so the figures do not depend on what the package's __pycache__ holds.
+- Start: wall time from spawning the autopilot (alone) to its first HEARTBEAT on the GCS link (the boot
+  HEARTBEAT, sent before the JIT warm-up) and to its first answer to a command (the loop serving), with an empty
+  private NUMBA_CACHE_DIR (cold: every kernel compiled) and twice more with the cache it wrote (warm, the least
+  of two); --no-cold: warm only, on the environment's numba cache. Bytecode (.pyc) is written and read as for an
+  installed package, whatever PYTHONDONTWRITEBYTECODE says.
 - Import: `import autopilot.cli` alone in a fresh interpreter (wall time and peak RSS).
 
 Prints a table; `--json FILE` also writes the figures (read by scripts/perf_report.py for docs/performance.md).
@@ -191,21 +193,22 @@ def sitl_cmd(port: int, duration_s: float) -> list[str]:
     ]
 
 
-def env_for(cache_dir: Path) -> dict[str, str]:
-    """The children's environment with a private numba cache; bytecode is written (and read) as in an installed
-    package: without .pyc files every start recompiles every module (~1 s for the generated dialect alone)."""
-    env = {**child_env(), "NUMBA_CACHE_DIR": str(cache_dir)}
+def env_for(cache_dir: Path | None) -> dict[str, str]:
+    """The children's environment with a private numba cache (None: the environment's); bytecode is written (and
+    read) as in an installed package: without .pyc files every start recompiles every module (~1 s for the
+    generated dialect alone)."""
+    env = child_env() if cache_dir is None else {**child_env(), "NUMBA_CACHE_DIR": str(cache_dir)}
     env.pop("PYTHONDONTWRITEBYTECODE", None)
     return env
 
 
-def spawn(cmd: list[str], cache_dir: Path, err: Path) -> subprocess.Popen[bytes]:
+def spawn(cmd: list[str], cache_dir: Path | None, err: Path) -> subprocess.Popen[bytes]:
     env = env_for(cache_dir)
     with err.open("wb") as f:
         return subprocess.Popen(cmd, cwd=ROOT, env=env, stdout=subprocess.DEVNULL, stderr=f)
 
 
-def start_time(cache_dir: Path, out: Path, tag: str) -> tuple[float, float]:
+def start_time(cache_dir: Path | None, out: Path, tag: str) -> tuple[float, float]:
     """Wall times (s) from spawning an autopilot (no vehicle behind it) to its first HEARTBEAT on the GCS link
     and to its first answer (the loop serving, after the JIT warm-up)."""
     gcs_port = free_port()
@@ -227,7 +230,7 @@ def measure_window(pid: int, gcs: Gcs, seconds: float, also: Callable[[float], N
     return Window(time.monotonic() - w0, cpu_s(pid) - c0)
 
 
-def closed_loop(cache_dir: Path, out: Path, seconds: float) -> tuple[Window, Window, float, float, bool]:
+def closed_loop(cache_dir: Path | None, out: Path, seconds: float) -> tuple[Window, Window, float, float, bool]:
     """The disarmed and armed windows of a real-time pair, then (steady RSS, peak RSS, armed)."""
     gcs_port, port = free_port(), free_port()
     gcs = Gcs(gcs_port)
@@ -267,7 +270,7 @@ class _Setpoints:
             self.gcs.conn.send(setpoint(0.0, 0.02 if int(now / 5.0) % 2 else -0.02))
 
 
-def import_cost(cache_dir: Path) -> tuple[float, float]:
+def import_cost(cache_dir: Path | None) -> tuple[float, float]:
     """(wall s, peak RSS MB) of `import autopilot.cli` in a fresh interpreter."""
     code = (
         "import time, resource; t = time.perf_counter(); import autopilot.cli; "
@@ -281,8 +284,8 @@ def import_cost(cache_dir: Path) -> tuple[float, float]:
 
 def measure(seconds: float, cold: bool, out: Path) -> Cost:
     with tempfile.TemporaryDirectory(prefix="numba-cache-") as cache:
-        cache_dir = Path(cache)
-        cold_s = start_time(cache_dir, out, "cold")  # fills the private cache
+        cache_dir = Path(cache) if cold else None  # --no-cold: the environment's cache, as it is
+        cold_s = start_time(cache_dir, out, "cold") if cold else None  # fills the private cache
         warm = [start_time(cache_dir, out, f"warm{i}") for i in range(2)]
         import_s, import_mb = min(import_cost(cache_dir) for _ in range(2))
         disarmed, armed, rss, hwm, was_armed = closed_loop(cache_dir, out, seconds)
@@ -295,8 +298,8 @@ def measure(seconds: float, cold: bool, out: Path) -> Cost:
         rss_peak_mb=hwm,
         warm_heartbeat_s=min(w[0] for w in warm),
         warm_ready_s=min(w[1] for w in warm),
-        cold_heartbeat_s=cold_s[0] if cold else None,
-        cold_ready_s=cold_s[1] if cold else None,
+        cold_heartbeat_s=None if cold_s is None else cold_s[0],
+        cold_ready_s=None if cold_s is None else cold_s[1],
         import_s=import_s,
         import_rss_mb=import_mb,
         window_s=seconds,
@@ -329,7 +332,11 @@ def table(c: Cost) -> str:
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0] if __doc__ else None)
     p.add_argument("--seconds", type=float, default=10.0, help="length of each CPU window (default 10 s)")
-    p.add_argument("--no-cold", action="store_true", help="do not report the cold start (it still fills the cache)")
+    p.add_argument(
+        "--no-cold",
+        action="store_true",
+        help="no cold start: use the environment's numba cache as it is (a cold one makes the first warm start cold)",
+    )
     p.add_argument("--json", type=Path, default=None, metavar="FILE", help="also write the figures to FILE")
     p.add_argument("--out", type=Path, default=None, help="directory for the children's stderr (default: temp)")
     args = p.parse_args(argv)
