@@ -6,7 +6,7 @@ from __future__ import annotations
 import numpy as np
 
 from autopilot.estimation.readiness import CONVERGE_WINDOW_S
-from autopilot.gcs.intake import GCS_BUDGET_S, GCS_SLICE_READS, GCS_WINDOW_S, GcsIntake
+from autopilot.gcs.intake import GCS_BUDGET_S, GCS_FLOOD_WINDOWS, GCS_SLICE_READS, GCS_WINDOW_S, GcsIntake
 from autopilot.watchdog import STALL_WALL_S, StallDetector
 from messages import mav
 from messages.mav import Message
@@ -45,22 +45,40 @@ def _intake(conn: Backlog, log: list[str]) -> GcsIntake:
     return GcsIntake(conn, handle, lambda: log.append("vehicle"), lambda: conn.now)
 
 
+def test_a_burst_over_the_budget_waits_for_the_next_window() -> None:
+    conn, log = Backlog(50), []
+    intake = _intake(conn, log)
+    assert intake.serve() == 0 and 0 < conn.waiting < 50  # the rest waits: not a sustained flood
+    conn.now += GCS_WINDOW_S
+    while conn.waiting:
+        assert intake.serve() == 0
+        conn.now += GCS_WINDOW_S
+    assert log.count("gcs") == 50 and intake.count.dropped == 0
+
+
 def test_a_flood_gets_its_budget_per_window_and_the_rest_is_dropped_and_counted() -> None:
     conn, log = Backlog(1000), []
     intake = _intake(conn, log)
+    for _ in range(GCS_FLOOD_WINDOWS):  # a sustained flood: every window ran out of budget
+        conn.waiting = 1000
+        assert intake.serve() == 0
+        conn.now += GCS_WINDOW_S
+    hits = intake.count.budget_hits
+    conn.waiting = 1000
+    log.clear()
     dropped = intake.serve()
     handled = log.count("gcs")
     assert GCS_BUDGET_S / HANDLE_S <= handled <= GCS_BUDGET_S / HANDLE_S + GCS_SLICE_READS  # one slice at most over
     assert dropped == 1000 - handled and conn.waiting == 0  # nothing stale queues for the next window
-    assert intake.count.dropped == dropped and intake.count.budget_hits == 1
+    assert intake.count.dropped == dropped and intake.count.budget_hits == hits + 1
     assert log.count("vehicle") >= handled // GCS_SLICE_READS - 1  # the vehicle link looked at between slices
     conn.waiting, conn.now = 1000, conn.now + 0.1 * GCS_WINDOW_S
     log.clear()
     intake.serve()  # the same window: its budget is spent, all dropped
-    assert log.count("gcs") == 0 and intake.count.dropped == 2000 - handled and intake.count.budget_hits == 1
+    assert log.count("gcs") == 0 and intake.count.dropped == 2000 - handled and intake.count.budget_hits == hits + 1
     conn.waiting, conn.now = 1000, conn.now + GCS_WINDOW_S
     intake.serve()  # the next window: a fresh budget
-    assert log.count("gcs") == handled and intake.count.budget_hits == 2
+    assert log.count("gcs") == handled and intake.count.budget_hits == hits + 2
 
 
 def test_input_within_the_budget_is_all_answered_and_nothing_dropped() -> None:

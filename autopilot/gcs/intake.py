@@ -1,6 +1,7 @@
 """The ground station's share of the loop: a bounded budget of wall time per step period for reading, decoding
-and answering GCS input, in small slices with the vehicle link served between them; what the budget cannot take
-is dropped undecoded and counted, so that no input stream delays the control step or queues stale commands."""
+and answering GCS input, in small slices with the vehicle link served between them; under a sustained flood what
+the budget cannot take is dropped undecoded and counted, so that no input stream delays the control step or
+queues stale commands."""
 
 from __future__ import annotations
 
@@ -17,6 +18,9 @@ GCS_BUDGET_S = 0.0005
 station at human speed needs well under a tenth of it; the floods of scripts/floods.py fit on an idle core."""
 GCS_SLICE_READS = 4
 """Datagrams read and answered between two looks at the vehicle link (each a few tens of µs)."""
+GCS_FLOOD_WINDOWS = 10
+"""Input is dropped only once this many windows in a row ran out of budget with input waiting (a sustained
+flood, 0.1 s): a short burst behind one slow answer waits for the next window instead."""
 GCS_DROP_READS = 2000
 """At most this many datagrams dropped undecoded per loop pass once the window's budget is spent."""
 
@@ -56,11 +60,13 @@ class GcsIntake:
         self._window = -GCS_WINDOW_S
         self._spent = 0.0
         self._hit = False
+        self._streak = 0
 
     def serve(self) -> int:
         """One pass: GCS input until the window's budget is spent or none waits; returns the datagrams dropped."""
         start = self.clock()
         if start - self._window >= GCS_WINDOW_S:
+            self._streak = self._streak + 1 if self._hit else 0
             self._window, self._spent, self._hit = start, 0.0, False
         more = True
         while more and self._spent < self.budget_s:
@@ -72,12 +78,15 @@ class GcsIntake:
             if more:
                 self.vehicle_first()  # its own time is not the GCS's: the clock restarts after it
                 start = self.clock()
-        if more and (dropped := self.conn.discard(GCS_DROP_READS)):
-            self.count.dropped += dropped
-            self.count.budget_hits += not self._hit
-            self._hit = True
-            return dropped
-        return 0
+        if not more:
+            return 0
+        self.count.budget_hits += not self._hit
+        self._hit = True
+        if self._streak < GCS_FLOOD_WINDOWS:
+            return 0  # it waits for the next window
+        dropped = self.conn.discard(GCS_DROP_READS)
+        self.count.dropped += dropped
+        return dropped
 
     def _answer(self, msgs: Sequence[Message]) -> None:
         for m in msgs:
