@@ -9,7 +9,7 @@ import sys
 from autopilot import cliargs
 from autopilot.app import AppConfig, Autopilot, ControllerHook
 from autopilot.cliargs import InputError, OneLineParser
-from autopilot.control.factory import Kind
+from autopilot.control.factory import Kind, params_check
 from autopilot.links.signing import GCS_LINK_ID, SIGNING_ALLOW_UNSIGNED, SigningKeyError, load_signing_key
 from autopilot.links.vehicle import exposed_host, gcs_connection_string, open_vehicle_link
 from autopilot.manager.params import ParamTable
@@ -178,7 +178,7 @@ def _main(argv: list[str], configure_controller: ControllerHook | None) -> int:
         vehicle = vehicle.with_ballast(args.ballast_n)
     cfg = AppConfig(
         vehicle=vehicle,
-        params=ParamTable(vehicle, Kind(args.controller)),
+        params=ParamTable(Kind(args.controller), params_check(vehicle)),
         sysid=args.sysid,
         realtime=args.realtime,
         telemetry_clock=args.telemetry_clock,

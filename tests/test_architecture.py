@@ -110,6 +110,11 @@ def test_the_model_imports_nothing_from_the_controllers() -> None:
     assert model and not any(within(n, "autopilot.control") for m in model for n in imports(m))
 
 
+def test_the_parameter_table_builds_no_controller() -> None:
+    """The rebuild and the MPC check are injected (autopilot.control.factory.params_check by the shell)."""
+    assert not any(within(n, "autopilot.control.factory") for n in imports("autopilot.manager.params"))
+
+
 def test_the_estimator_does_not_pull_the_qp_solvers() -> None:
     for module in (m for m in sources() if within(m, "autopilot.estimation")):
         pulled = {n for m in closure(module) for n in imports(m) if n.split(".")[0] in ("osqp", "daqp")}

@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 from autopilot.app import AppConfig, Autopilot
-from autopilot.control.factory import Kind
+from autopilot.control.factory import Kind, params_check
 from autopilot.manager.modes import FlightMode
 from autopilot.manager.params import ParamTable
 from autopilot.model.vehicle import load_vehicle
@@ -32,7 +32,9 @@ class Rig:
     def __init__(self) -> None:
         vehicle = load_vehicle(None)
         self.gcs, self.link = _FakeGcs(), _FakeLink()
-        self.app = Autopilot(AppConfig(vehicle=vehicle, params=ParamTable(vehicle, Kind.LPV_MPC)), self.gcs, self.link)  # type: ignore[arg-type]
+        self.app = Autopilot(
+            AppConfig(vehicle=vehicle, params=ParamTable(Kind.LPV_MPC, params_check(vehicle))), self.gcs, self.link
+        )  # type: ignore[arg-type]
         self.k = 0
 
     def send(self, m: mav.Message, src: tuple[int, int] = GCS) -> None:

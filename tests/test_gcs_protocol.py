@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from autopilot.app import AppConfig, controller_builder
-from autopilot.control.factory import Kind
+from autopilot.control.factory import Kind, params_check
 from autopilot.gcs.ftp import FTP_ERR_FILE_NOT_FOUND, FTP_ERR_UNKNOWN_COMMAND, FTP_NAK, ftp_nak
 from autopilot.gcs.protocol import GroundStation
 from autopilot.gcs.status import REJECT_TEXT_PERIOD_S, StatusReporter
@@ -41,7 +41,7 @@ class Clock:
 def station() -> tuple[GroundStation, Outbox, list[StepAnswer]]:
     out, answers = Outbox(), []
     status = StatusReporter(out.send, Clock())
-    params = ParamTable(VEHICLE, Kind.PID)
+    params = ParamTable(Kind.PID, params_check(VEHICLE))
     core = VehicleCore(VEHICLE, params, status, controller_builder(AppConfig(vehicle=VEHICLE, params=params)))
     gs = GroundStation(
         core,

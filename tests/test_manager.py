@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import math
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pytest
@@ -12,12 +13,12 @@ from hypothesis import given
 from hypothesis import strategies as st
 
 from autopilot.app import AppConfig, controller_builder
-from autopilot.control.factory import Kind
+from autopilot.control.factory import Kind, params_check
 from autopilot.estimation.sensor_step import SensorStep
 from autopilot.manager.core import VehicleCore
 from autopilot.manager.guard import guard_command
 from autopilot.manager.modes import FlightMode
-from autopilot.manager.params import ParamTable
+from autopilot.manager.params import ParamError, ParamTable
 from autopilot.manager.setpoints import (
     MAX_TIMED_SETPOINTS,
     TimedSchedule,
@@ -50,7 +51,7 @@ class Recorder:
 
 
 def make_core(kind: Kind = Kind.PID) -> tuple[VehicleCore, Recorder]:
-    params = ParamTable(VEHICLE, kind)
+    params = ParamTable(kind, params_check(VEHICLE))
     report = Recorder()
     build = controller_builder(AppConfig(vehicle=VEHICLE, params=params))
     return VehicleCore(VEHICLE, params, report, build), report
@@ -246,3 +247,20 @@ def test_csv_log_header_once_rows_flushed_on_close(tmp_path: Path) -> None:
     again.close()
     assert path.read_text() == "a,b\n1,2\n3,4\n"
     assert read_run_log(path)["b"].tolist() == [2.0, 4.0]
+
+
+def test_the_parameter_table_refuses_what_its_injected_check_refuses() -> None:
+    seen: list[dict[str, Any]] = []
+
+    def check(overrides: dict[str, Any]) -> None:
+        seen.append(overrides)
+        if overrides["mpc"]["Q"][0] > 100.0:
+            raise ValueError("too big")
+
+    table = ParamTable(check=check)
+    assert table.set("MPC_Q_U", 50.0) == 50.0
+    with pytest.raises(ParamError, match="MPC_Q_U rejected: too big"):
+        table.set("MPC_Q_U", 500.0)
+    assert table["MPC_Q_U"] == 50.0 and seen[-1]["mpc"]["Q"][0] == 500.0  # the candidate was checked, not kept
+    assert ParamTable().set("MPC_Q_U", 500.0) == 500.0  # without a check: the range alone
+    assert ParamTable(check=params_check(VEHICLE)).set("MPC_N", 37.0) == 37.0

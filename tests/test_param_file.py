@@ -9,6 +9,7 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
+from autopilot.control.factory import params_check
 from autopilot.manager.param_file import (
     ParamFileError,
     apply_params,
@@ -24,7 +25,7 @@ VEHICLE = load_vehicle()
 
 
 def _table() -> ParamTable:
-    return ParamTable(VEHICLE)
+    return ParamTable(check=params_check(VEHICLE))
 
 
 @given(st.floats(1e-3, 1e6), st.integers(1, 50), st.floats(0.1, 60.0))

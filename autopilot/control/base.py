@@ -21,6 +21,18 @@ from autopilot.model.state import U
 Array = NDArray[np.float64]
 
 
+class Kind(enum.StrEnum):
+    """The controller kinds (autopilot.control.factory.build_controller)."""
+
+    LPV_MPC = "lpv-mpc"
+    PID = "pid"
+    NMPC = "nmpc"  # nonlinear MPC peer (CasADi/IPOPT, optional extra `bench`)
+
+
+ENGAGE_SPEED_M_S = 0.5
+"""default speed above which the main controller takes over from the start-up speed loop"""
+
+
 class Mode(enum.IntEnum):
     """Which law produced a command (values match the dialect's REMUS_CONTROLLER enum)."""
 

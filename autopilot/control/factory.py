@@ -3,13 +3,24 @@
 from __future__ import annotations
 
 import dataclasses
-import enum
 import math
+from collections.abc import Callable
 from typing import Any
 
 import numpy as np
 
-from autopilot.control.base import Array, Controller, Disturbance, Limits, Mode, Status, Supervisor, Tick
+from autopilot.control.base import (
+    ENGAGE_SPEED_M_S,
+    Array,
+    Controller,
+    Disturbance,
+    Limits,
+    Mode,
+    Status,
+    Supervisor,
+    Tick,
+)
+from autopilot.control.base import Kind as Kind  # re-exported: callers name the kind they build
 from autopilot.control.mpc import Backend, LpvMpc, MpcSettings
 from autopilot.control.pid import Pid, PidGains, PidSettings
 from autopilot.control.qp import SolveStatus
@@ -17,16 +28,6 @@ from autopilot.model.actuators import ActuatorModel
 from autopilot.model.lpv import BIAS, CURRENT, ND, THRUST_STATE, RemusLpv
 from autopilot.model.state import TRACKED
 from autopilot.model.vehicle import Vehicle
-
-
-class Kind(enum.StrEnum):
-    LPV_MPC = "lpv-mpc"
-    PID = "pid"
-    NMPC = "nmpc"  # nonlinear MPC peer (CasADi/IPOPT, optional extra `bench`)
-
-
-ENGAGE_SPEED_M_S = 0.5
-"""default speed above which the main controller takes over from the start-up speed loop"""
 
 _STATUS = {SolveStatus.OK: Status.OK, SolveStatus.INACCURATE: Status.INACCURATE, SolveStatus.FAILED: Status.FAILED}
 
@@ -138,6 +139,16 @@ def mpc_settings(
     if not actuator_increments:
         return s
     return dataclasses.replace(s, du_max=actuator_du_max(vehicle, s.du_max, s.dt_s))
+
+
+def params_check(vehicle: Vehicle) -> Callable[[dict[str, Any]], None]:
+    """The parameter table's check (autopilot.manager.params.ParamTable): ValueError if the controller overrides
+    of a candidate table (ParamTable.controller_overrides) make invalid MPC settings for this vehicle."""
+
+    def check(overrides: dict[str, Any]) -> None:
+        mpc_settings(vehicle, overrides.get("mpc"))
+
+    return check
 
 
 def pid_settings(overrides: dict[str, Any] | None = None) -> PidSettings:

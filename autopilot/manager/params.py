@@ -2,19 +2,21 @@
 
 Every parameter is a float on the wire (MAV_PARAM_TYPE_REAL32). A value is accepted only if it is finite, inside
 its range, integral where the parameter is a count or an enum, and (for the MPC parameters) if the MpcSettings
-built from the whole table with it is valid. The table holds no I/O and no clock.
+built from the whole table with it is valid: that check is the controllers' (the shell injects it,
+autopilot.control.factory.params_check), so the table builds no controller and knows no vehicle. It holds no I/O
+and no clock.
 """
 
 from __future__ import annotations
 
 import dataclasses
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
-from autopilot.control.factory import ENGAGE_SPEED_M_S, Kind, mpc_settings
+from autopilot.control.base import ENGAGE_SPEED_M_S, Kind
 from autopilot.control.mpc import MpcSettings
-from autopilot.model.vehicle import Vehicle
 
 
 @dataclass(frozen=True)
@@ -77,11 +79,17 @@ class ParamError(ValueError):
     """A PARAM_SET refused: unknown name, out of range or an invalid MPC configuration."""
 
 
-class ParamTable:
-    """Current parameter values, in `SPECS` order (the PARAM_VALUE index)."""
+Check = Callable[[dict[str, Any]], None]
+"""Validates the controller overrides of a candidate table (``ParamTable.controller_overrides``), raising
+ValueError when they make an invalid controller."""
 
-    def __init__(self, vehicle: Vehicle, kind: Kind = Kind.LPV_MPC) -> None:
-        self._vehicle = vehicle
+
+class ParamTable:
+    """Current parameter values, in `SPECS` order (the PARAM_VALUE index). ``check`` (None: none) validates every
+    candidate table's controller overrides before a value is accepted."""
+
+    def __init__(self, kind: Kind = Kind.LPV_MPC, check: Check | None = None) -> None:
+        self._check = check
         self._specs = {s.name: s for s in SPECS}
         self._values = {s.name: float(s.default) for s in SPECS}
         self._values["CTRL_KIND"] = float(_KINDS.index(kind))
@@ -118,7 +126,8 @@ class ParamTable:
         candidate = dict(self._values)
         candidate[name] = float(round(value)) if spec.integer else float(value)
         try:
-            _build_mpc(self._vehicle, candidate)
+            if self._check is not None:
+                self._check(_controller_overrides(candidate))
         except ValueError as exc:
             raise ParamError(f"{name} rejected: {exc}") from exc
         self._values = candidate
@@ -130,7 +139,11 @@ class ParamTable:
 
     def controller_overrides(self) -> dict[str, Any]:
         """Overrides for `build_controller` from the current values."""
-        return {"mpc": _mpc_overrides(self._values), "engage_speed_m_s": self._values["ENGAGE_SPD"]}
+        return _controller_overrides(self._values)
+
+
+def _controller_overrides(v: dict[str, float]) -> dict[str, Any]:
+    return {"mpc": _mpc_overrides(v), "engage_speed_m_s": v["ENGAGE_SPD"]}
 
 
 def _mpc_overrides(v: dict[str, float]) -> dict[str, Any]:
@@ -141,7 +154,3 @@ def _mpc_overrides(v: dict[str, float]) -> dict[str, Any]:
         "R": (v["MPC_R_DS"], v["MPC_R_DR"], v["MPC_R_X"]),
         "du_max": (math.radians(v["LIM_DDS_DEG"]), math.radians(v["LIM_DDR_DEG"]), v["LIM_DX_N"]),
     }
-
-
-def _build_mpc(vehicle: Vehicle, v: dict[str, float]) -> MpcSettings:
-    return mpc_settings(vehicle, _mpc_overrides(v))

@@ -4,7 +4,7 @@ and kept in `sent`; nothing arrives unless a test hands it to `on_gcs` / `on_veh
 from __future__ import annotations
 
 from autopilot.app import AppConfig, Autopilot
-from autopilot.control.factory import Kind
+from autopilot.control.factory import Kind, params_check
 from autopilot.manager.params import ParamTable
 from autopilot.model.vehicle import load_vehicle
 from messages import mav
@@ -44,7 +44,7 @@ def make_core(kind: Kind = Kind.LPV_MPC) -> tuple[Autopilot, FakeGcs, FakeLink]:
     """A fresh autopilot core (default vehicle, `kind` controller) on fake links, and those links."""
     vehicle = load_vehicle(None)
     gcs, link = FakeGcs(), FakeLink()
-    app = Autopilot(AppConfig(vehicle=vehicle, params=ParamTable(vehicle, kind)), gcs, link)  # type: ignore[arg-type]
+    app = Autopilot(AppConfig(vehicle=vehicle, params=ParamTable(kind, params_check(vehicle))), gcs, link)  # type: ignore[arg-type]
     return app, gcs, link
 
 
