@@ -23,11 +23,14 @@ from autopilot.control.base import Supervisor
 from autopilot.control.factory import build_controller
 from autopilot.estimation.ekf import Sensor
 from autopilot.estimation.sensor_step import SensorStepAssembler
+from autopilot.gcs.position import Origin
+from autopilot.gcs.profiles import StreamProfile
 from autopilot.gcs.protocol import GroundStation
 from autopilot.gcs.status import StatusReporter
 from autopilot.gcs.streams import LinkErrors
 from autopilot.links.vehicle import VehicleLink
 from autopilot.manager.core import StepAnswer, VehicleCore
+from autopilot.manager.param_file import save_params
 from autopilot.manager.params import ParamTable
 from autopilot.model.state import P, R, U
 from autopilot.model.vehicle import Vehicle
@@ -45,6 +48,9 @@ GCS_READS_PER_PASS = 32
 """Ground-station datagrams read per loop pass (each pass also polls the vehicle link, up to 2 ms): no input
 stream can starve the step; the rest waits in the socket (the kernel drops what overflows), passes that hit
 the budget are counted (`gcs_budget_hits`)."""
+PARAM_SAVE_MIN_INTERVAL_S = 1.0
+"""--param-file: changed parameters are written at most this often (wall clock) and at exit, so a PARAM_SET flood
+costs one fsync a second, not one per message."""
 _SENSOR_TYPES = frozenset({"ATTITUDE", "REMUS_DVL", "HIL_SENSOR"})
 
 
@@ -74,6 +80,13 @@ class AppConfig:
     session_id: int = 0
     """Random non-zero id of this process on the vehicle link (the `session` of REMUS_SIM_CONTROL and
     REMUS_ACTUATOR: the vehicle follows one autopilot session); 0: not given."""
+    stream_profile: StreamProfile | None = None
+    """Default telemetry intervals of the GCS link (gcs/profiles.py, chosen from --mavlink); None: STREAMS'."""
+    origin: Origin | None = None
+    """Where the NED origin is (--origin): GLOBAL_POSITION_INT and HOME_POSITION, dead reckoned; None: not sent."""
+    param_file: Path | None = None
+    """Parameters persisted here (--param-file), rewritten atomically after a PARAM_SET changed one (at most once
+    a second, and at exit)."""
 
 
 def controller_builder(cfg: AppConfig) -> Callable[[ParamTable], Supervisor]:
@@ -107,7 +120,12 @@ class Autopilot:
             self._link_errors,
             self._send_answer,
             cfg.link_warning,
+            cfg.stream_profile,
+            cfg.origin,
+            self._params_changed if cfg.param_file is not None else None,
         )
+        self._params_dirty = False
+        self._params_saved_wall = -PARAM_SAVE_MIN_INTERVAL_S
         self.frames = SensorStepAssembler()
         self._sensor_wall = time.monotonic()
         self._hello_wall = 0.0
@@ -167,6 +185,8 @@ class Autopilot:
         self.status.report_rejections(wall, self.signing_rejections())
         if self._log is not None:
             self._log.tick()
+        if self._params_dirty and wall - self._params_saved_wall >= PARAM_SAVE_MIN_INTERVAL_S:
+            self._save_params(wall)
         self.station.heartbeat_due(wall)
         if self.cfg.telemetry_clock == "wall":
             self.station.send_streams(wall)
@@ -238,6 +258,21 @@ class Autopilot:
             if self.cfg.telemetry_clock == "vehicle":
                 self.station.send_streams(answer.time_usec * 1e-6)
 
+    def _params_changed(self) -> None:
+        """A PARAM_SET changed a value: written by the next housekeeping pass (PARAM_SAVE_MIN_INTERVAL_S)."""
+        self._params_dirty = True
+
+    def _save_params(self, wall: float) -> None:
+        """Persist the parameter table (--param-file); a failed write is reported and retried a second later."""
+        assert self.cfg.param_file is not None
+        self._params_saved_wall = wall
+        try:
+            save_params(self.cfg.param_file, self.core.params)
+        except OSError as exc:
+            self.status.reject(f"param file not written: {exc.strerror or exc}"[:50])
+            return
+        self._params_dirty = False
+
     def _send_answer(self, answer: StepAnswer) -> None:
         """A step answered again outside a sensor step (arming): sent, then the next predict prepared."""
         self.link.send(answer.actuator)
@@ -261,7 +296,9 @@ class Autopilot:
         self.station.send_message(name)
 
     def close(self) -> None:
-        """Close the run log (the links belong to the caller)."""
+        """Write changed parameters, close the run log (the links belong to the caller)."""
+        if self._params_dirty:
+            self._save_params(time.monotonic())
         if self._log is not None:
             self._log.close()
             self._log = None

@@ -21,6 +21,7 @@ from autopilot.control.base import (
     Tick,
 )
 from autopilot.control.base import Kind as Kind  # re-exported: callers name the kind they build
+from autopilot.control.mpc import TUNED_MPC as TUNED_MPC  # re-exported: scripts/tune.py starts from it
 from autopilot.control.mpc import Backend, LpvMpc, MpcSettings
 from autopilot.control.pid import Pid, PidGains, PidSettings
 from autopilot.control.qp import SolveStatus
@@ -101,16 +102,6 @@ class MpcController:
             build_us=out.build_us,
             solve_us=out.solve_us,
         )
-
-
-TUNED_MPC: dict[str, tuple[float, float, float]] = {
-    "Q": (0.1599, 2.0, 0.2621),
-    "S": (8.088, 7.393, 0.9987),
-    "R": (0.1583, 0.08313, 0.0344),
-}
-"""The product's LPV-MPC weights (diagonals), chosen by scripts/tune.py on the tuning scenarios with the same
-budget as the PID's gains (docs/evaluation.md); the paper's Table 1 values are MpcSettings' own defaults and the
-scenario paper_table1."""
 
 
 def mpc_settings(

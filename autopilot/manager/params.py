@@ -16,7 +16,7 @@ from dataclasses import dataclass
 from typing import Any
 
 from autopilot.control.base import ENGAGE_SPEED_M_S, Kind
-from autopilot.control.mpc import MpcSettings
+from autopilot.control.mpc import TUNED_MPC, MpcSettings
 
 
 @dataclass(frozen=True)
@@ -38,9 +38,11 @@ class ParamSpec:
 
 
 _MPC_DEFAULTS = {f.name: f.default for f in dataclasses.fields(MpcSettings)}
-_Q: Any = _MPC_DEFAULTS["Q"]
-_S: Any = _MPC_DEFAULTS["S"]
-_R: Any = _MPC_DEFAULTS["R"]
+# The weights at boot are the product's tuned ones, as every other caller of mpc_settings gets: the parameters
+# override the whole MpcSettings, so Table 1 defaults here silently replaced TUNED_MPC in the process.
+_Q: Any = TUNED_MPC["Q"]
+_S: Any = TUNED_MPC["S"]
+_R: Any = TUNED_MPC["R"]
 _DU: Any = _MPC_DEFAULTS["du_max"]
 _N: Any = _MPC_DEFAULTS["horizon"]
 
