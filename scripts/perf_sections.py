@@ -148,8 +148,9 @@ def horizon_section(rows: list[dict[str, Any]], nmpc_rows: list[dict[str, Any]])
         "(its pauses are measured separately below); µs. *act* = fraction of "
         "the ticks with at least one active row, *p99 act* = p99 over those ticks alone. Condensed formulation "
         "(dense QP in the N·3 increments) for every backend but `riccati`, which solves the stage-wise problem in "
-        "O(N) by a Riccati-recursion interior point (`autopilot/control/riccati.py`; figures and the QP solver "
-        "peers in [benchmarks.md](benchmarks.md#long-horizons-the-riccati-backend-and-the-qp-solver-peers)). OSQP "
+        "O(N) on the Riccati recursion (a warm-started active set, then an interior point where that does not "
+        "settle: `autopilot/control/riccati.py`; figures and the QP solver peers in "
+        "[benchmarks.md](benchmarks.md#long-horizons-the-riccati-backend-and-the-qp-solver-peers)). OSQP "
         "on the stage-wise problem (`scripts/sparse_probe.py`: 288 / 2514 / 14483 µs at N = 10 / 50 / 100) lost to "
         "the condensed GI tick at every N.",
         "",

@@ -93,6 +93,58 @@ def test_riccati_equals_gi_and_daqp_feasible_cost_is_j(seed: int, nx: int, nu: i
     assert ric.cost == pytest.approx(gi.cost + c0, rel=1e-7, abs=1e-9)
 
 
+@settings(max_examples=100, deadline=None)
+@given(
+    seed=st.integers(0, 2**32 - 1),
+    nx=st.integers(1, 6),
+    nu=st.integers(1, 3),
+    horizon=st.integers(1, 15),
+    change=st.sampled_from([0.0, 1e-3, 0.1, 1.0]),
+)
+def test_a_solve_after_earlier_solves_equals_a_fresh_one(
+    seed: int, nx: int, nu: int, horizon: int, change: float
+) -> None:
+    """The active set the solver guesses from its last solve (shifted one stage) changes the time, not the
+    optimum: the next tick's problem (the reference one stage on, the model and state moved by ``change``)
+    gives the same solution after the earlier solve as from a fresh solver, and the same as GI's."""
+    pb = random_stage_problem(seed, nx, nu, horizon)
+    rng = np.random.default_rng(seed + 1)
+    Q, S, R = pb["weights"]
+    nxt = dict(pb)
+    nxt["r"] = np.vstack([pb["r"][1:], pb["r"][-1:]]) + change * rng.normal(size=pb["r"].shape)
+    nxt["Ad"] = pb["Ad"] + 0.05 * change * rng.normal(size=pb["Ad"].shape) * (pb["Ad"] != 0.0)
+    nxt["x_aug"] = pb["x_aug"] + change * rng.normal(size=pb["x_aug"].shape)
+    used = RiccatiSolver(nx, nu, horizon, pb["tracked"], Q, S, R)
+    used.solve(pb["Ad"], pb["Bd"], pb["x_aug"], pb["r"], *pb["bounds"], None)
+    again = used.solve(nxt["Ad"], nxt["Bd"], nxt["x_aug"], nxt["r"], *nxt["bounds"], None)
+    fresh, gi, _, c0 = solve_both(nxt)
+    assert again.status is SolveStatus.OK and fresh.status is SolveStatus.OK and gi.status is SolveStatus.OK
+    scale = 1.0 + np.max(np.abs(gi.x))
+    np.testing.assert_allclose(again.x, gi.x, atol=1e-6 * scale)
+    np.testing.assert_allclose(again.x, fresh.x, atol=2e-6 * scale)
+    assert again.cost == pytest.approx(gi.cost + c0, rel=1e-7, abs=1e-9)
+
+
+def test_an_active_set_solution_is_on_its_bounds_exactly() -> None:
+    """A solve that ends on the active-set method (fewer factorisations than an interior point needs) puts its
+    active bounds exactly on them (the interior point stops ~1e-6 inside), at GI's optimum."""
+    pb = random_stage_problem(30, 3, 1, 12)
+    pb["r"] = np.full_like(pb["r"], 2.0)
+    lb_box, ub_box, lb_cum, ub_cum = pb["bounds"]
+    Q, S, R = pb["weights"]
+    res = RiccatiSolver(3, 1, 12, pb["tracked"], Q, S, R).solve(
+        pb["Ad"], pb["Bd"], pb["x_aug"], pb["r"], *pb["bounds"], None
+    )
+    assert res.status is SolveStatus.OK and 1 < res.iterations < 6 and res.active_constraints > 2
+    cum = cumulative_matrix(1, 12) @ res.x
+    gap = np.min(np.abs(np.stack([res.x - lb_box, ub_box - res.x, cum - lb_cum, ub_cum - cum])), axis=0)
+    near = gap < 1e-6  # at or near a bound: with the active-set method, on it to rounding
+    assert near.any() and np.all(gap[near] < 1e-12)
+    c = condense_reference(pb["Ad"], pb["Bd"], pb["tracked"], Q, S, R, pb["x_aug"], pb["r"])
+    gi = GiSolver(1, 12).solve(c.H, c.f, *pb["bounds"], None)
+    np.testing.assert_allclose(res.x, gi.x, atol=1e-9 * (1.0 + np.max(np.abs(gi.x))))
+
+
 def test_missing_bounds_are_ignored() -> None:
     pb = random_stage_problem(7, 4, 2, 8)
     lb_box, ub_box, lb_cum, ub_cum = (b.copy() for b in pb["bounds"])

@@ -80,7 +80,7 @@ class Backend(enum.Enum):
     DAQP = "daqp"
     ANALYTIC = "analytic"  # unconstrained eq. 31; the applied command is then clipped to the limits
     GI = "gi"  # Goldfarb-Idnani dual active set, compiled for eq. 32's rows (autopilot.control.gi.GiSolver)
-    RICCATI = "riccati"  # stage-wise interior point, O(N) (autopilot.control.riccati.RiccatiSolver)
+    RICCATI = "riccati"  # stage-wise active set + interior point, O(N) (autopilot.control.riccati.RiccatiSolver)
     AUTO = "auto"  # GI below RICCATI_MIN_HORIZON, RICCATI from there on: the faster of the two (measured)
 
 
@@ -137,8 +137,8 @@ class MpcSettings:
     backend: Backend = Backend.AUTO
     """QP backend. AUTO (the default) runs GI (compiled Goldfarb-Idnani: exact on the active set, and with a
     model that implements CompiledLpvModel (REMUS) the whole tick is one compiled call) below
-    RICCATI_MIN_HORIZON and the stage-wise RICCATI interior point from there on. DAQP gives the same
-    solutions."""
+    RICCATI_MIN_HORIZON and the stage-wise RICCATI solver (active set, then interior point) from there on.
+    DAQP gives the same solutions."""
     schedule_iterations: int = 1
     """Schedule/solve passes per tick; 1 = the paper (schedule from the previous plan shifted), more passes
     re-schedule along the plan just solved before accepting it."""
@@ -296,7 +296,7 @@ class LpvMpc:
 
     With the GI backend and a model that implements CompiledLpvModel, a tick is one compiled call (two with
     a deadline); its time is reported as ``solve_us`` (``build_us`` = 0). With RICCATI nothing is condensed:
-    ``build_us`` is the schedule, ``solve_us`` the stage-wise interior point.
+    ``build_us`` is the schedule, ``solve_us`` the stage-wise solve.
     """
 
     def __init__(

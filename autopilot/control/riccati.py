@@ -1,4 +1,5 @@
-"""The LPV-MPC problem in its sparse stage-wise form, solved in O(N) by a Riccati-recursion interior point.
+"""The LPV-MPC problem in its sparse stage-wise form, solved in O(N) per factorisation on the Riccati recursion:
+a warm-started active-set method, and an interior point where that does not settle.
 
 The condensed QP of autopilot.control.qp (eq. 30) costs O(N²) to form and O((Nm)³) to factorise; at N = 100
 that is milliseconds. The same problem, kept stage-wise over the augmented state x̃ = [x; u_{k-1}] (eq. 22), is
@@ -18,8 +19,18 @@ The state ψ (or any state that neither the cost nor the constraints see, direct
 the states they do see) does not change the optimum; it is dropped from the recursion on every solve (the
 test is on the stage matrices' zeros, so it is exact for any model).
 
+Before the interior point, a primal-dual active-set method works on the same recursion, warm-started from the last
+solve's active set shifted one stage (a receding horizon's constraints move one stage per tick): the bounds of
+the guessed set are held by an augmented Lagrangian (a large diagonal penalty in the factorisation, multipliers
+refined by a few cheap back-substitutions with exact gradients, so the result is exact on the active set), and
+the result is kept only if the KKT conditions hold: every other bound satisfied, every active multiplier of the
+right sign. Otherwise the violated bounds join and the wrongly signed leave (at most _AS_SETS sets), and then the
+interior point solves from scratch. A KKT point of a strictly convex QP is its unique optimum, so the guess
+changes the time, never the answer. With an empty guess the first set is the unconstrained optimum.
+
 Same optimum as GiSolver/DaqpSolver on the condensed problem to the interior point's tolerance (property-
-tested); the solution is strictly inside its bounds by about that tolerance.
+tested); an active-set solution sits on its bounds, an interior-point one strictly inside by about that
+tolerance.
 """
 
 from __future__ import annotations
@@ -40,16 +51,25 @@ _OK, _ITER_LIMIT, _NOT_PD, _BAD = 0, 1, 2, 3
 _TAU = 0.995  # fraction to the boundary
 _BREAKDOWN_MU = 100.0  # a failed factorisation within this times tol_mu of the end (λ/s ~ 1e17) ends the solve
 _INIT_FRACTION = 1e-3  # initial slack at least this fraction of the bound's width (fewest iterations, measured)
+_AS_SETS = 16  # active sets the warm-started active-set method tries (one factorisation each) before the IPM
+_NO_GALLOP = -1000  # a chain's streak once a bound of it joined again after a drop
+_AS_PASSES = 12  # augmented-Lagrangian passes on one factorisation before the active set is given up
+_AS_KAPPA = 1e8  # penalty on an active bound: this times the input's weight R_cc
+_AS_PRIMAL_RTOL = 1e-10  # an inactive bound counts as violated beyond this times (1 + |bound|)
+_AS_DUAL_RTOL = 1e-10  # an active bound's multiplier counts as negative below −this times the gradient's scale
+_AS_STEP_RTOL = 1e-13  # a pass converged: step and active-bound residual below this times (1 + the plan's size)
 
 
 class RiccatiSolver:
-    """Interior point on the stage-wise problem (module docstring) for nx states, nu inputs, horizon N.
+    """The active-set method and interior point on the stage-wise problem (module docstring) for nx states, nu
+    inputs, horizon N. It keeps the last solve's active set as the next solve's guess.
 
     ``solve`` takes the stage matrices Ad (N,nx,nx), Bd (N,nx,nu), x̃_k, the reference r (N,p) and the bounds of
     eq. 32 as stacked (N·nu,) arrays (the condensed backends' convention; ±inf is a missing bound), and returns
     the stacked ΔU with ``cost`` = J of eq. 21 including the constant term (the condensed backends leave c0
     out). ``warm`` (a primal guess, e.g. the last plan shifted) sets the interior point's starting inputs.
-    ``iterations`` counts Riccati factorisations: 1 when the unconstrained optimum is within every bound.
+    ``iterations`` counts Riccati factorisations: 1 when the guessed active set (or, with none, the
+    unconstrained optimum) is the optimum's.
     """
 
     def __init__(
@@ -86,8 +106,12 @@ class RiccatiSolver:
         self._ipm = np.zeros((10, 4 * N * nu))  # s, λ, Δs, Δλ, Δs_aff, Δλ_aff, r_c, bound, z, Δz
         self._keep = np.zeros(nt, dtype=np.int64)
         self._out = np.zeros(N * nu)
-        self._info = np.zeros(3, dtype=np.int64)  # flag, iterations, kept x̃ components
+        self._info = np.zeros(5, dtype=np.int64)  # flag, iterations, kept x̃ components, active sets, their passes
         self._cost = np.zeros(1)
+        # The last solve's active set, per bounded variable (Δu stacked, then the u part of x̃_1..x̃_N): −1 free,
+        # 0 on its lower bound, 1 on its upper bound; and the multipliers (ν, the gradient's term) of those bounds.
+        self._act = np.full(2 * N * nu, -1, dtype=np.int64)
+        self._mult = np.zeros(2 * N * nu)
 
     def solve(
         self,
@@ -107,10 +131,11 @@ class RiccatiSolver:
             Ad, Bd, x_aug, r, self._tracked, self._Qs, self._R, lb_box, ub_box, lb_cum, ub_cum,
             warm if warm is not None else self._out, has_warm, self._tol, self._tol_mu, self._iter_limit,
             self._stage, self._Hx, self._P, self._L, self._W, self._x, self._u, self._vec, self._work, self._vu,
-            self._ipm, self._keep, self._out, self._info, self._cost,
+            self._ipm, self._keep, self._out, self._info, self._cost, self._act, self._mult,
         )  # fmt: skip
         flag, iterations = int(self._info[0]), int(self._info[1])
         if flag != _OK:
+            self._act[:] = -1  # the next solve starts from no guess
             status = SolveStatus.INACCURATE if flag == _ITER_LIMIT else SolveStatus.FAILED
             return QpResult(np.full(N * nu, np.nan), status, iterations, math.nan, 0)
         active = count_active(self._out, nu, lb_box, ub_box, lb_cum, ub_cum)
@@ -376,18 +401,207 @@ def _recover(ipm: Array, m4: int, nu: int, dx: Array, du: Array, ns: int, ds_row
 
 
 @njit(cache=True)
+def _shift_stages(act: IntArray, mult: Array, N: int, nu: int) -> None:
+    """The last solve's active set and multipliers one stage on (a receding horizon): stage i takes stage i + 1's,
+    the last stage keeps its own."""
+    m = N * nu
+    for g in range(2):
+        for q in range(m - nu):
+            act[g * m + q] = act[g * m + q + nu]
+            mult[g * m + q] = mult[g * m + q + nu]
+
+
+@njit(cache=True)
+def _penalised_gradient(
+    Hx: Array, qx: Array, R: Array, x: Array, u: Array, ipm: Array, nk: int, nu: int, gx: Array, gu: Array,
+    Du: Array, Dx: Array, act: IntArray, mult: Array, rho: Array,
+) -> None:  # fmt: skip
+    """The augmented Lagrangian's gradient at (x̃, Δu) (the cost's, exact, plus ν + ρ (z − bound) on each active
+    bound) and its penalty diagonals ρ."""
+    _newton_gradient(Hx, qx, R, x, u, ipm, nk, nu, gx, gu, Du, Dx, False)
+    bound, z = ipm[7], ipm[8]
+    m = u.shape[0] * nu
+    ns = nk - nu
+    for v in range(2 * m):
+        if act[v] < 0:
+            continue
+        q = v % m
+        j = (0 if v < m else 2 * m) + act[v] * m + q
+        i, c = q // nu, q % nu
+        term = mult[v] + rho[c] * (z[j] - bound[j])
+        if v < m:
+            gu[i, c] += term
+            Du[i, c] += rho[c]
+        else:
+            gx[i, ns + c] += term
+            Dx[i, c] += rho[c]
+
+
+@njit(cache=True)
+def _active_set(
+    stage: Array, ns: int, nu: int, Hx: Array, qx: Array, R: Array, x: Array, u: Array, dx: Array, du: Array,
+    gx: Array, gu: Array, w: Array, Du: Array, Dx: Array, P: Array, L: Array, W: Array, PM: Array, G: Array,
+    pv: Array, ipm: Array, act: IntArray, mult: Array, info: IntArray,
+) -> int:  # fmt: skip
+    """The primal-dual active-set method from the guess act (module docstring). Returns the number of sets tried
+    when it ended on a KKT point (x̃, Δu in x, u, on their active bounds exactly; act, mult its active set and
+    multipliers), 0 when the unconstrained problem's factorisation failed (not positive definite), minus the
+    number of sets tried when it gave up."""
+    N = u.shape[0]
+    m = N * nu
+    nk = ns + nu
+    bound, z = ipm[7], ipm[8]
+    rho = np.empty(nu)
+    for c in range(nu):
+        rho[c] = _AS_KAPPA * R[c, c]
+    for v in range(2 * m):  # a guess on a missing bound (or a bound the problem no longer has) is dropped
+        if act[v] >= 0 and not math.isfinite(bound[(0 if v < m else 2 * m) + act[v] * m + v % m]):
+            act[v] = -1
+    u[:, :] = 0.0
+    for i in range(N):
+        _step(stage[i], ns, nu, x[i], u[i], x[i + 1])
+    _gather(x, u, ns, nu, z)
+    _newton_gradient(Hx, qx, R, x, u, ipm, nk, nu, gx, gu, Du, Dx, False)
+    dual_scale = max(1.0, np.max(np.abs(gx[:, :nk])), np.max(np.abs(gu)))
+    drop = np.zeros(2 * m, dtype=np.bool_)
+    # Per chain (a variable's bounds over the stages): the stage the last drop ended at, its direction, its streak.
+    gallop = np.zeros((3, 2 * nu), dtype=np.int64)
+    gallop[0, :] = -2
+    for sets in range(1, _AS_SETS + 1):
+        n_act = 0
+        for v in range(2 * m):
+            n_act += act[v] >= 0
+        _penalised_gradient(Hx, qx, R, x, u, ipm, nk, nu, gx, gu, Du, Dx, act, mult, rho)
+        if not _factorise(stage, ns, nu, Hx, R, Du, Dx, P, L, W, PM, G):
+            return 0 if n_act == 0 else -sets
+        converged = False
+        for _ in range(_AS_PASSES):
+            info[4] += 1
+            _solve_lq(stage, ns, nu, P, L, W, gx, gu, w, dx, du, pv)
+            size, step = 1.0, 0.0
+            for i in range(N):
+                for c in range(nu):
+                    u[i, c] += du[i, c]
+                    size = max(size, abs(u[i, c]))
+                    step = max(step, abs(du[i, c]))
+                _step(stage[i], ns, nu, x[i], u[i], x[i + 1])
+            _gather(x, u, ns, nu, z)
+            if n_act == 0:  # no penalty: one Newton step is exact on the quadratic
+                converged = True
+                break
+            resid = 0.0
+            for v in range(2 * m):
+                if act[v] >= 0:
+                    j = (0 if v < m else 2 * m) + act[v] * m + v % m
+                    r = z[j] - bound[j]
+                    mult[v] += rho[(v % m) % nu] * r
+                    resid = max(resid, abs(r) / (1.0 + abs(bound[j])))
+            if step <= _AS_STEP_RTOL * size and resid <= _AS_STEP_RTOL:
+                converged = True
+                break
+            _penalised_gradient(Hx, qx, R, x, u, ipm, nk, nu, gx, gu, Du, Dx, act, mult, rho)
+        if not converged:  # e.g. a box and an absolute bound of one input on one stage that no Δu meets together
+            return -sets
+        # KKT: the other bounds satisfied, the active multipliers of the right sign (μ = −ν on a lower bound,
+        # ν on an upper one). Else the violated bounds join and the wrongly signed leave, all at once.
+        changed = False
+        for v in range(2 * m):
+            drop[v] = False
+            if act[v] >= 0:
+                drop[v] = (-mult[v] if act[v] == 0 else mult[v]) < -_AS_DUAL_RTOL * dual_scale
+                changed |= drop[v]
+                continue
+            g, q = (0 if v < m else 2), v % m
+            for side in range(2):
+                j = (g + side) * m + q
+                sign = 1.0 if side == 0 else -1.0
+                if math.isfinite(bound[j]) and sign * (z[j] - bound[j]) < -_AS_PRIMAL_RTOL * (1.0 + abs(bound[j])):
+                    act[v] = side
+                    mult[v] = 0.0
+                    changed = True
+                    _overshoot(gallop, (0 if v < m else nu) + q % nu)
+        if changed:
+            _drop_galloping(act, mult, drop, m, nu, gallop)
+        if not changed:
+            _snap(stage, ns, nu, x, u, ipm, act)
+            return sets
+    return -_AS_SETS
+
+
+@njit(cache=True)
+def _drop_galloping(act: IntArray, mult: Array, drop: Array, m: int, nu: int, gallop: IntArray) -> None:
+    """Take the bounds marked in drop out of the active set. An arc of active bounds (one variable's bounds on
+    consecutive stages) that was guessed too long loses one stage per set, each time at the end where the
+    multiplier turned negative: a drop where the last one on the same chain ended, in the same direction,
+    doubles the block dropped (1, 2, 4, ... stages), so an arc shrinks to its length in O(log L) sets; a block
+    that overshoots has its violated bounds join again on the next set."""
+    for v in range(2 * m):
+        if not drop[v] or act[v] < 0:
+            continue
+        base, q = (0 if v < m else m), v % m
+        i, c = q // nu, q % nu
+        chain = (0 if v < m else nu) + c
+        side = act[v]
+        N = m // nu
+        step = 0
+        for d in (1, -1):
+            k = i + d
+            if 0 <= k < N and act[base + k * nu + c] == side and not drop[base + k * nu + c]:
+                step = d
+                break
+        if gallop[2, chain] == _NO_GALLOP:
+            streak, block = _NO_GALLOP, 1
+        else:
+            streak = gallop[2, chain] + 1 if step != 0 and gallop[0, chain] == i and gallop[1, chain] == step else 0
+            block = 1 << min(streak, 20)
+        k, count = i, 0
+        while 0 <= k < N and count < block and act[base + k * nu + c] == side:
+            act[base + k * nu + c] = -1
+            mult[base + k * nu + c] = 0.0
+            k += step if step != 0 else N
+            count += 1
+        gallop[0, chain], gallop[1, chain], gallop[2, chain] = k, step, streak
+
+
+@njit(cache=True)
+def _overshoot(gallop: IntArray, chain: int) -> None:
+    """A bound of the chain joins again after a drop: a doubled block may have gone too far, and doubling again
+    can cycle (measured), so the chain drops one stage per set from now on."""
+    gallop[2, chain] = _NO_GALLOP
+
+
+@njit(cache=True)
+def _snap(stage: Array, ns: int, nu: int, x: Array, u: Array, ipm: Array, act: IntArray) -> None:
+    """Put the active bounds' variables exactly on their bounds (they are within _AS_STEP_RTOL): a box bound
+    sets Δu_i, an absolute one the Δu_i that brings u_{i+1} onto it."""
+    N = u.shape[0]
+    m = N * nu
+    bound = ipm[7]
+    for i in range(N):
+        for c in range(nu):
+            q = i * nu + c
+            if act[q] >= 0:
+                u[i, c] = bound[act[q] * m + q]
+            if act[m + q] >= 0:
+                u[i, c] = bound[(2 + act[m + q]) * m + q] - x[i, ns + c]
+        _step(stage[i], ns, nu, x[i], u[i], x[i + 1])
+
+
+@njit(cache=True)
 def riccati_ipm(
     Ad: Array, Bd: Array, x_aug: Array, r: Array, tracked: IntArray, Qs: Array, R: Array, lb_box: Array,
     ub_box: Array, lb_cum: Array, ub_cum: Array, warm: Array, has_warm: bool, tol: float, tol_mu: float,
     iter_limit: int, stage: Array, Hx: Array, P: Array, L: Array, W: Array, xs: Array, us: Array, vec: Array,
-    work: Array, vu: Array, ipm: Array, keep: IntArray, out: Array, info: IntArray, cost: Array,
+    work: Array, vu: Array, ipm: Array, keep: IntArray, out: Array, info: IntArray, cost: Array, act: IntArray,
+    mult: Array,
 ) -> None:  # fmt: skip
-    """The interior point of RiccatiSolver; out = stacked ΔU, info = (flag, iterations, kept x̃ components),
-    cost[0] = J (eq. 21)."""
+    """RiccatiSolver's solve: the warm-started active set, then if needed the interior point; out = stacked ΔU,
+    info = (flag, factorisations, kept x̃ components, active sets tried), cost[0] = J (eq. 21). act, mult: the
+    last solve's active set and multipliers in, this one's out."""
     N, nx, nu = Bd.shape
     p = tracked.shape[0]
     m = N * nu
-    info[0], info[1] = _BAD, 0
+    info[0], info[1], info[3], info[4] = _BAD, 0, 0, 0
     nk = _kept_states(Ad, Bd, tracked, keep)
     info[2] = nk
     ns = nk - nu
@@ -428,31 +642,22 @@ def riccati_ipm(
                 return
     for j in range(nk):
         x[0, j] = x_aug[keep[j]]
-    # First the unconstrained optimum (one Newton step from zero, exact on a quadratic): if it is within every
-    # bound it is the solution, as for GI, and a tick with no active constraint costs one recursion.
-    u[:, :] = 0.0
-    for i in range(N):
-        _step(stage[i], ns, nu, x[i], u[i], x[i + 1])
-    _newton_gradient(Hx, qx, R, x, u, ipm, nk, nu, gx, gu, Du, Dx, False)
-    if not _factorise(stage, ns, nu, Hx, R, Du, Dx, P, L, W, PM, G):
-        info[0] = _NOT_PD
-        return
-    _solve_lq(stage, ns, nu, P, L, W, gx, gu, w, dx, du, pv)
-    for i in range(N):
-        for c in range(nu):
-            u[i, c] = du[i, c]
-        _step(stage[i], ns, nu, x[i], u[i], x[i + 1])
-    _gather(x, u, ns, nu, z)
-    inside = True
-    for j in range(4 * m):
-        side = 1.0 if (j // m) % 2 == 0 else -1.0
-        inside &= side * (z[j] - bound[j]) >= 0.0 or not math.isfinite(bound[j])
-    if inside:
+    # First the active-set method from the last active set shifted one stage (with no guess: the unconstrained
+    # optimum, and a tick with no active constraint costs one recursion).
+    _shift_stages(act, mult, N, nu)
+    sets = _active_set(
+        stage, ns, nu, Hx, qx, R, x, u, dx, du, gx, gu, w, Du, Dx, P, L, W, PM, G, pv, ipm, act, mult, info
+    )  # fmt: skip
+    info[3] = abs(sets)
+    if sets > 0:
         _finish(stage, ns, nu, Hx, qx, R, c_ref, x, u, out, cost)
         if not np.isfinite(cost[0]):
             info[0] = _NOT_PD
             return
-        info[0], info[1] = _OK, 1
+        info[0], info[1] = _OK, sets
+        return
+    if sets == 0:  # a factorisation failed: not positive definite
+        info[0] = _NOT_PD
         return
     # Else the interior point from the warm inputs (or zero) and the states they give; slacks at least a
     # fraction of each bound's width, multipliers 1/width.
@@ -529,7 +734,18 @@ def riccati_ipm(
             z[j] += alpha * ipm[9, j]
         dual *= 1.0 - alpha
     _finish(stage, ns, nu, Hx, qx, R, c_ref, x, u, out, cost)
-    info[0], info[1] = _OK, it + 1
+    info[0], info[1] = _OK, it + info[3]
+    # The next solve's guess: a bound is active where its multiplier exceeds its slack.
+    for v in range(2 * m):
+        g = 0 if v < m else 2
+        q = v % m
+        act[v] = -1
+        mult[v] = 0.0
+        for side in range(2):
+            j = (g + side) * m + q
+            if math.isfinite(bound[j]) and lam[j] > sl[j]:
+                act[v] = side
+                mult[v] = lam[j] if side == 1 else -lam[j]
 
 
 @njit(cache=True)
