@@ -18,7 +18,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from autopilot.estimation.fins import FIN_RESIDUAL_LIMIT_RAD_S
 from autopilot.estimation.readiness import CONVERGE_WINDOW_S
+from autopilot.model.vehicle import load_vehicle
 from autopilot.runlog import read_run_log
 from messages import mav
 from messages.mav import Message
@@ -27,6 +29,11 @@ from sitl.setpoints import setpoint
 from tests.support.gcs import RawGcs, arm
 
 Q_REF, R_REF = math.radians(2.0), math.radians(-3.0)
+FS_ESTIMATOR_BIT = 4
+"""The estimator failsafe in the run log's `failsafes` column."""
+FIN_TRAVEL_RAD = load_vehicle(None).limits.fin_max_rad
+MISMATCHED = Path(__file__).resolve().parents[2] / "sitl" / "plants" / "remus100_coeff20.toml"
+"""The +-20 % vehicle (issue 12's model mismatch)."""
 
 FAULTS = "tests.support.solver_faults"
 """The autopilot launcher with QP faults injected (test doubles stay out of the product)."""
@@ -238,6 +245,27 @@ def test_a_stuck_rudder_is_detected_and_reported(rig: Rig) -> None:
     print(f"stuck rudder at 2.5 s: residual over the limit from {over[0]:.2f} s, reported 1 s later")
 
 
+def test_the_fin_monitor_is_quiet_on_a_mismatched_plant_and_still_sees_a_jam_there(rig: Rig) -> None:
+    # The +-20 % vehicle (every hydrodynamic coefficient off) against the autopilot's nominal model; a rudder
+    # jammed at +5 deg from 7 s: quiet for the 5 s the monitor listens before it, then reported.
+    rig.start_sitl("--wait-armed", "--duration", "11", "--vehicle-file", str(MISMATCHED), "--stuck-fin", "rudder:5:7")
+    rig.start_autopilot("--telemetry-clock", "vehicle")
+    _play_lockstep(rig, timeout_s=90.0)
+    assert not any("stern plane not responding" in t for t in rig.gcs.texts), rig.gcs.texts
+    assert any("rudder not responding" in t for t in rig.gcs.texts), rig.gcs.texts
+    log = read_run_log(rig.ap_log)
+    before = log["t_s"] < 7.0
+    res_q, res_r = np.max(np.abs(log["res_q"][before])), np.max(np.abs(log["res_r"][before]))
+    limit_q, limit_r = FIN_RESIDUAL_LIMIT_RAD_S
+    assert res_q < limit_q and res_r < limit_r  # quiet before the jam
+    over = log["t_s"][np.abs(log["res_r"]) > limit_r]
+    assert over.size and over[0] > 7.0
+    print(
+        f"+-20 % plant: filtered residual q {res_q:.4f} (limit {limit_q}), r {res_r:.4f} (limit {limit_r}) rad/s "
+        f"before the jam; rudder jam at 7 s over the limit from {over[0]:.2f} s"
+    )
+
+
 def test_injected_deadline_overruns_are_counted_and_the_vehicle_stays_controlled(rig: Rig) -> None:
     seen, truth, log, mpc = _fly_with_solver_faults(rig, 6.0, "--deadline-overrun-every", "3")
     overruns = int(np.sum(log["solver_status"][mpc] == mav.REMUS_SOLVER_STATUS_DEADLINE_OVERRUN))
@@ -313,6 +341,50 @@ def test_autopilot_restart_is_noticed_and_resumes_disarmed_until_rearmed(rig: Ri
     print(
         f"autopilot kill -9 at t={t_kill:.2f} s; new HELLO at step {k_restart} after {resends} resends; "
         f"{first_armed} neutral steps until re-armed; {int(np.sum(armed == 1))} armed steps after"
+    )
+
+
+def test_a_stopped_autopilot_notices_on_resume_and_stays_in_failsafe_until_converged(rig: Rig) -> None:
+    rig.start_sitl("--realtime", "--duration", "60", "--debug-events")
+    rig.start_autopilot("--realtime")
+    rig.arm()
+    rig.stream(4.0)  # at speed, controller engaged
+    rig.gcs.texts.clear()
+    rig.procs["autopilot"].send_signal(signal.SIGSTOP)
+    time.sleep(3.0)
+    rig.procs["autopilot"].send_signal(signal.SIGCONT)
+    rig.stream(8.0)
+    assert stop_process(rig.procs["autopilot"]) == 0
+    texts = list(rig.gcs.texts)
+    assert any("loop stalled" in t for t in texts), texts  # noticed on resume, by the wall clock
+    log = read_run_log(rig.ap_log)
+    truth = _truth(rig.truth)
+    stall = np.flatnonzero(np.diff(log["t_s"]) > 1.0)  # the vehicle time the autopilot did not see
+    assert len(stall) == 1
+    t0 = log["t_s"][stall[0] + 1]  # the first step answered after the pause
+    after = log["t_s"] >= t0
+    failsafe = (log["failsafes"][after].astype(int) & FS_ESTIMATOR_BIT) != 0
+    assert failsafe[0]  # raised at the first step after the pause
+    cleared = not np.all(failsafe)  # converged again (on a loaded machine the estimate may take longer)
+    held_s = 0.01 * (int(np.argmin(failsafe)) if cleared else len(failsafe))
+    assert held_s >= CONVERGE_WINDOW_S  # neutral until converged (1 s of vehicle time)
+    cmd = np.column_stack([log[c][after] for c in ("cmd_stern_rad", "cmd_rudder_rad")])
+    assert np.all(cmd[failsafe] == 0.0)
+    fin_max_deg = np.degrees(np.max(np.abs(cmd), axis=0))
+    travel = 0.8 * FIN_TRAVEL_RAD
+    assert not np.any((np.max(cmd, axis=0) > travel) & (np.min(cmd, axis=0) < -travel))  # no full-travel swings
+    k = np.searchsorted(truth["t_s"], log["t_s"][after])
+    ok = k < len(truth["t_s"])
+    speed_err = np.abs(log["est_u"][after][ok] - truth["u"][k[ok]])
+    first_dvl = int(np.argmax(speed_err < 0.1))  # the step re-initialised with its DVL velocity (5 Hz): <= 0.2 s
+    assert speed_err[first_dvl] < 0.1 and first_dvl <= 30  # from the sensors, not from the estimate 3 s old
+    flying = ~failsafe[ok]
+    flying_err = f"{np.max(speed_err[flying]):.3f}" if np.any(flying) else "-"
+    print(
+        f"SIGSTOP 3 s: failsafe held {held_s:.2f} s of vehicle time (cleared {cleared}); max |stern|, |rudder| after "
+        f"resume {fin_max_deg[0]:.1f}, {fin_max_deg[1]:.1f} deg; |u_est - u| under 0.1 m/s {0.01 * first_dvl:.2f} s "
+        f"after resume (max {np.max(speed_err[: first_dvl + 1]):.3f} before), max {np.max(speed_err):.3f} after "
+        f"resume, {flying_err} once the failsafe cleared"
     )
 
 
