@@ -84,8 +84,9 @@ class Backend(enum.Enum):
     AUTO = "auto"  # GI below RICCATI_MIN_HORIZON, RICCATI from there on: the faster of the two (measured)
 
 
-RICCATI_MIN_HORIZON = 50
-"""Backend.AUTO picks RICCATI from this horizon on (docs/performance.md: GI's condensed tick grows like N²)."""
+RICCATI_MIN_HORIZON = 20
+"""Backend.AUTO picks RICCATI from this horizon on (docs/benchmarks.md: GI's condensed tick grows like N², and
+with its warm-started active set RICCATI was faster from N = 20 on in both bench windows; 50 before it)."""
 
 
 def resolve_backend(backend: Backend, horizon: int) -> Backend:
