@@ -11,6 +11,7 @@ The wire protocol is messages/README.md.
 
 from __future__ import annotations
 
+import gc
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -23,6 +24,7 @@ from autopilot.control.base import Supervisor
 from autopilot.control.factory import build_controller
 from autopilot.estimation.ekf import Sensor
 from autopilot.estimation.sensor_step import SensorStepAssembler
+from autopilot.gcs.intake import GcsIntake
 from autopilot.gcs.position import Origin
 from autopilot.gcs.profiles import StreamProfile
 from autopilot.gcs.protocol import GroundStation
@@ -36,7 +38,7 @@ from autopilot.model.state import P, R, U
 from autopilot.model.vehicle import Vehicle
 from autopilot.runlog import RunLogWriter
 from autopilot.spin import SPIN_IDLE_S
-from autopilot.watchdog import SystemdNotifier
+from autopilot.watchdog import StallDetector, SystemdNotifier
 from messages import mav, wire
 from messages.mav import Message
 
@@ -44,10 +46,6 @@ ControllerHook = Callable[[Supervisor], None]
 LINK_DOWN_WALL_S = 2.0
 """No sensor frame for this wall time on a link that cannot tell (UDP): the vehicle link is lost."""
 HELLO_PERIOD_S = 0.2
-GCS_READS_PER_PASS = 32
-"""Ground-station datagrams read per loop pass (each pass also polls the vehicle link, up to 2 ms): no input
-stream can starve the step; the rest waits in the socket (the kernel drops what overflows), passes that hit
-the budget are counted (`gcs_budget_hits`)."""
 PARAM_SAVE_MIN_INTERVAL_S = 1.0
 """--param-file: changed parameters are written at most this often (wall clock) and at exit, so a PARAM_SET flood
 costs one fsync a second, not one per message."""
@@ -127,11 +125,13 @@ class Autopilot:
         self._params_dirty = False
         self._params_saved_wall = -PARAM_SAVE_MIN_INTERVAL_S
         self.frames = SensorStepAssembler()
+        self.intake = GcsIntake(gcs, self.on_gcs, self._vehicle_first, time.monotonic)
         self._sensor_wall = time.monotonic()
         self._hello_wall = 0.0
         self._hello_seq = 0
         self._heard_vehicle = False
         self._log = RunLogWriter(cfg.log_path) if cfg.log_path is not None else None
+        self.stall = StallDetector()
         self._notifier = SystemdNotifier()  # no-op unless run by systemd (Type=notify, WatchdogSec=)
 
     def warm_up(self) -> None:
@@ -148,6 +148,11 @@ class Autopilot:
         for _ in range(2):
             ctrl.step(x, np.array([1.0, 0.0, 0.0]))
         ctrl.reset(np.zeros(3))
+        # Every object alive now (modules, compiled kernels, the controller) out of the cyclic collector's sight:
+        # its full collections then scan only what the loop allocated since, not ~10^6 start-up objects (a
+        # collection of those took 70-150 ms, ten steps, under a flood).
+        gc.collect()
+        gc.freeze()
 
     # ---------------------------------------------------------------- loop
     def run(self, stop: Callable[[], bool]) -> None:
@@ -158,12 +163,9 @@ class Autopilot:
         while not stop():
             # Busy-poll only while the vehicle is stepping (a frame within SPIN_IDLE_S): not while it is gone.
             spin = self.cfg.vehicle_spin_s if time.monotonic() - self._sensor_wall < SPIN_IDLE_S else 0.0
-            for m in self.link.poll(0.002, spin):
-                self.on_vehicle(m)
-            msgs, more = self.gcs.poll_budget(GCS_READS_PER_PASS)  # the vehicle's step first: a bounded share
-            self.core.count.gcs_budget_hits += more
-            for m in msgs:
-                self.on_gcs(m)
+            self.serve_vehicle(0.002, spin)
+            if self.intake.serve():  # the vehicle's step first, then a bounded share of wall time for the GCS
+                self.status.reject("GCS input over budget: dropped")
             self.housekeeping(time.monotonic())
             self._notifier.ping()  # rate-limited; a hung loop stops pinging and systemd restarts the service
         self._notifier.stopping()
@@ -205,6 +207,28 @@ class Autopilot:
 
     def _link_errors(self) -> LinkErrors:
         return LinkErrors(self.gcs.codec.bad_frames + self.vehicle_bad_frames(), self.signing_rejections())
+
+    def serve_vehicle(self, timeout_s: float, spin_s: float = 0.0) -> None:
+        """Poll the vehicle link (waiting up to `timeout_s`) and answer what came, unless the loop was stopped
+        since the last poll (real time: the frames are then stale, see on_stall)."""
+        msgs = self.link.poll(timeout_s, spin_s)
+        pause = self.stall.observe(time.monotonic())
+        if pause is not None and self.cfg.realtime:
+            self.on_stall(pause)
+            return
+        for m in msgs:
+            self.on_vehicle(m)
+
+    def on_stall(self, pause_s: float) -> None:
+        """The loop was stopped for `pause_s` (real time; a lockstep vehicle waits for us, nothing went stale):
+        the sensor frames queued meanwhile are dropped unread, and the core re-initialises from the next step."""
+        self.link.poll(0.0)
+        self.frames = SensorStepAssembler()
+        self._sensor_wall = time.monotonic()  # the pause was ours, not the link's
+        self.core.stalled(pause_s)
+
+    def _vehicle_first(self) -> None:
+        self.serve_vehicle(0.0)
 
     def _send_hello(self) -> None:
         self._hello_wall = time.monotonic()
