@@ -12,7 +12,7 @@ import math
 from dataclasses import dataclass
 from typing import Any
 
-from autopilot.control.factory import ENGAGE_SPEED_M_S, Kind, mpc_settings
+from autopilot.control.factory import ENGAGE_SPEED_M_S, TUNED_MPC, Kind, mpc_settings
 from autopilot.control.mpc import MpcSettings
 from autopilot.model.vehicle import Vehicle
 
@@ -36,9 +36,12 @@ class ParamSpec:
 
 
 _MPC_DEFAULTS = {f.name: f.default for f in dataclasses.fields(MpcSettings)}
-_Q: Any = _MPC_DEFAULTS["Q"]
-_S: Any = _MPC_DEFAULTS["S"]
-_R: Any = _MPC_DEFAULTS["R"]
+# The weights at boot are the product's tuned ones (what `mpc_settings` and the in-process runner fly), not
+# MpcSettings' own defaults (the paper's Table 1): the parameters override mpc_settings' weights, so Table 1
+# here made every process run fly Table 1, whose thrust-increment weight rings the speed loop.
+_Q: Any = TUNED_MPC["Q"]
+_S: Any = TUNED_MPC["S"]
+_R: Any = TUNED_MPC["R"]
 _DU: Any = _MPC_DEFAULTS["du_max"]
 _N: Any = _MPC_DEFAULTS["horizon"]
 
