@@ -79,33 +79,6 @@ AUTOPILOT_ARGS = [
 ]
 
 
-@pytest.mark.parametrize(("argv", "needle"), AUTOPILOT_ARGS, ids=[" ".join(a) for a, _ in AUTOPILOT_ARGS])
-def test_autopilot_bad_argument(argv: list[str], needle: str, capsys: pytest.CaptureFixture[str]) -> None:
-    line = one_error_line(autopilot_main, argv, capsys)
-    assert line.startswith("autopilot: error:") and needle in line
-
-
-@pytest.mark.parametrize(
-    ("arg", "which", "needle"),
-    [
-        ("--vehicle-file", "missing", "nosuch.toml"),
-        ("--vehicle-file", "not_utf8", "not UTF-8"),
-        ("--vehicle-file", "not_toml", "not_toml.toml"),
-        ("--vehicle-file", "dir", "a_dir"),
-        ("--log", "dir", "--log"),
-        ("--log", "no_parent", "--log"),
-        ("--log", "under_file", "--log"),
-        ("--log", "read_only", "--log"),
-        ("--signing-key", "missing", "nosuch.toml"),
-    ],
-)
-def test_autopilot_bad_file(
-    arg: str, which: str, needle: str, files: dict[str, str], capsys: pytest.CaptureFixture[str]
-) -> None:
-    line = one_error_line(autopilot_main, [arg, files[which]], capsys)
-    assert needle in line
-
-
 VEHICLE_ARGS = [
     (["--duration", "nan"], "--duration"),
     (["--duration", "-5"], "--duration"),
@@ -125,30 +98,94 @@ VEHICLE_ARGS = [
 ]
 
 
-@pytest.mark.parametrize(("argv", "needle"), VEHICLE_ARGS, ids=[" ".join(a) for a, _ in VEHICLE_ARGS])
-def test_sitl_vehicle_bad_argument(argv: list[str], needle: str, capsys: pytest.CaptureFixture[str]) -> None:
-    line = one_error_line(main_vehicle, argv, capsys)
-    assert line.startswith("sitl vehicle: error:") and needle in line
+SITL_ARGS = [
+    (["run", "--scenario", "{not_utf8}"], "not UTF-8"),
+    (["run", "--scenario", "nosuch"], "nosuch"),
+    (["run", "--scenario", "{good}", "--out", "{file}"], "a_file"),
+    (["run", "--scenario", "{good}", "--out", "{under_file}"], "a_file"),
+    (["run", "--scenario", "{good}", "--out", "/proc/nosuch-dir"], "/proc/nosuch-dir"),
+    (["run", "--noise-scale", "nan"], "--noise-scale"),
+    (["run", "--noise-scale", "-1"], "--noise-scale"),
+    (["run", "--controller", "lqr"], "--controller"),
+    (["validate", "--vehicle", "{not_utf8}"], "not UTF-8"),
+    (["nosuch"], "nosuch"),
+]
 
 
-@pytest.mark.parametrize(
-    ("arg", "which", "needle"),
-    [
-        ("--vehicle-file", "missing", "nosuch.toml"),
-        ("--vehicle-file", "not_utf8", "not UTF-8"),
-        ("--scenario", "not_utf8", "not UTF-8"),
-        ("--scenario", "not_toml", "not valid TOML"),
-        ("--log", "dir", "--log"),
-        ("--log", "read_only", "--log"),
-        ("--stats-json", "dir", "--stats-json"),
-        ("--stats-json", "no_parent", "--stats-json"),
-        ("--stats-json", "read_only", "--stats-json"),
-    ],
-)
-def test_sitl_vehicle_bad_file(
-    arg: str, which: str, needle: str, files: dict[str, str], capsys: pytest.CaptureFixture[str]
+GCS_ARGS = [
+    (["--connect", "bogus"], "--connect"),
+    (["--connect", "udpin:127.0.0.1:notaport"], "--connect"),
+    (["--speed", "nan"], "--speed"),
+    (["--rates", "1", "inf"], "--rates"),
+    (["--timeout", "0"], "--timeout"),
+    (["--duration", "-1"], "--duration"),
+    (["--tlog", "{dir}"], "--tlog"),
+    (["--param-set", "MPC_N", "nan"], "--param-set"),
+    (["--scenario", "{not_utf8}"], "not UTF-8"),
+]
+
+
+CAMPAIGN_ARGS = [
+    (["{missing}"], "nosuch.toml"),
+    (["{not_utf8}"], "not UTF-8"),
+    (["{good}", "--workers", "-1"], "--workers"),
+    (["{good}", "--runs", "0"], "--runs"),
+]
+
+
+MAINS: dict[str, Main] = {
+    "autopilot": autopilot_main,
+    "sitl vehicle": main_vehicle,
+    "sitl": sitl_main,
+    "sitl gcs": main_gcs,
+    "sitl campaign": main_campaign,
+}
+"""The command lines whose bad arguments and files are tabled here, by the name their errors start with."""
+ERROR_START = {name: f"{name}: error:" for name in ("autopilot", "sitl vehicle", "sitl gcs")}
+"""How each one's error line starts; for `sitl` and `sitl campaign` only their name is checked."""
+BAD_ARGS = [("autopilot", argv, needle) for argv, needle in AUTOPILOT_ARGS]
+BAD_ARGS += [("sitl vehicle", argv, needle) for argv, needle in VEHICLE_ARGS]
+BAD_ARGS += [("sitl", argv, needle) for argv, needle in SITL_ARGS]
+BAD_ARGS += [("sitl gcs", argv, needle) for argv, needle in GCS_ARGS]
+BAD_ARGS += [("sitl campaign", argv, needle) for argv, needle in CAMPAIGN_ARGS]
+
+
+@pytest.mark.parametrize(("prog", "argv", "needle"), BAD_ARGS, ids=[f"{p}: {' '.join(a)}" for p, a, _ in BAD_ARGS])
+def test_bad_argument(
+    prog: str, argv: list[str], needle: str, files: dict[str, str], capsys: pytest.CaptureFixture[str]
 ) -> None:
-    line = one_error_line(main_vehicle, [arg, files[which]], capsys)
+    """`{name}` in an argument is the path of that bad file (the `files` fixture)."""
+    line = one_error_line(MAINS[prog], [a.format(**files) for a in argv], capsys)
+    assert line.startswith(ERROR_START.get(prog, prog)) and needle in line
+
+
+BAD_FILES = [
+    ("autopilot", "--vehicle-file", "missing", "nosuch.toml"),
+    ("autopilot", "--vehicle-file", "not_utf8", "not UTF-8"),
+    ("autopilot", "--vehicle-file", "not_toml", "not_toml.toml"),
+    ("autopilot", "--vehicle-file", "dir", "a_dir"),
+    ("autopilot", "--log", "dir", "--log"),
+    ("autopilot", "--log", "no_parent", "--log"),
+    ("autopilot", "--log", "under_file", "--log"),
+    ("autopilot", "--log", "read_only", "--log"),
+    ("autopilot", "--signing-key", "missing", "nosuch.toml"),
+    ("sitl vehicle", "--vehicle-file", "missing", "nosuch.toml"),
+    ("sitl vehicle", "--vehicle-file", "not_utf8", "not UTF-8"),
+    ("sitl vehicle", "--scenario", "not_utf8", "not UTF-8"),
+    ("sitl vehicle", "--scenario", "not_toml", "not valid TOML"),
+    ("sitl vehicle", "--log", "dir", "--log"),
+    ("sitl vehicle", "--log", "read_only", "--log"),
+    ("sitl vehicle", "--stats-json", "dir", "--stats-json"),
+    ("sitl vehicle", "--stats-json", "no_parent", "--stats-json"),
+    ("sitl vehicle", "--stats-json", "read_only", "--stats-json"),
+]
+
+
+@pytest.mark.parametrize(("prog", "arg", "which", "needle"), BAD_FILES)
+def test_bad_file(
+    prog: str, arg: str, which: str, needle: str, files: dict[str, str], capsys: pytest.CaptureFixture[str]
+) -> None:
+    line = one_error_line(MAINS[prog], [arg, files[which]], capsys)
     assert needle in line
 
 
@@ -191,62 +228,3 @@ def test_sitl_run_bad_scenario_field(
     path.write_text(_scenario_text(field))
     line = one_error_line(sitl_main, ["run", "--in-process", "--scenario", str(path), "--out", str(tmp_path)], capsys)
     assert line.startswith("sitl: error:") and f"bad.toml: {needle}" in line
-
-
-@pytest.mark.parametrize(
-    ("argv", "needle"),
-    [
-        (["run", "--scenario", "{not_utf8}"], "not UTF-8"),
-        (["run", "--scenario", "nosuch"], "nosuch"),
-        (["run", "--scenario", "{good}", "--out", "{file}"], "a_file"),
-        (["run", "--scenario", "{good}", "--out", "{under_file}"], "a_file"),
-        (["run", "--scenario", "{good}", "--out", "/proc/nosuch-dir"], "/proc/nosuch-dir"),
-        (["run", "--noise-scale", "nan"], "--noise-scale"),
-        (["run", "--noise-scale", "-1"], "--noise-scale"),
-        (["run", "--controller", "lqr"], "--controller"),
-        (["validate", "--vehicle", "{not_utf8}"], "not UTF-8"),
-        (["nosuch"], "nosuch"),
-    ],
-)
-def test_sitl_bad_argument(
-    argv: list[str], needle: str, files: dict[str, str], capsys: pytest.CaptureFixture[str]
-) -> None:
-    line = one_error_line(sitl_main, [a.format(**files) for a in argv], capsys)
-    assert line.startswith("sitl") and needle in line
-
-
-@pytest.mark.parametrize(
-    ("argv", "needle"),
-    [
-        (["--connect", "bogus"], "--connect"),
-        (["--connect", "udpin:127.0.0.1:notaport"], "--connect"),
-        (["--speed", "nan"], "--speed"),
-        (["--rates", "1", "inf"], "--rates"),
-        (["--timeout", "0"], "--timeout"),
-        (["--duration", "-1"], "--duration"),
-        (["--tlog", "{dir}"], "--tlog"),
-        (["--param-set", "MPC_N", "nan"], "--param-set"),
-        (["--scenario", "{not_utf8}"], "not UTF-8"),
-    ],
-)
-def test_sitl_gcs_bad_argument(
-    argv: list[str], needle: str, files: dict[str, str], capsys: pytest.CaptureFixture[str]
-) -> None:
-    line = one_error_line(main_gcs, [a.format(**files) for a in argv], capsys)
-    assert line.startswith("sitl gcs: error:") and needle in line
-
-
-@pytest.mark.parametrize(
-    ("argv", "needle"),
-    [
-        (["{missing}"], "nosuch.toml"),
-        (["{not_utf8}"], "not UTF-8"),
-        (["{good}", "--workers", "-1"], "--workers"),
-        (["{good}", "--runs", "0"], "--runs"),
-    ],
-)
-def test_sitl_campaign_bad_argument(
-    argv: list[str], needle: str, files: dict[str, str], capsys: pytest.CaptureFixture[str]
-) -> None:
-    line = one_error_line(main_campaign, [a.format(**files) for a in argv], capsys)
-    assert line.startswith("sitl campaign") and needle in line
