@@ -44,7 +44,7 @@ from sitl.scenario import Scenario, load_scenario
 
 Q_EVAL = np.array([0.1, 2.0, 0.2])
 R_EVAL = np.array([0.1, 0.1, 0.1])
-EKF_NOISE = (0.0068, 0.25, 0.20)
+EKF_NOISE = (0.0025, 0.10, 0.11)
 """EKF output error, u m/s, q deg/s, r deg/s (measured through the processes, docs/evaluation.md)."""
 Q_Q = 2.0
 BOUNDS = Stability(steady_rate_max_deg_s=math.inf)

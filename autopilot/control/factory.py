@@ -103,20 +103,13 @@ class MpcController:
 
 
 TUNED_MPC: dict[str, tuple[float, float, float]] = {
-    "Q": (0.08784, 2.0, 0.4909),
-    "S": (7.624, 30.40, 0.9991),
-    "R": (0.2007, 0.1603, 0.0007388),
+    "Q": (0.1599, 2.0, 0.2621),
+    "S": (8.088, 7.393, 0.9987),
+    "R": (0.1583, 0.08313, 0.0344),
 }
 """The product's LPV-MPC weights (diagonals), chosen by scripts/tune.py on the tuning scenarios with the same
 budget as the PID's gains (docs/evaluation.md); the paper's Table 1 values are MpcSettings' own defaults and the
 scenario paper_table1."""
-
-
-PREDICT_THRUST_LAG = True
-"""The product's LPV-MPC predicts the thrust through the vehicle's lag (MpcSettings.thrust_lag; Table 1 does not
-say). With a 0.1 s horizon against a speed time constant of seconds the Δu formulation acts on the speed as a
-near-pure integrator, whose damping grows with its gain (a low thrust-increment weight); without the lag in the
-prediction that gain drives a ~1 Hz thrust limit cycle instead (docs/control.md)."""
 
 
 def mpc_settings(
@@ -130,7 +123,7 @@ def mpc_settings(
     raise ValueError.
     """
     lim = limits_of(vehicle)
-    kw: dict[str, Any] = {"u_min": lim.u_min, "u_max": lim.u_max, "thrust_lag": PREDICT_THRUST_LAG, **TUNED_MPC}
+    kw: dict[str, Any] = {"u_min": lim.u_min, "u_max": lim.u_max, **TUNED_MPC}
     names = {f.name for f in dataclasses.fields(MpcSettings)}
     for key, value in (overrides or {}).items():
         if key not in names:

@@ -42,11 +42,11 @@ class PidGains:
 class PidSettings:
     """Defaults: result of scripts/tune.py (see its header and docs/evaluation.md for the method)."""
 
-    u: PidGains = PidGains(kp=23.20, ki=56.01)
+    u: PidGains = PidGains(kp=2.849, ki=45.13)
     """speed loop: thrust N per m/s of speed error"""
-    q: PidGains = PidGains(kp=4.866, ki=1.108, kd=0.2728)
+    q: PidGains = PidGains(kp=11.99, ki=1.274, kd=0.05589)
     """pitch-rate loop: stern-plane rad per rad/s of pitch-rate error, at schedule_speed_m_s"""
-    r: PidGains = PidGains(kp=3.928, ki=3.224, kd=1.087)
+    r: PidGains = PidGains(kp=4.785, ki=3.163, kd=0.5674)
     """yaw-rate loop: rudder rad per rad/s of yaw-rate error, at schedule_speed_m_s"""
     dt_s: float = 0.01
     """tick period"""
