@@ -29,11 +29,11 @@ from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 
 import numpy as np
-from filterpy.kalman import ExtendedKalmanFilter
 from numpy.typing import NDArray
-from scipy.stats import chi2
+from scipy.special import gammaincinv
 
 from autopilot.estimation.ekf_settings import NA, NB, NC, EkfSettings
+from autopilot.estimation.filterpy_ekf import ExtendedKalmanFilter
 from autopilot.estimation.measurements import (
     Channel,
     Sensor,
@@ -66,6 +66,12 @@ class _Prediction:
     x_prior: Array
     P_prior: Array
     """filterpy's own copies of the prior, installed as they are (the same as an unprepared predict)."""
+
+
+def chi2_quantile(probability: float, dof: int) -> float:
+    """The chi-square quantile (scipy.stats.chi2.ppf) as scipy.stats computes it, 2 P^-1(dof / 2, probability)
+    with P the regularised lower incomplete gamma, without importing scipy.stats (~45 MB, issue 16)."""
+    return float(2.0 * gammaincinv(0.5 * dof, probability))
 
 
 class _PlantEkf(ExtendedKalmanFilter):  # type: ignore[misc]  # filterpy is untyped
@@ -103,7 +109,7 @@ class Estimator:
             sensor: Sensor, first: int, std: list[float], residual: Callable[[Array, Array], Array], slot: int
         ) -> Channel:
             R = np.diag(np.square(std))
-            return Channel(sensor, first, R, float(chi2.ppf(s.gate_probability, len(std))), residual, slot)
+            return Channel(sensor, first, R, chi2_quantile(s.gate_probability, len(std)), residual, slot)
 
         rp, g, d = s.roll_pitch_std_rad, s.gyro_std_rad_s, s.dvl_std_m_s
         # Slots in state order: a model's rows are its channels in slot order, whatever order they come in.

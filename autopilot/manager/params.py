@@ -36,9 +36,8 @@ class ParamSpec:
 
 
 _MPC_DEFAULTS = {f.name: f.default for f in dataclasses.fields(MpcSettings)}
-# The weights at boot are the product's tuned ones (what `mpc_settings` and the in-process runner fly), not
-# MpcSettings' own defaults (the paper's Table 1): the parameters override mpc_settings' weights, so Table 1
-# here made every process run fly Table 1, whose thrust-increment weight rings the speed loop.
+# The weights at boot are the product's tuned ones, as every other caller of mpc_settings gets: the parameters
+# override the whole MpcSettings, so Table 1 defaults here silently replaced TUNED_MPC in the process.
 _Q: Any = TUNED_MPC["Q"]
 _S: Any = TUNED_MPC["S"]
 _R: Any = TUNED_MPC["R"]
