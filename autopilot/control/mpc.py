@@ -91,12 +91,13 @@ class Backend(enum.Enum):
     DAQP = "daqp"
     ANALYTIC = "analytic"  # unconstrained eq. 31; the applied command is then clipped to the limits
     GI = "gi"  # Goldfarb-Idnani dual active set, compiled for eq. 32's rows (autopilot.control.gi.GiSolver)
-    RICCATI = "riccati"  # stage-wise interior point, O(N) (autopilot.control.riccati.RiccatiSolver)
+    RICCATI = "riccati"  # stage-wise active set + interior point, O(N) (autopilot.control.riccati.RiccatiSolver)
     AUTO = "auto"  # GI below RICCATI_MIN_HORIZON, RICCATI from there on: the faster of the two (measured)
 
 
-RICCATI_MIN_HORIZON = 50
-"""Backend.AUTO picks RICCATI from this horizon on (docs/performance.md: GI's condensed tick grows like N²)."""
+RICCATI_MIN_HORIZON = 20
+"""Backend.AUTO picks RICCATI from this horizon on (docs/benchmarks.md: GI's condensed tick grows like N², and
+with its warm-started active set RICCATI was faster from N = 20 on in both bench windows; 50 before it)."""
 
 
 def resolve_backend(backend: Backend, horizon: int) -> Backend:
@@ -148,8 +149,8 @@ class MpcSettings:
     backend: Backend = Backend.AUTO
     """QP backend. AUTO (the default) runs GI (compiled Goldfarb-Idnani: exact on the active set, and with a
     the REMUS model the whole tick is one compiled call, autopilot.control.tick) below
-    RICCATI_MIN_HORIZON and the stage-wise RICCATI interior point from there on. DAQP gives the same
-    solutions."""
+    RICCATI_MIN_HORIZON and the stage-wise RICCATI solver (active set, then interior point) from there on.
+    DAQP gives the same solutions."""
     schedule_iterations: int = 1
     """Schedule/solve passes per tick; 1 = the paper (schedule from the previous plan shifted), more passes
     re-schedule along the plan just solved before accepting it."""
@@ -262,7 +263,7 @@ class LpvMpc:
 
     With the GI backend and the REMUS model, a tick is one compiled call (control.tick; two with
     a deadline); its time is reported as ``solve_us`` (``build_us`` = 0). With RICCATI nothing is condensed:
-    ``build_us`` is the schedule, ``solve_us`` the stage-wise interior point.
+    ``build_us`` is the schedule, ``solve_us`` the stage-wise solve.
     """
 
     def __init__(
