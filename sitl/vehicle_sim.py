@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import sys
 import time
 from collections.abc import Callable
@@ -54,6 +55,7 @@ class VehicleSim:
         self.stats = self.sim.stats
         self._sent_wall = 0.0
         self._stepped_wall = 0.0  # wall time of the last step taken (busy polling only while they come)
+        self._grid_wall = math.nan  # real time: wall time the current step began, on a fixed 10 ms grid
 
     def _publish(self) -> None:
         self.link.send_many(self.sim.frames)  # one datagram (or one payload per channel) per step
@@ -114,7 +116,13 @@ class VehicleSim:
 
     def _realtime_step(self, stop: Callable[[], bool]) -> None:
         sim = self.sim
-        deadline = time.monotonic() + DT_S
+        # Steps begin on a fixed grid (not "now + 10 ms", which drifts by the step's own cost to ~0.9x real time);
+        # a step that begins more than a period late restarts the grid (the lost time is not caught up in a burst).
+        now = time.monotonic()
+        if not now - self._grid_wall < DT_S:
+            self._grid_wall = now
+        deadline = self._grid_wall + DT_S
+        self._grid_wall = deadline
         sim.prepare()
         self._publish()
         answered = False
