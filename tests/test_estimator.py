@@ -162,6 +162,18 @@ def test_exploding_covariance_is_unhealthy() -> None:
     assert not est.healthy and est.reason is not None and "trace" in est.reason
 
 
+@pytest.mark.parametrize(("index", "value", "word"), [(U, 40.0, "speed"), (R, -30.0, "rate")])
+def test_an_estimate_beyond_the_vehicles_envelope_is_unhealthy(index: int, value: float, word: str) -> None:
+    """A filter started from implausible sensor values (a fuzzed HIL_SENSOR did it) has a small P and would pass
+    the trace bound while its state runs away (1e22 seen); the envelope check ends it at once."""
+    x0 = X0.copy()
+    x0[index] = value
+    est = Estimator(VEH, x0=x0)
+    assert not est.healthy and est.reason is not None and word in est.reason
+    est.reset(X0)
+    assert est.healthy
+
+
 def test_persistent_gate_rejections_are_unhealthy() -> None:
     est = _converged()
     for _ in range(est.settings.reject_streak_max):

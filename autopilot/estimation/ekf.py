@@ -355,6 +355,11 @@ class Estimator:
             return "covariance is not finite"
         if trace > self.settings.max_cov_trace:
             return f"covariance trace {trace:.3g} above {self.settings.max_cov_trace:.3g}"
+        s = self.settings
+        if max(abs(x[U]), abs(x[U + 1]), abs(x[U + 2])) > s.max_speed_m_s:
+            return f"speed estimate beyond {s.max_speed_m_s:g} m/s"
+        if max(abs(x[P]), abs(x[P + 1]), abs(x[P + 2])) > s.max_rate_rad_s:
+            return f"rate estimate beyond {s.max_rate_rad_s:g} rad/s"
         for sensor, stats in self._stats.items():
             if stats.streak >= self.settings.reject_streak_max:
                 return f"{sensor.value}: {stats.streak} consecutive measurements above the NIS gate"

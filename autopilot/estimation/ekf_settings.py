@@ -103,6 +103,11 @@ class EkfSettings:
     """Consecutive gated-out measurements of one sensor after which the filter is declared diverged."""
     max_cov_trace: float = 100.0
     """Bound on the trace of P without the unobserved x, y (mixed SI units); above it the filter has diverged."""
+    max_speed_m_s: float = 10.0
+    """Bound on each body velocity |u|, |v|, |w| (m/s; the REMUS 100 tops out near 2.5): beyond it the estimate is
+    not of this vehicle (a diverged filter, or one started from implausible sensor values) however small P is."""
+    max_rate_rad_s: float = 6.0
+    """Bound on each body rate |p|, |q|, |r| (rad/s), likewise."""
 
     def __post_init__(self) -> None:
         for f in dataclasses.fields(self):
