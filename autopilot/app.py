@@ -190,6 +190,7 @@ class Autopilot:
         if self._params_dirty and wall - self._params_saved_wall >= PARAM_SAVE_MIN_INTERVAL_S:
             self._save_params(wall)
         self.station.heartbeat_due(wall)
+        self.station.ftp_pump()
         if self.cfg.telemetry_clock == "wall":
             self.station.send_streams(wall)
 

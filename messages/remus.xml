@@ -84,6 +84,15 @@
       <field type="uint32_t" name="custom_mode">A bitfield for use for autopilot-specific flags</field>
       <field type="uint32_t" name="intended_custom_mode" invalid="0">The custom_mode of the mode that was last commanded by the user. 0 indicates the intended custom mode is unknown/not supplied</field>
     </message>
+    <!-- COMPONENT_METADATA as MAVLink's common.xml defines it (id 397, CRC extra 182, 108 bytes; the pymavlink
+         pinned here ships a common.xml without it): the component metadata protocol QGroundControl reads.
+         Drop it when the pinned common.xml has it. -->
+    <message id="397" name="COMPONENT_METADATA">
+      <description>Component metadata message, which may be requested using MAV_CMD_REQUEST_MESSAGE. This contains the MAVLink FTP URI and CRC for the component's general metadata file. The file must be hosted on the component, and may be xz compressed. The file CRC can be used for file caching. The general metadata file can be read to get the locations of other metadata files (COMP_METADATA_TYPE) and translations, which may be hosted either on the vehicle or the internet.</description>
+      <field type="uint32_t" name="time_boot_ms" units="ms">Timestamp (time since system boot).</field>
+      <field type="uint32_t" name="file_crc">CRC32 of the general metadata file.</field>
+      <field type="char[100]" name="uri">MAVLink FTP URI for the general metadata file (COMP_METADATA_TYPE_GENERAL), which may be compressed with xz. The file contains general component metadata, and may contain URI links for additional metadata (see COMP_METADATA_TYPE). The information is static from boot, and may be generated at compile time. The string needs to be zero terminated.</field>
+    </message>
     <message id="42000" name="REMUS_MPC_STATUS">
       <description>Autopilot to GCS: health of the model predictive controller, one per control step (decimated to the stream rate). No standard message reports QP solve time, iterations, solver outcome or the active controller.</description>
       <field type="uint64_t" name="time_usec" units="us">Vehicle time of the control step (the lockstep clock in simulation).</field>

@@ -1,5 +1,5 @@
 """The ground-station protocol without sockets: stream builders and their schedule, status text and rejection
-rate limiting, the FTP NAK, routing by target and owner."""
+rate limiting, FTP and component metadata through the station, routing by target and owner."""
 
 from __future__ import annotations
 
@@ -10,7 +10,8 @@ import pytest
 
 from autopilot.app import AppConfig, controller_builder
 from autopilot.control.factory import Kind
-from autopilot.gcs.ftp import FTP_ERR_FILE_NOT_FOUND, FTP_ERR_UNKNOWN_COMMAND, FTP_NAK, ftp_nak
+from autopilot.gcs.component_metadata import GENERAL_FILE
+from autopilot.gcs.ftp import ERR_FILE_NOT_FOUND, ERR_UNKNOWN_COMMAND, FTP_ACK, FTP_NAK
 from autopilot.gcs.position import Origin, geodetic_from_ned
 from autopilot.gcs.protocol import GroundStation
 from autopilot.gcs.status import REJECT_TEXT_PERIOD_S, StatusReporter
@@ -148,14 +149,30 @@ def ftp_request(opcode: int, seq: int = 7, session: int = 2) -> Message:
     )
 
 
-@pytest.mark.parametrize(("opcode", "error"), [(4, FTP_ERR_FILE_NOT_FOUND), (5, FTP_ERR_UNKNOWN_COMMAND)])
-def test_ftp_is_refused_with_a_nak_answering_the_request(opcode: int, error: int) -> None:
-    nak = ftp_nak(ftp_request(opcode))
-    assert nak is not None
+@pytest.mark.parametrize(("opcode", "error"), [(6, ERR_FILE_NOT_FOUND), (7, ERR_UNKNOWN_COMMAND)])
+def test_ftp_writes_are_refused_with_a_nak_answering_the_request(opcode: int, error: int) -> None:
+    gs, out, _ = station()
+    gs.on_message(ftp_request(opcode))
+    (nak,) = out.sent
     p = list(nak.payload)
     assert p[:6] == [8, 0, 2, FTP_NAK, 1, opcode] and p[12] == error
     assert (nak.target_system, nak.target_component) == (255, 190)
-    assert ftp_nak(ftp_request(FTP_NAK)) is None  # replies are never answered
+    gs.on_message(ftp_request(FTP_NAK))
+    assert len(out.sent) == 1  # replies are never answered
+
+
+def test_component_metadata_is_requested_and_its_file_opened_over_ftp() -> None:
+    gs, out, _ = station()
+    gs.on_message(from_gcs(command(mav.MAV_CMD_REQUEST_MESSAGE, 397.0)))
+    assert out.kinds() == ["COMMAND_ACK", "COMPONENT_METADATA"] and out.sent[0].result == mav.MAV_RESULT_ACCEPTED
+    uri = out.sent[1].uri
+    assert uri == f"mftp:///{GENERAL_FILE}" and out.sent[1].file_crc == gs.metadata.general_crc
+    path = list(uri.removeprefix("mftp://").encode())
+    payload = [7, 0, 0, 4, len(path), 0, 0, 0, 0, 0, 0, 0, *path]
+    gs.on_message(from_gcs(mav.message("FILE_TRANSFER_PROTOCOL", target_network=0, target_system=1,
+                                       target_component=1, payload=payload + [0] * (251 - len(payload)))))  # fmt: skip
+    ack = list(out.sent[-1].payload)
+    assert ack[3] == FTP_ACK and int.from_bytes(bytes(ack[12:16]), "little") == len(gs.metadata.files[GENERAL_FILE])
 
 
 def test_messages_for_another_system_are_ignored() -> None:

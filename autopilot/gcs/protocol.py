@@ -1,18 +1,19 @@
 """The ground-station protocol over the vehicle core: routing by target and owner, COMMAND_LONG, setpoints, the
-parameter protocol, telemetry streams and the FTP NAK. It sends on the GCS connection it is given and owns no
-clock but the wall time the shell passes in."""
+parameter protocol, telemetry streams, component metadata and its read-only FTP server. It sends on the GCS
+connection it is given and owns no clock but the wall time the shell passes in."""
 
 from __future__ import annotations
 
 from collections.abc import Callable
 
 from autopilot.gcs.commands import CommandParamError, command_params, params_of_command_int
-from autopilot.gcs.ftp import ftp_nak
+from autopilot.gcs.component_metadata import ComponentMetadata
+from autopilot.gcs.ftp import FtpServer
 from autopilot.gcs.mode_messages import available_modes
 from autopilot.gcs.position import Origin
 from autopilot.gcs.profiles import StreamProfile
 from autopilot.gcs.status import StatusReporter
-from autopilot.gcs.streams import NEEDS_ORIGIN, STREAMS, LinkErrors, StreamContext, StreamSchedule
+from autopilot.gcs.streams import NEEDS_ORIGIN, STREAMS, VERSION, LinkErrors, StreamContext, StreamSchedule
 from autopilot.manager.core import StepAnswer, VehicleCore
 from autopilot.manager.modes import ModeRequestError, requested_mode, sticks_from_manual_control, sticks_from_rc
 from autopilot.manager.params import ParamError
@@ -70,6 +71,8 @@ class GroundStation:
         self._link_warning = link_warning
         self._heard = False
         self._twin_warned = False
+        self.metadata = ComponentMetadata.build(".".join(map(str, VERSION)))
+        self.ftp = FtpServer(self.metadata.files)
         self._handlers: dict[str, Callable[[Message], None]] = {
             "COMMAND_LONG": self._on_command,
             "COMMAND_INT": self._on_command_int,
@@ -237,6 +240,9 @@ class GroundStation:
             self._ack(m, mav.MAV_RESULT_ACCEPTED)
             for msg in msgs:
                 self.conn.send(msg)
+        elif name == "COMPONENT_METADATA":
+            self._ack(m, mav.MAV_RESULT_ACCEPTED)
+            self.conn.send(self.metadata.message(wire.boot_ms(self.core.time_usec())))
         elif name in STREAMS and name not in self._unavailable:
             self._ack(m, mav.MAV_RESULT_ACCEPTED)
             self.send_message(name)
@@ -345,9 +351,23 @@ class GroundStation:
         self.conn.send(mav.message("LOG_ENTRY", id=0, num_logs=0, last_log_num=0, time_utc=0, size=0))
 
     def _on_ftp(self, m: Message) -> None:
-        nak = ftp_nak(m)
-        if nak is not None:
-            self.conn.send(nak)
+        reply = self.ftp.handle(bytes(m.payload), mav.source(m))
+        if reply is not None:
+            self._send_ftp(reply, mav.source(m))
+        self.ftp_pump()
+
+    def _send_ftp(self, payload: bytes, to: tuple[int, int]) -> None:
+        self.conn.send(
+            mav.message(
+                "FILE_TRANSFER_PROTOCOL", target_network=0, target_system=to[0], target_component=to[1],
+                payload=list(payload),
+            )
+        )  # fmt: skip
+
+    def ftp_pump(self) -> None:
+        """The next few packets of a running FTP burst (bounded: called once per loop pass)."""
+        for payload, to in self.ftp.pump():
+            self._send_ftp(payload, to)
 
     # ---------------------------------------------------------------- telemetry
     def send_message(self, name: str) -> None:

@@ -1,6 +1,7 @@
 """The real third-party client: MAVSDK 4 (the C++ library behind ctypes, installed by the `gcs` extra) connects to
 the real autopilot + `sitl vehicle` pair on loopback and does what an operator's script does with it: telemetry,
-the parameter protocol (float and int), arm, speed, mode, disarm. Answers must be what MAVSDK expects, so that an
+the parameter protocol (float and int), arm, speed, mode, disarm, and the component metadata downloaded over
+MAVLink FTP (MAVSDK's ftp plugin, plain and burst reads). Answers must be what MAVSDK expects, so that an
 unmodified MAVSDK program flies the vehicle.
 
 One pair and one MAVSDK instance serve the whole module (starting them costs seconds); the tests run in file
@@ -9,6 +10,7 @@ order and each leaves the vehicle disarmed."""
 from __future__ import annotations
 
 import contextlib
+import json
 import threading
 import time
 from collections.abc import Callable, Iterator
@@ -19,11 +21,14 @@ from typing import Any
 import mavsdk
 import pytest
 from mavsdk.plugins.action.action import Action, ActionError
+from mavsdk.plugins.ftp.ftp import Ftp, FtpResult
 from mavsdk.plugins.info.info import Info
 from mavsdk.plugins.manual_control.manual_control import ManualControl
 from mavsdk.plugins.param.param import Param, ParamError
 from mavsdk.plugins.telemetry.telemetry import Telemetry
 
+from autopilot.gcs.component_metadata import GENERAL_FILE, PARAMETER_FILE, ComponentMetadata
+from autopilot.gcs.streams import VERSION
 from autopilot.manager.params import SPECS
 from messages import mav
 from sitl.procrun import free_port
@@ -157,3 +162,31 @@ def test_arms_sets_speed_changes_mode_and_disarms(rig: Rig) -> None:
         with contextlib.suppress(ActionError):
             rig.action.disarm()
     _first(rig.telemetry, "armed", lambda armed: armed is False)
+
+
+def _download(ftp: Any, remote: str, local_dir: Path, use_burst: bool, timeout_s: float = 30.0) -> bytes:
+    """`remote` downloaded by MAVSDK's FTP client into `local_dir`; its bytes."""
+    done: list[FtpResult] = []
+    event = threading.Event()
+
+    def on_progress(result: FtpResult, _data: Any, _user_data: Any) -> None:
+        if result != FtpResult.NEXT:
+            done.append(result)
+            event.set()
+
+    ftp.download_async(remote, str(local_dir), use_burst, on_progress)
+    assert event.wait(timeout_s), f"download of {remote} did not finish within {timeout_s} s"
+    assert done == [FtpResult.SUCCESS]
+    return (local_dir / Path(remote).name).read_bytes()
+
+
+@pytest.mark.parametrize("use_burst", [False, True], ids=["read", "burst"])
+def test_downloads_the_component_metadata_over_ftp(rig: Rig, tmp_path: Path, use_burst: bool) -> None:
+    expected = ComponentMetadata.build(".".join(map(str, VERSION))).files
+    ftp = Ftp(rig.system)
+    general = _download(ftp, f"/{GENERAL_FILE}", tmp_path, use_burst)
+    assert general == expected[GENERAL_FILE]
+    (entry,) = json.loads(general)["metadataTypes"]
+    parameters = _download(ftp, entry["uri"].removeprefix("mftp://"), tmp_path, use_burst)
+    assert parameters == expected[PARAMETER_FILE]
+    assert {p["name"] for p in json.loads(parameters)["parameters"]} == {s.name for s in SPECS}
