@@ -34,7 +34,8 @@ CAPABILITIES = (
     | mav.MAV_PROTOCOL_CAPABILITY_MAVLINK2
 )
 """What AUTOPILOT_VERSION advertises: parameters (integers bytewise), COMMAND_INT, attitude-target setpoints,
-MAVLink 2; no MAVLink FTP, no missions."""
+MAVLink 2; no missions. The read-only FTP server (component metadata) is not advertised: a client that sees the
+FTP bit may try it for parameters too."""
 
 
 def _package_version() -> tuple[int, int, int]:
