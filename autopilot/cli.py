@@ -9,7 +9,7 @@ import sys
 from autopilot import cliargs
 from autopilot.app import AppConfig, Autopilot, ControllerHook
 from autopilot.cliargs import InputError, OneLineParser
-from autopilot.control.factory import Kind
+from autopilot.control.factory import Kind, params_check
 from autopilot.gcs.position import Origin, parse_origin
 from autopilot.gcs.profiles import PROFILES, link_kind
 from autopilot.links.signing import GCS_LINK_ID, SIGNING_ALLOW_UNSIGNED, SigningKeyError, load_signing_key
@@ -212,7 +212,7 @@ def _main(argv: list[str], configure_controller: ControllerHook | None) -> int:
     vehicle = load_vehicle(args.vehicle_file)
     if args.ballast_n is not None:
         vehicle = vehicle.with_ballast(args.ballast_n)
-    params = ParamTable(vehicle, Kind(args.controller))
+    params = ParamTable(Kind(args.controller), params_check(vehicle))
     if args.param_file is not None:
         params = load_params(args.param_file, params)
     cfg = AppConfig(

@@ -19,7 +19,7 @@ mismatch20 angle and RMSE bounds.
     .venv/bin/python scripts/tune.py [--budget 60] [--only pid|lpv-mpc] [--json]
 
 prints the start and best objective per controller and the chosen values; they are written by hand into
-PidSettings (autopilot/control/pid.py) and TUNED_MPC (autopilot/control/factory.py).
+PidSettings (autopilot/control/pid.py) and TUNED_MPC (autopilot/control/mpc.py).
 """
 
 from __future__ import annotations

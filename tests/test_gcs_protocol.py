@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from autopilot.app import AppConfig, controller_builder
-from autopilot.control.factory import Kind
+from autopilot.control.factory import Kind, params_check
 from autopilot.gcs.component_metadata import GENERAL_FILE
 from autopilot.gcs.ftp import ERR_FILE_NOT_FOUND, ERR_UNKNOWN_COMMAND, FTP_ACK, FTP_NAK
 from autopilot.gcs.position import Origin, geodetic_from_ned
@@ -46,7 +46,7 @@ class Clock:
 def station() -> tuple[GroundStation, Outbox, list[StepAnswer]]:
     out, answers = Outbox(), []
     status = StatusReporter(out.send, Clock())
-    params = ParamTable(VEHICLE, Kind.PID)
+    params = ParamTable(Kind.PID, params_check(VEHICLE))
     core = VehicleCore(VEHICLE, params, status, controller_builder(AppConfig(vehicle=VEHICLE, params=params)))
     gs = GroundStation(
         core,

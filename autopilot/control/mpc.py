@@ -211,6 +211,16 @@ class MpcSettings:
 # Controller
 
 
+TUNED_MPC: dict[str, tuple[float, float, float]] = {
+    "Q": (0.1599, 2.0, 0.2621),
+    "S": (8.088, 7.393, 0.9987),
+    "R": (0.1583, 0.08313, 0.0344),
+}
+"""The product's LPV-MPC weights (diagonals), chosen by scripts/tune.py on the tuning scenarios with the same
+budget as the PID's gains (docs/evaluation.md); the paper's Table 1 values are MpcSettings' own defaults and the
+scenario paper_table1."""
+
+
 @dataclass(slots=True)
 class MpcOutput:
     """One controller tick. ``u``/``du`` are what to apply: finite, within u_min/u_max and |Δu| ≤ Δu_max."""
