@@ -1,5 +1,6 @@
-"""What ground stations ask for at connect time: AUTOPILOT_VERSION, and MAVLink FTP (not offered: NAK at once so
-that they fall back to the parameter protocol without waiting). The autopilot core in-process."""
+"""What ground stations ask for at connect time: AUTOPILOT_VERSION, and MAVLink FTP (read-only component metadata:
+anything else is NAKed at once so that they fall back to the parameter protocol without waiting). The autopilot
+core in-process."""
 
 from __future__ import annotations
 
@@ -46,7 +47,9 @@ def ftp(seq: int, session: int, opcode: int) -> Message:
     return mav.message("FILE_TRANSFER_PROTOCOL", target_network=0, target_system=1, target_component=1, payload=payload)
 
 
-@pytest.mark.parametrize(("opcode", "error"), [(4, 10), (3, 10), (5, 7), (1, 7)])  # OpenFileRO, ListDir, Read, ...
+# OpenFileRO of no file: FileNotFound; Read and Terminate of a session never opened: InvalidSession; CreateFile:
+# FileNotFound; WriteFile: UnknownCommand
+@pytest.mark.parametrize(("opcode", "error"), [(4, 10), (5, 4), (1, 4), (6, 10), (7, 7)])
 def test_ftp_requests_get_an_immediate_nak(core: tuple[Autopilot, FakeGcs], opcode: int, error: int) -> None:
     app, gcs = core
     app.on_gcs(from_gcs(ftp(0xFFFF, 3, opcode)))
