@@ -125,7 +125,7 @@ class Autopilot:
         self._params_dirty = False
         self._params_saved_wall = -PARAM_SAVE_MIN_INTERVAL_S
         self.frames = SensorStepAssembler()
-        self.intake = GcsIntake(gcs, self.on_gcs, self._vehicle_first, time.monotonic)
+        self.intake = GcsIntake(gcs, self.on_gcs, self._vehicle_first, time.monotonic, lockstep=not cfg.realtime)
         self._sensor_wall = time.monotonic()
         self._hello_wall = 0.0
         self._hello_seq = 0

@@ -6,7 +6,14 @@ from __future__ import annotations
 import numpy as np
 
 from autopilot.estimation.readiness import CONVERGE_WINDOW_S
-from autopilot.gcs.intake import GCS_BUDGET_S, GCS_FLOOD_WINDOWS, GCS_SLICE_READS, GCS_WINDOW_S, GcsIntake
+from autopilot.gcs.intake import (
+    GCS_BUDGET_S,
+    GCS_FLOOD_WINDOWS,
+    GCS_SLICE_READS,
+    GCS_WINDOW_S,
+    LOCKSTEP_READS_PER_PASS,
+    GcsIntake,
+)
 from autopilot.watchdog import STALL_WALL_S, StallDetector
 from messages import mav
 from messages.mav import Message
@@ -37,12 +44,26 @@ class Backlog:
         return k
 
 
-def _intake(conn: Backlog, log: list[str]) -> GcsIntake:
+def _intake(conn: Backlog, log: list[str], lockstep: bool = False) -> GcsIntake:
     def handle(_m: Message) -> None:
         conn.now += HANDLE_S
         log.append("gcs")
 
-    return GcsIntake(conn, handle, lambda: log.append("vehicle"), lambda: conn.now)
+    return GcsIntake(conn, handle, lambda: log.append("vehicle"), lambda: conn.now, lockstep=lockstep)
+
+
+def test_lockstep_input_is_never_interleaved_with_a_step_nor_dropped_however_long_it_takes() -> None:
+    """The vehicle waits for the autopilot in lockstep: a pass answers its share of GCS input before the vehicle
+    link is looked at again, whatever the wall clock says, so a run does not depend on the machine's load (the
+    budgeted intake made the lockstep byte-identity tests fail)."""
+    conn, log = Backlog(5 * LOCKSTEP_READS_PER_PASS), []
+    intake = _intake(conn, log, lockstep=True)
+    passes = 0
+    while conn.waiting:
+        assert intake.serve() == 0
+        passes += 1
+    assert passes == 5 and log == ["gcs"] * (5 * LOCKSTEP_READS_PER_PASS)
+    assert conn.discarded == 0 and intake.count.dropped == 0
 
 
 def test_a_burst_over_the_budget_waits_for_the_next_window() -> None:

@@ -23,6 +23,10 @@ GCS_FLOOD_WINDOWS = 10
 flood, 0.1 s): a short burst behind one slow answer waits for the next window instead."""
 GCS_DROP_READS = 2000
 """At most this many datagrams dropped undecoded per loop pass once the window's budget is spent."""
+LOCKSTEP_READS_PER_PASS = 32
+"""Lockstep: GCS datagrams read per loop pass, all answered before the vehicle link is looked at again. The
+vehicle waits for the autopilot there (no deadline to protect), and input is never interleaved with a sensor
+step by the wall clock or dropped, so that a run is the same byte for byte however the machine is loaded."""
 
 
 class GcsInput(Protocol):
@@ -53,9 +57,11 @@ class GcsIntake:
         vehicle_first: Callable[[], None],
         clock: Callable[[], float],
         budget_s: float = GCS_BUDGET_S,
+        lockstep: bool = False,
     ) -> None:
         self.conn, self.handle, self.vehicle_first, self.clock = conn, handle, vehicle_first, clock
         self.budget_s = budget_s
+        self.lockstep = lockstep
         self.count = IntakeCounts()
         self._window = -GCS_WINDOW_S
         self._spent = 0.0
@@ -63,7 +69,13 @@ class GcsIntake:
         self._streak = 0
 
     def serve(self) -> int:
-        """One pass: GCS input until the window's budget is spent or none waits; returns the datagrams dropped."""
+        """One pass: GCS input until the window's budget is spent or none waits; returns the datagrams dropped.
+        Lockstep: up to LOCKSTEP_READS_PER_PASS datagrams, nothing dropped."""
+        if self.lockstep:
+            msgs, more = self.conn.poll_budget(LOCKSTEP_READS_PER_PASS)
+            self._answer(msgs)
+            self.count.budget_hits += more
+            return 0
         start = self.clock()
         if start - self._window >= GCS_WINDOW_S:
             self._streak = self._streak + 1 if self._hit else 0
