@@ -7,7 +7,7 @@ from typing import Any
 
 import numpy as np
 import pytest
-from hypothesis import given, settings
+from hypothesis import example, given, settings
 from hypothesis import strategies as st
 
 from autopilot.control.condense import condense_reference
@@ -101,6 +101,7 @@ def test_riccati_equals_gi_and_daqp_feasible_cost_is_j(seed: int, nx: int, nu: i
     horizon=st.integers(1, 15),
     change=st.sampled_from([0.0, 1e-3, 0.1, 1.0]),
 )
+@example(seed=195, nx=4, nu=1, horizon=13, change=0.0)  # a degenerate problem the interior point stalled on
 def test_a_solve_after_earlier_solves_equals_a_fresh_one(
     seed: int, nx: int, nu: int, horizon: int, change: float
 ) -> None:
@@ -123,6 +124,21 @@ def test_a_solve_after_earlier_solves_equals_a_fresh_one(
     np.testing.assert_allclose(again.x, gi.x, atol=1e-6 * scale)
     np.testing.assert_allclose(again.x, fresh.x, atol=2e-6 * scale)
     assert again.cost == pytest.approx(gi.cost + c0, rel=1e-7, abs=1e-9)
+
+
+def test_a_stalled_interior_point_is_rescued_by_the_condensed_problem() -> None:
+    """Hypothesis found it: with the reference shifted one stage the problem is degenerate (bounds active with
+    zero multipliers), the active-set method gives up and the interior point's complementarity cycles (μ 2.5e-5 ↔
+    5.6e-5) until its iteration limit. The solver then solves the condensed problem with GI: the optimum, counted."""
+    pb = random_stage_problem(195, 4, 1, 13)
+    pb["r"] = np.vstack([pb["r"][1:], pb["r"][-1:]])
+    Q, S, R = pb["weights"]
+    ric = RiccatiSolver(4, 1, 13, pb["tracked"], Q, S, R)
+    res = ric.solve(pb["Ad"], pb["Bd"], pb["x_aug"], pb["r"], *pb["bounds"], None)
+    _, gi, _, c0 = solve_both(pb)
+    assert ric.rescues == 1 and res.status is SolveStatus.OK
+    np.testing.assert_allclose(res.x, gi.x, atol=1e-9)
+    assert res.cost == pytest.approx(gi.cost + c0, rel=1e-9)
 
 
 def test_an_active_set_solution_is_on_its_bounds_exactly() -> None:

@@ -28,6 +28,10 @@ right sign. Otherwise the violated bounds join and the wrongly signed leave (at 
 interior point solves from scratch. A KKT point of a strictly convex QP is its unique optimum, so the guess
 changes the time, never the answer. With an empty guess the first set is the unconstrained optimum.
 
+On a degenerate problem the interior point can stall (its complementarity cycling, seen on one problem the
+property tests found); when it runs out of iterations the condensed problem is solved by GI's exact active set
+instead (O(N²) to condense, rare, counted in ``RiccatiSolver.rescues``), so a solve is INACCURATE only if that fails.
+
 Same optimum as GiSolver/DaqpSolver on the condensed problem to the interior point's tolerance (property-
 tested); an active-set solution sits on its bounds, an interior-point one strictly inside by about that
 tolerance.
@@ -42,6 +46,8 @@ import numpy as np
 from numba import njit
 from numpy.typing import NDArray
 
+from autopilot.control.condense import CondensedQp
+from autopilot.control.gi import GiSolver
 from autopilot.control.qp import QpResult, SolveStatus, count_active
 from autopilot.control.riccati_recursion import (
     factorise,
@@ -122,6 +128,10 @@ class RiccatiSolver:
         # 0 on its lower bound, 1 on its upper bound; and the multipliers (ν, the gradient's term) of those bounds.
         self._act = np.full(2 * N * nu, -1, dtype=np.int64)
         self._mult = np.zeros(2 * N * nu)
+        self._weights = (list(tracked), np.asarray(Q, dtype=np.float64), np.asarray(S, dtype=np.float64), self._R)
+        self._rescue: tuple[CondensedQp, GiSolver, Array] | None = None  # built on the first rescue
+        self.rescues = 0
+        """Solves the interior point did not finish and the condensed problem solved instead (see ``solve``)."""
 
     def solve(
         self,
@@ -144,12 +154,35 @@ class RiccatiSolver:
             self._ipm, self._keep, self._out, self._info, self._cost, self._act, self._mult,
         )  # fmt: skip
         flag, iterations = int(self._info[0]), int(self._info[1])
+        if flag == _ITER_LIMIT:
+            return self._rescued(Ad, Bd, x_aug, r, lb_box, ub_box, lb_cum, ub_cum, warm, iterations)
         if flag != _OK:
             self._act[:] = -1  # the next solve starts from no guess
-            status = SolveStatus.INACCURATE if flag == _ITER_LIMIT else SolveStatus.FAILED
-            return QpResult(np.full(N * nu, np.nan), status, iterations, math.nan, 0)
+            return QpResult(np.full(N * nu, np.nan), SolveStatus.FAILED, iterations, math.nan, 0)
         active = count_active(self._out, nu, lb_box, ub_box, lb_cum, ub_cum)
         return QpResult(self._out, SolveStatus.OK, iterations, float(self._cost[0]), active)
+
+    def _rescued(
+        self, Ad: Array, Bd: Array, x_aug: Array, r: Array, lb_box: Array, ub_box: Array, lb_cum: Array,
+        ub_cum: Array, warm: Array | None, iterations: int,
+    ) -> QpResult:  # fmt: skip
+        """The interior point ran out of iterations: on degenerate problems (bounds active with zero multipliers,
+        found by the property tests) its complementarity can stall far from the optimum. The same problem,
+        condensed (O(N²), milliseconds at N = 100) and solved by GI's exact active set, gives the optimum
+        instead; rare, and counted in ``rescues``. INACCURATE only if that fails too."""
+        N, nu = self._N, self._nu
+        self._act[:] = -1  # the next solve starts from no guess
+        if self._rescue is None:
+            tracked, Q, S, R = self._weights
+            self._rescue = (CondensedQp(N, self._nx, nu, tracked, Q, S, R), GiSolver(nu, N), np.zeros((N, self._nx)))
+        qp, gi, Ed = self._rescue
+        c0 = qp.build(Ad, Bd, Ed, x_aug, r)
+        res = gi.solve(qp.H, qp.f, lb_box, ub_box, lb_cum, ub_cum, warm)
+        if res.status is not SolveStatus.OK or not np.all(np.isfinite(res.x)):
+            return QpResult(np.full(N * nu, np.nan), SolveStatus.INACCURATE, iterations, math.nan, 0)
+        self.rescues += 1
+        self._out[:] = res.x
+        return QpResult(self._out, SolveStatus.OK, iterations + res.iterations, res.cost + c0, res.active_constraints)
 
 
 # ----------------------------------------------------------------------------------------------------------
@@ -492,7 +525,14 @@ def riccati_ipm(
         dual *= 1.0 - alpha
     _finish(stage, ns, nu, Hx, qx, R, c_ref, x, u, out, cost)
     info[0], info[1] = _OK, it + info[3]
-    # The next solve's guess: a bound is active where its multiplier exceeds its slack.
+    _guess_from_ipm(ipm, m, act, mult)  # the next solve's guess
+
+
+@njit(cache=True)
+def _guess_from_ipm(ipm: Array, m: int, act: IntArray, mult: Array) -> None:
+    """An active set from the interior point's iterate: a bound is active where its multiplier exceeds its
+    slack."""
+    sl, lam, bound = ipm[0], ipm[1], ipm[7]
     for v in range(2 * m):
         g = 0 if v < m else 2
         q = v % m
