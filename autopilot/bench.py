@@ -25,7 +25,8 @@ import json
 import math
 import sys
 import time
-from collections.abc import Sequence
+import tracemalloc
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import Any
 
@@ -55,6 +56,24 @@ DEADLINE_US = 10_000.0
 
 def _percentile(values: Array, q: float) -> float | None:
     return float(np.percentile(values, q)) if values.size else None
+
+
+def tick_allocations(tick: Callable[[int], object], warm: range, measured: range) -> tuple[float, int]:
+    """(net bytes left per tick, transient peak bytes) of `tick(k)` over the ticks `measured`, traced by
+    tracemalloc after the ticks `warm` (compilation, solver workspaces) and a full collection."""
+    for k in warm:
+        tick(k)
+    gc.collect()
+    tracemalloc.start()
+    try:
+        before, _ = tracemalloc.get_traced_memory()
+        tracemalloc.reset_peak()
+        for k in measured:
+            tick(k)
+        after, peak = tracemalloc.get_traced_memory()
+    finally:
+        tracemalloc.stop()
+    return (after - before) / len(measured), peak - before
 
 
 def window_stats(tick_us: Array, active: NDArray[np.bool_]) -> dict[str, Any]:

@@ -18,7 +18,6 @@ import platform
 import sys
 import tempfile
 import time
-import tracemalloc
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
@@ -45,6 +44,7 @@ from autopilot.bench import (  # noqa: E402
     compare_one,
     default_cases,
     nmpc_available,
+    tick_allocations,
     tick_stats,
     with_ratios,
 )
@@ -230,19 +230,8 @@ def hot_loop_memory(vehicle: Vehicle, states: np.ndarray, refs: np.ndarray) -> l
     for b in Backend:
         mpc = LpvMpc(RemusLpv(vehicle), mpc_settings(vehicle, {"backend": b}), TRACKED)
         mpc.reset(np.array([0.0, 0.0, 3.0]))
-        for k in range(100):
-            mpc.step(states[k, :9], refs[k])
-        gc.collect()
-        tracemalloc.start()
-        try:
-            before, _ = tracemalloc.get_traced_memory()
-            tracemalloc.reset_peak()
-            for k in range(100, 1100):
-                mpc.step(states[k, :9], refs[k])
-            after, peak = tracemalloc.get_traced_memory()
-        finally:
-            tracemalloc.stop()
-        rows.append({"backend": b.value, "net_bytes_per_tick": (after - before) / 1000, "peak_bytes": peak - before})
+        net, peak = tick_allocations(lambda k, m=mpc: m.step(states[k, :9], refs[k]), range(100), range(100, 1100))
+        rows.append({"backend": b.value, "net_bytes_per_tick": net, "peak_bytes": peak})
     return rows
 
 

@@ -10,7 +10,6 @@ import gc
 import importlib.util
 import json
 import sys
-import tracemalloc
 from pathlib import Path
 from types import FrameType
 from typing import Any
@@ -18,7 +17,7 @@ from typing import Any
 import numpy as np
 import pytest
 
-from autopilot.bench import GcPauses, main_bench, tick_stats, window_stats, with_windows
+from autopilot.bench import GcPauses, main_bench, tick_allocations, tick_stats, window_stats, with_windows
 from autopilot.control.factory import Kind, mpc_settings
 from autopilot.control.mpc import Backend, LpvMpc
 from autopilot.model.lpv import RemusLpv
@@ -250,20 +249,9 @@ def _inputs(n: int) -> tuple[np.ndarray, np.ndarray]:
 def test_step_allocates_nothing_large_per_tick(vehicle: Vehicle, backend: Backend) -> None:
     mpc = _mpc(vehicle, 10, backend)
     x, ref = _inputs(1100)
-    for k in range(100):  # compile, set up the solver workspace
-        mpc.step(x[k], ref[k])
-    gc.collect()
-    tracemalloc.start()
-    try:
-        before, _ = tracemalloc.get_traced_memory()
-        tracemalloc.reset_peak()
-        for k in range(100, 1100):
-            mpc.step(x[k], ref[k])
-        after, peak = tracemalloc.get_traced_memory()
-    finally:
-        tracemalloc.stop()
-    assert (after - before) / 1000 < 2048, f"net {(after - before) / 1000:.0f} B per tick"
-    assert peak - before < 64 * 1024, f"transient peak {peak - before} B"  # one tick's temporaries, not a log
+    net, peak = tick_allocations(lambda k: mpc.step(x[k], ref[k]), range(100), range(100, 1100))
+    assert net < 2048, f"net {net:.0f} B per tick"
+    assert peak < 64 * 1024, f"transient peak {peak} B"  # one tick's temporaries, not a log
 
 
 def _lines_executed(mpc: LpvMpc, x: np.ndarray, ref: np.ndarray) -> int:
