@@ -128,7 +128,11 @@ class RiccatiSolver:
         # 0 on its lower bound, 1 on its upper bound; and the multipliers (ν, the gradient's term) of those bounds.
         self._act = np.full(2 * N * nu, -1, dtype=np.int64)
         self._mult = np.zeros(2 * N * nu)
-        self._weights = (list(tracked), np.asarray(Q, dtype=np.float64), np.asarray(S, dtype=np.float64), self._R)
+        # The active-set method's workspace: the penalty per input (a constant), bounds to drop, chains' gallops.
+        self._rho = _AS_KAPPA * np.diag(self._R).copy()
+        self._drop = np.zeros(2 * N * nu, dtype=np.bool_)
+        self._gallop = np.zeros((3, 2 * nu), dtype=np.int64)
+        self._Q, self._S = np.asarray(Q, dtype=np.float64), np.asarray(S, dtype=np.float64)  # for the rescue
         self._rescue: tuple[CondensedQp, GiSolver, Array] | None = None  # built on the first rescue
         self.rescues = 0
         """Solves the interior point did not finish and the condensed problem solved instead (see ``solve``)."""
@@ -151,7 +155,8 @@ class RiccatiSolver:
             Ad, Bd, x_aug, r, self._tracked, self._Qs, self._R, lb_box, ub_box, lb_cum, ub_cum,
             warm if warm is not None else self._out, has_warm, self._tol, self._tol_mu, self._iter_limit,
             self._stage, self._Hx, self._P, self._L, self._W, self._x, self._u, self._vec, self._work, self._vu,
-            self._ipm, self._keep, self._out, self._info, self._cost, self._act, self._mult,
+            self._ipm, self._keep, self._out, self._info, self._cost, self._act, self._mult, self._rho,
+            self._drop, self._gallop,
         )  # fmt: skip
         flag, iterations = int(self._info[0]), int(self._info[1])
         if flag == _ITER_LIMIT:
@@ -173,8 +178,8 @@ class RiccatiSolver:
         N, nu = self._N, self._nu
         self._act[:] = -1  # the next solve starts from no guess
         if self._rescue is None:
-            tracked, Q, S, R = self._weights
-            self._rescue = (CondensedQp(N, self._nx, nu, tracked, Q, S, R), GiSolver(nu, N), np.zeros((N, self._nx)))
+            qp = CondensedQp(N, self._nx, nu, list(self._tracked), self._Q, self._S, self._R)
+            self._rescue = (qp, GiSolver(nu, N), np.zeros((N, self._nx)))
         qp, gi, Ed = self._rescue
         c0 = qp.build(Ad, Bd, Ed, x_aug, r)
         res = gi.solve(qp.H, qp.f, lb_box, ub_box, lb_cum, ub_cum, warm)
@@ -231,7 +236,8 @@ def _penalised_gradient(
 def _active_set(
     stage: Array, ns: int, nu: int, Hx: Array, qx: Array, R: Array, x: Array, u: Array, dx: Array, du: Array,
     gx: Array, gu: Array, w: Array, Du: Array, Dx: Array, P: Array, L: Array, W: Array, PM: Array, G: Array,
-    pv: Array, ipm: Array, act: IntArray, mult: Array, info: IntArray,
+    pv: Array, ipm: Array, act: IntArray, mult: Array, info: IntArray, rho: Array, drop: NDArray[np.bool_],
+    gallop: IntArray,
 ) -> int:  # fmt: skip
     """The primal-dual active-set method from the guess act (module docstring). Returns the number of sets tried
     when it ended on a KKT point (x̃, Δu in x, u, on their active bounds exactly; act, mult its active set and
@@ -241,9 +247,6 @@ def _active_set(
     m = N * nu
     nk = ns + nu
     bound, z = ipm[7], ipm[8]
-    rho = np.empty(nu)
-    for c in range(nu):
-        rho[c] = _AS_KAPPA * R[c, c]
     for v in range(2 * m):  # a guess on a missing bound (or a bound the problem no longer has) is dropped
         if act[v] >= 0 and not math.isfinite(bound[(0 if v < m else 2 * m) + act[v] * m + v % m]):
             act[v] = -1
@@ -253,9 +256,9 @@ def _active_set(
     gather(x, u, ns, nu, z)
     newton_gradient(Hx, qx, R, x, u, ipm, nk, nu, gx, gu, Du, Dx, False)
     dual_scale = max(1.0, np.max(np.abs(gx[:, :nk])), np.max(np.abs(gu)))
-    drop = np.zeros(2 * m, dtype=np.bool_)
+    drop[:] = False
     # Per chain (a variable's bounds over the stages): the stage the last drop ended at, its direction, its streak.
-    gallop = np.zeros((3, 2 * nu), dtype=np.int64)
+    gallop[:, :] = 0
     gallop[0, :] = -2
     for sets in range(1, _AS_SETS + 1):
         n_act = 0
@@ -319,7 +322,7 @@ def _active_set(
 
 
 @njit(cache=True)
-def _drop_galloping(act: IntArray, mult: Array, drop: Array, m: int, nu: int, gallop: IntArray) -> None:
+def _drop_galloping(act: IntArray, mult: Array, drop: NDArray[np.bool_], m: int, nu: int, gallop: IntArray) -> None:
     """Take the bounds marked in drop out of the active set. An arc of active bounds (one variable's bounds on
     consecutive stages) that was guessed too long loses one stage per set, each time at the end where the
     multiplier turned negative: a drop where the last one on the same chain ended, in the same direction,
@@ -383,7 +386,7 @@ def riccati_ipm(
     ub_box: Array, lb_cum: Array, ub_cum: Array, warm: Array, has_warm: bool, tol: float, tol_mu: float,
     iter_limit: int, stage: Array, Hx: Array, P: Array, L: Array, W: Array, xs: Array, us: Array, vec: Array,
     work: Array, vu: Array, ipm: Array, keep: IntArray, out: Array, info: IntArray, cost: Array, act: IntArray,
-    mult: Array,
+    mult: Array, rho: Array, drop: NDArray[np.bool_], gallop: IntArray,
 ) -> None:  # fmt: skip
     """RiccatiSolver's solve: the warm-started active set, then if needed the interior point; out = stacked ΔU,
     info = (flag, factorisations, kept x̃ components, active sets tried), cost[0] = J (eq. 21). act, mult: the
@@ -436,7 +439,8 @@ def riccati_ipm(
     # optimum, and a tick with no active constraint costs one recursion).
     _shift_stages(act, mult, N, nu)
     sets = _active_set(
-        stage, ns, nu, Hx, qx, R, x, u, dx, du, gx, gu, w, Du, Dx, P, L, W, PM, G, pv, ipm, act, mult, info
+        stage, ns, nu, Hx, qx, R, x, u, dx, du, gx, gu, w, Du, Dx, P, L, W, PM, G, pv, ipm, act, mult, info, rho,
+        drop, gallop,
     )  # fmt: skip
     info[3] = abs(sets)
     if sets > 0:

@@ -346,22 +346,21 @@ class Estimator:
         """Why the filter is unhealthy, or None when it is healthy."""
         if self._fault is not None:
             return self._fault
-        x, Pm = self._ekf.x, self._ekf.P
+        x, Pm, s = self._ekf.x, self._ekf.P, self.settings
         # x, y are dead-reckoned: their variance grows freely and stays out of the trace.
         trace = trace_if_finite(x, Pm, self._untraced)
         if math.isnan(trace):
             if not np.all(np.isfinite(x)):
                 return "state is not finite"
             return "covariance is not finite"
-        if trace > self.settings.max_cov_trace:
-            return f"covariance trace {trace:.3g} above {self.settings.max_cov_trace:.3g}"
-        s = self.settings
+        if trace > s.max_cov_trace:
+            return f"covariance trace {trace:.3g} above {s.max_cov_trace:.3g}"
         if max(abs(x[U]), abs(x[U + 1]), abs(x[U + 2])) > s.max_speed_m_s:
             return f"speed estimate beyond {s.max_speed_m_s:g} m/s"
         if max(abs(x[P]), abs(x[P + 1]), abs(x[P + 2])) > s.max_rate_rad_s:
             return f"rate estimate beyond {s.max_rate_rad_s:g} rad/s"
         for sensor, stats in self._stats.items():
-            if stats.streak >= self.settings.reject_streak_max:
+            if stats.streak >= s.reject_streak_max:
                 return f"{sensor.value}: {stats.streak} consecutive measurements above the NIS gate"
         return None
 
