@@ -160,10 +160,12 @@ class FtpServer:
 
     def pump(self) -> list[tuple[bytes, tuple[int, int]]]:
         """The next packets of the running burst (at most `burst_packets`), each with its destination."""
-        out: list[tuple[bytes, tuple[int, int]]] = []
         b = self._burst
+        if b is None:
+            return []  # every loop pass asks: nothing to build
+        out: list[tuple[bytes, tuple[int, int]]] = []
+        content = self.files[self.sessions[b.session]]
         while b is not None and len(out) < self.burst_packets:
-            content = self.files[self.sessions[b.session]]
             data = content[b.offset : b.offset + b.chunk]
             if not data:
                 pkt = FtpPacket(b.seq, b.session, FTP_NAK, 1, OP_BURST_READ_FILE, 0, b.offset, bytes([ERR_EOF]))

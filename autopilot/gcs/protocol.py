@@ -351,10 +351,10 @@ class GroundStation:
         self.conn.send(mav.message("LOG_ENTRY", id=0, num_logs=0, last_log_num=0, time_utc=0, size=0))
 
     def _on_ftp(self, m: Message) -> None:
-        reply = self.ftp.handle(bytes(m.payload), mav.source(m))
+        source = mav.source(m)
+        reply = self.ftp.handle(bytes(m.payload), source)
         if reply is not None:
-            self._send_ftp(reply, mav.source(m))
-        self.ftp_pump()
+            self._send_ftp(reply, source)  # a burst it started is sent by ftp_pump, once per loop pass
 
     def _send_ftp(self, payload: bytes, to: tuple[int, int]) -> None:
         self.conn.send(
