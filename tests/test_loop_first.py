@@ -14,6 +14,7 @@ from autopilot.gcs.intake import (
     LOCKSTEP_READS_PER_PASS,
     GcsIntake,
 )
+from autopilot.manager.modes import FlightMode
 from autopilot.watchdog import STALL_WALL_S, StallDetector
 from messages import mav
 from messages.mav import Message
@@ -137,3 +138,18 @@ def test_after_a_stall_the_core_commands_neutral_until_the_new_estimate_converge
     texts = [str(m.text) for m in gcs.sent if mav.msg_type(m) == "STATUSTEXT"]
     assert "failsafe: loop stalled 3.0 s" in texts and "failsafe cleared: estimator healthy" in texts
     assert core.count.stalls == 1
+
+
+def test_a_stall_takes_the_estimator_failsafes_action_surfacing_when_set() -> None:
+    """A stall enters the same estimator failsafe as an unhealthy filter, so FS_EST_ACTION 1 surfaces it too."""
+    app, gcs, _link = make_core()
+    for k in range(150):
+        for m in sensor_step(k):
+            app.on_vehicle(m)
+    core = app.core
+    core.set_param("FS_EST_ACTION", 1.0)
+    assert core.arm(True, True, (255, 190)).result == mav.MAV_RESULT_ACCEPTED
+    core.stalled(3.0)
+    texts = [str(m.text) for m in gcs.sent if mav.msg_type(m) == "STATUSTEXT"]
+    assert core.fs.estimator and core.pilot.mode is FlightMode.SURFACE
+    assert "failsafe: loop stalled 3.0 s" in texts and "failsafe: surfacing (mode SURFACE)" in texts

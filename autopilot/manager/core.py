@@ -250,12 +250,7 @@ class VehicleCore:
                 self.report.say(mav.MAV_SEVERITY_CRITICAL, fault)
         if out.failure is not None:
             if not self.fs.estimator:
-                self.fs.estimator = True
-                self.report.say(mav.MAV_SEVERITY_CRITICAL, f"failsafe: estimator unhealthy: {out.failure}"[:50])
-                latch = int(self.params["FS_EST_ACTION"]) == 1
-                if latch and self.armed and self.pilot.mode is not FlightMode.SURFACE:
-                    self.pilot.surface_latched(self.ekf.x)
-                    self.report.say(mav.MAV_SEVERITY_CRITICAL, "failsafe: surfacing (mode SURFACE)")
+                self._estimator_failsafe(f"failsafe: estimator unhealthy: {out.failure}")
         elif out.updated and self.fs.estimator and self.convergence.settled:  # re-initialised AND converged
             self.fs.estimator = False
             self.ctrl.reset(self.u_last)
@@ -298,9 +293,20 @@ class VehicleCore:
         self.u_last = np.zeros(3)
         self.ctrl.reset(self.u_last)
         self._last = None  # the next step is answered afresh, never as a repeat of one before the pause
-        if not self.fs.estimator:
-            self.fs.estimator = True
-        self.report.say(mav.MAV_SEVERITY_CRITICAL, f"failsafe: loop stalled {pause_s:.1f} s"[:50])
+        if self.fs.estimator:
+            self.report.say(mav.MAV_SEVERITY_CRITICAL, f"failsafe: loop stalled {pause_s:.1f} s"[:50])
+        else:
+            self._estimator_failsafe(f"failsafe: loop stalled {pause_s:.1f} s")
+
+    def _estimator_failsafe(self, why: str) -> None:
+        """Enter the estimator failsafe (neutral commands until the filter has converged again), saying why, and
+        surface if FS_EST_ACTION says so: one entry for an unhealthy filter and a stalled loop alike."""
+        self.fs.estimator = True
+        self.report.say(mav.MAV_SEVERITY_CRITICAL, why[:50])
+        latch = int(self.params["FS_EST_ACTION"]) == 1
+        if latch and self.armed and self.pilot.mode is not FlightMode.SURFACE:
+            self.pilot.surface_latched(self.ekf.x)
+            self.report.say(mav.MAV_SEVERITY_CRITICAL, "failsafe: surfacing (mode SURFACE)")
 
     def link_lost(self) -> None:
         """The shell saw the vehicle link go (peer token gone, or no sensor frame for a while)."""
