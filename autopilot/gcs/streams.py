@@ -17,7 +17,7 @@ from autopilot.gcs.profiles import OFF, StreamProfile
 from autopilot.manager.core import VehicleCore
 from autopilot.manager.modes import FlightMode
 from autopilot.model.kinematics import J1, euler_to_quaternion
-from autopilot.model.state import PHI, PSI, THETA, P, R, U, W, Z
+from autopilot.model.state import PHI, PSI, THETA, P, R, U, W, X, Y, Z
 from autopilot.model.vehicle import Limits
 from messages import mav, wire
 from messages.mav import Message
@@ -153,8 +153,8 @@ def local_position_ned(ctx: StreamContext) -> Message:
     return mav.message(
         "LOCAL_POSITION_NED",
         time_boot_ms=wire.boot_ms(ctx.core.time_usec()),
-        x=float(x[9]),
-        y=float(x[10]),
+        x=float(x[X]),
+        y=float(x[Y]),
         z=float(x[Z]),
         vx=float(v_ned[0]),
         vy=float(v_ned[1]),
@@ -176,8 +176,8 @@ def odometry(ctx: StreamContext) -> Message:
         time_usec=ctx.core.time_usec(),
         frame_id=mav.MAV_FRAME_LOCAL_NED,
         child_frame_id=mav.MAV_FRAME_BODY_FRD,
-        x=float(x[9]),
-        y=float(x[10]),
+        x=float(x[X]),
+        y=float(x[Y]),
         z=float(x[Z]),
         q=euler_to_quaternion(float(x[PHI]), float(x[THETA]), float(x[PSI])),
         vx=float(x[U]),
@@ -208,7 +208,7 @@ def global_position_int(ctx: StreamContext) -> Message:
     """The EKF's position placed from the origin: DEAD RECKONING (no GNSS under water), drifting with the DVL's
     and the heading's errors. alt is MSL (the origin's altitude minus depth), relative_alt is -depth (mm)."""
     origin, x = _origin(ctx), ctx.core.ekf.x
-    lat, lon, alt = geodetic_from_ned(origin, float(x[9]), float(x[10]), float(x[Z]))
+    lat, lon, alt = geodetic_from_ned(origin, float(x[X]), float(x[Y]), float(x[Z]))
     v_ned = J1(float(x[PHI]), float(x[THETA]), float(x[PSI])) @ x[U : W + 1]
     vx, vy, vz = (max(-32768, min(32767, round(100.0 * float(v)))) for v in v_ned)
     return mav.message(
