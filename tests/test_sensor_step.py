@@ -6,7 +6,8 @@ import math
 
 import numpy as np
 
-from autopilot.estimation.sensor_step import EstimatorFrontEnd, SensorStepAssembler
+from autopilot.estimation.ekf import Sensor
+from autopilot.estimation.sensor_step import EstimatorFrontEnd, SensorStep, SensorStepAssembler
 from autopilot.model.vehicle import load_vehicle
 from messages import mav, wire
 from messages.mav import Message
@@ -72,3 +73,44 @@ def test_the_front_end_initialises_from_attitude_then_predicts_with_the_lagged_t
     assert out.updated and out.residual is not None and math.isclose(out.residual.dt_s, 0.01)
     jump = offer_all(a, hil(t2 + 2_000_000))[-1]
     assert fe.estimate(jump, t2, np.zeros(3)).failure == "vehicle time jumped" and fe.needs_init  # type: ignore[arg-type]
+
+
+def _straight_run(fe: EstimatorFrontEnd, u_m_s: float, n: int) -> tuple[float, float]:
+    """A fresh front end on a vehicle found flying straight at u_m_s at trim thrust (where every simulated run
+    starts), the trim command sent every step: the largest |u estimate - u| and the largest |estimated current|."""
+    from autopilot.model.actuators import trim_position
+    from autopilot.model.plant import Plant
+    from sitl.sensors import SensorSuite
+
+    vehicle = load_vehicle().with_ballast(0.0)
+    x0 = np.zeros(12)
+    x0[0] = u_m_s
+    plant = Plant(vehicle)
+    state, sensors, command = plant.initial(x0), SensorSuite(seed=3), trim_position(vehicle, u_m_s)
+    prev: int | None = None
+    worst_u = 0.0
+    for k in range(n):
+        f = sensors.sample(k * 0.01, state.x)
+        assert f.gyro_rad_s is not None and f.depth_m is not None
+        dvl_m_s = f.dvl_m_s if f.dvl_valid else None
+        step = SensorStep(k * wire.STEP_USEC, f.gyro_rad_s, f.depth_m, f.attitude_rad, dvl_m_s)
+        assert fe.estimate(step, prev, np.zeros(3) if k == 0 else command).failure is None
+        prev = step.time_usec
+        worst_u = max(worst_u, abs(float(fe.ekf.x[0] - state.x[0])))
+        state = plant.step(state, command, 0.01)
+    return worst_u, float(np.hypot(*fe.ekf.current_ned[:2]))
+
+
+def test_a_fresh_front_end_starts_the_thrust_at_trim_and_invents_no_current() -> None:
+    """Nothing was sent yet, so the modelled actuators start where a run starts (fins centred, thrust at trim for
+    the initial speed), not at 0 N: at 2.2 m/s the thrust lag from 0 N left 7.8 N unexplained for ~0.3 s, the
+    filter invented a 3 m/s current, gated 14 DVL pings and put u 1.5 m/s off (eval_fast_light's process runs)."""
+    fe = EstimatorFrontEnd(load_vehicle().with_ballast(0.0))
+    worst_u, current = _straight_run(fe, 2.2, 300)
+    assert worst_u < 0.05 and current < 0.1, (worst_u, current)
+    assert fe.ekf.stats(Sensor.DVL).outliers == 0
+    assert math.isclose(fe.actuator_position[2], 7.84, abs_tol=0.05)  # trim at 2.2 m/s, held by the trim command
+    fe.forget_actuators()  # the vehicle restarted: its actuators are back at the start of its run
+    fe.needs_init = True
+    worst_u, _ = _straight_run(fe, 2.2, 50)
+    assert worst_u < 0.05

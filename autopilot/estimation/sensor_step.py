@@ -16,7 +16,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from autopilot.estimation.ekf import EkfSettings, Estimator, Sensor
-from autopilot.model.actuators import ActuatorModel
+from autopilot.model.actuators import ActuatorModel, trim_position
 from autopilot.model.state import PHI, PSI, P, Q, R, U, W, Z
 from autopilot.model.vehicle import Vehicle
 from messages import wire
@@ -118,9 +118,12 @@ class EstimatorFrontEnd:
 
     def __init__(self, vehicle: Vehicle) -> None:
         self.ekf = Estimator(vehicle, EkfSettings())
+        self._vehicle = vehicle
         self._actuators = ActuatorModel.of(vehicle)
         self._position = np.zeros(3)
         """The actuator positions the actuator model reached with the commands sent: what the EKF predicts with."""
+        self._position_known = False
+        """False until the first initialisation (and again after `forget_actuators`): nothing sent yet."""
         self.needs_init = True
         """No estimate yet (or dropped): the next step with an attitude initialises the filter."""
 
@@ -165,8 +168,20 @@ class EstimatorFrontEnd:
             x0[Z] = step.depth_m
         if step.dvl_m_s is not None:
             x0[U : W + 1] = step.dvl_m_s
+        if not self._position_known:
+            # Nothing sent yet: the actuators are where the vehicle's run began, unknown here. The steady-state guess
+            # for a vehicle found moving at u, fins centred and the thrust at trim, is where every simulated run
+            # starts (the SITL, in-process) and exact at rest. From 0 N instead the thrust lag left up to 7.8 N
+            # (2.2 m/s) unexplained for ~0.3 s: the filter invented a 1-3 m/s current and gated the DVL out.
+            self._position = trim_position(self._vehicle, float(x0[U]))
+            self._position_known = True
         self.ekf.reset(x0)
         self.needs_init = False
+
+    def forget_actuators(self) -> None:
+        """The vehicle restarted: its actuators are back where its run begins, so the next initialisation starts
+        the modelled positions at trim again (see `_initialise`)."""
+        self._position_known = False
 
     def _failed(self, reason: str, residual: GyroResidual | None = None) -> EstimateOutcome:
         self.needs_init = True

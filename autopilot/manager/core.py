@@ -276,6 +276,7 @@ class VehicleCore:
         self._last = None
         self.t_vehicle_usec = None
         self.estimator.needs_init = True
+        self.estimator.forget_actuators()
         self.u_last = np.zeros(3)
         self.ctrl.reset(self.u_last)
         self._cancel_timed("vehicle clock restarted")
