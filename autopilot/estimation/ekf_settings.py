@@ -60,9 +60,20 @@ class EkfSettings:
     #   What they cannot follow between two DVL pings (0.2 s) is the velocity PSD: at 2e-6 a 5 % buoyancy error
     #   gated a quarter of the good pings; 3e-4 gates none (DVL noise 0.01 m/s against a 0.008 m/s spread over
     #   0.2 s), and the rates, which the gyro and the trusted rate model carry, stay at ~0.2 of the gyro noise.
+    # - But the velocity PSD is also what the rate estimates pay for: the model couples heave into pitch (M_w, Z_q)
+    #   and sway into yaw (N_v, Y_r), so a loosely held w, v is a loosely predicted q, r. Heave needs no such
+    #   PSD: its model error (a ballast error, coefficient errors at near-constant w) is a slowly varying force
+    #   the heave bias follows; a buoyancy error's part that changes with the attitude, (W - B) sin(theta), is in
+    #   surge. Measured (scripts/estimator_floor.py, LPV-MPC in closed loop on the estimate) with heave at 1e-6
+    #   instead of 3e-4: q error -13..-24 % (paper 0.243 -> 0.185 deg/s; the model-error runs 0.248 -> 0.195,
+    #   0.240 -> 0.209), r unchanged (0.200 -> 0.201, 0.230 -> 0.228) but one model-error run 0.224 -> 0.255,
+    #   gated measurements 2/1/2 -> 3/1/1 (the gate's false alarms). Sway stays: lower, it gave r -20 % on the paper
+    #   scenario but +44 % (0.323) in a model-error run, where the wrong sway model drags the yaw rate.
     # - Angles and positions are exact integrals of the rates and velocities: small PSDs.
     q_velocity_m2_s3: float = 3e-4
-    """PSD of the noise on du/dt, dv/dt, dw/dt (m^2/s^3)."""
+    """PSD of the noise on du/dt and dv/dt (surge and sway; m^2/s^3)."""
+    q_heave_m2_s3: float = 1e-6
+    """PSD of the noise on dw/dt (heave; m^2/s^3)."""
     q_rate_rad2_s3: float = 1e-6
     """PSD of the noise on dp/dt, dq/dt, dr/dt (rad^2/s^3)."""
     q_angle_rad2_s: float = 1e-6
@@ -119,9 +130,11 @@ class EkfSettings:
 
     def process_psd(self) -> Array:
         """Diagonal of the continuous process-noise PSD (NA,): the 12 states, current north, east, the biases."""
-        q = (self.q_velocity_m2_s3, self.q_rate_rad2_s3, self.q_angle_rad2_s, self.q_position_m2_s)
+        qv = [self.q_velocity_m2_s3, self.q_velocity_m2_s3, self.q_heave_m2_s3]
+        q = (self.q_rate_rad2_s3, self.q_angle_rad2_s, self.q_position_m2_s)
         qb = (self.q_bias_linear_m2_s5, self.q_bias_angular_rad2_s5)
-        return np.concatenate([np.repeat(np.array(q), 3), [self.q_current_m2_s3] * 2, np.repeat(np.array(qb), 3)])
+        rest = [np.repeat(np.array(q), 3), [self.q_current_m2_s3] * 2, np.repeat(np.array(qb), 3)]
+        return np.concatenate([qv, *rest])
 
     def std0(self) -> Array:
         """Initial standard deviations (NA,): the 12 states, current north, east, the biases."""
