@@ -26,20 +26,27 @@ import struct
 from collections.abc import Mapping
 from dataclasses import dataclass
 
+from messages import mav
+
 HEADER = struct.Struct("<HBBBBBBI")
 PAYLOAD_LEN = 251
 MAX_DATA = PAYLOAD_LEN - HEADER.size  # 239
 
-# opcodes (payload byte 3)
-OP_TERMINATE_SESSION, OP_RESET_SESSIONS, OP_LIST_DIRECTORY, OP_OPEN_FILE_RO, OP_READ_FILE = 1, 2, 3, 4, 5
-OP_BURST_READ_FILE = 15
-FTP_ACK, FTP_NAK = 128, 129
-FTP_OPEN_OPCODES = frozenset({3, 4, 6, 11, 14})  # ListDirectory, OpenFileRO, CreateFile, OpenFileWO, CalcFileCRC32
-
-# error codes (NAK data[0])
-ERR_FAIL, ERR_INVALID_DATA_SIZE, ERR_INVALID_SESSION, ERR_NO_SESSIONS = 1, 3, 4, 5
-ERR_EOF, ERR_UNKNOWN_COMMAND, ERR_FILE_NOT_FOUND = 6, 7, 10
-FTP_ERR_UNKNOWN_COMMAND, FTP_ERR_FILE_NOT_FOUND = ERR_UNKNOWN_COMMAND, ERR_FILE_NOT_FOUND
+# opcodes (payload byte 3) and error codes (NAK data[0]): the dialect's MAV_FTP_OPCODE and MAV_FTP_ERR enums
+OP_TERMINATE_SESSION, OP_RESET_SESSIONS = mav.MAV_FTP_OPCODE_TERMINATESESSION, mav.MAV_FTP_OPCODE_RESETSESSION
+OP_LIST_DIRECTORY, OP_OPEN_FILE_RO = mav.MAV_FTP_OPCODE_LISTDIRECTORY, mav.MAV_FTP_OPCODE_OPENFILERO
+OP_READ_FILE, OP_BURST_READ_FILE = mav.MAV_FTP_OPCODE_READFILE, mav.MAV_FTP_OPCODE_BURSTREADFILE
+FTP_ACK, FTP_NAK = mav.MAV_FTP_OPCODE_ACK, mav.MAV_FTP_OPCODE_NAK
+# The opens (and the CRC, which names a file) not served: FileNotFound. ListDirectory and OpenFileRO are served.
+FTP_REFUSED_OPENS = frozenset(
+    {mav.MAV_FTP_OPCODE_CREATEFILE, mav.MAV_FTP_OPCODE_OPENFILEWO, mav.MAV_FTP_OPCODE_CALCFILECRC}
+)
+ERR_INVALID_SESSION, ERR_NO_SESSIONS = mav.MAV_FTP_ERR_INVALIDSESSION, mav.MAV_FTP_ERR_NOSESSIONSAVAILABLE
+ERR_EOF, ERR_UNKNOWN_COMMAND, ERR_FILE_NOT_FOUND = (
+    mav.MAV_FTP_ERR_EOF,
+    mav.MAV_FTP_ERR_UNKNOWNCOMMAND,
+    mav.MAV_FTP_ERR_FILENOTFOUND,
+)
 
 
 @dataclass(frozen=True)
@@ -123,7 +130,7 @@ class FtpServer:
             return _ack(req)
         if req.opcode == OP_LIST_DIRECTORY:
             return self._list(req)
-        return _nak(req, ERR_FILE_NOT_FOUND if req.opcode in FTP_OPEN_OPCODES else ERR_UNKNOWN_COMMAND)
+        return _nak(req, ERR_FILE_NOT_FOUND if req.opcode in FTP_REFUSED_OPENS else ERR_UNKNOWN_COMMAND)
 
     def _open(self, req: FtpPacket) -> bytes:
         name = _path(req.data)
@@ -135,27 +142,29 @@ class FtpServer:
         self.sessions[free] = name
         return _ack(req, session=free, data=struct.pack("<I", len(self.files[name])))
 
-    def _file(self, req: FtpPacket) -> bytes | None:
+    def _reading(self, req: FtpPacket) -> tuple[bytes, int] | bytes:
+        """For a ReadFile or BurstReadFile request: the session's file and the chunk length asked for (a size
+        of 0 or over MAX_DATA means MAX_DATA), or the NAK that refuses it (no such session, offset at the end)."""
         name = self.sessions.get(req.session)
-        return None if name is None else self.files[name]
-
-    def _read(self, req: FtpPacket) -> bytes:
-        content = self._file(req)
-        if content is None:
+        if name is None:
             return _nak(req, ERR_INVALID_SESSION)
+        content = self.files[name]
         if req.offset >= len(content):
             return _nak(req, ERR_EOF)
-        n = req.size if 0 < req.size <= MAX_DATA else MAX_DATA
+        return content, req.size if 0 < req.size <= MAX_DATA else MAX_DATA
+
+    def _read(self, req: FtpPacket) -> bytes:
+        reading = self._reading(req)
+        if not isinstance(reading, tuple):
+            return reading
+        content, n = reading
         return _ack(req, offset=req.offset, data=content[req.offset : req.offset + n])
 
     def _start_burst(self, req: FtpPacket, source: tuple[int, int]) -> bytes | None:
-        content = self._file(req)
-        if content is None:
-            return _nak(req, ERR_INVALID_SESSION)
-        if req.offset >= len(content):
-            return _nak(req, ERR_EOF)
-        chunk = req.size if 0 < req.size <= MAX_DATA else MAX_DATA
-        self._burst = _Burst(req.session, req.offset, req.seq + 1, chunk, source)  # a new burst replaces the old
+        reading = self._reading(req)
+        if not isinstance(reading, tuple):
+            return reading
+        self._burst = _Burst(req.session, req.offset, req.seq + 1, reading[1], source)  # a new burst replaces the old
         return None
 
     def pump(self) -> list[tuple[bytes, tuple[int, int]]]:
