@@ -7,7 +7,7 @@ import functools
 import os
 import struct
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterator, Sequence
 from pathlib import Path
 from types import TracebackType
 from typing import IO, Any, Final, Literal
@@ -152,31 +152,28 @@ class Connection:
         for); returns how many. A stream link (tcp, serial) drops nothing: its framing would be lost."""
         if self.codec.stream:
             return 0
-        n = 0
-        while n < max_reads:
-            try:
-                data = self._conn.recv(_MAX_READ)
-            except OSError:
-                break
-            if not data:
-                break
-            n += 1
-        return n
+        return sum(1 for _ in self._reads(max_reads))
 
-    def _drain(self, limit: int | None = None) -> list[Message]:
-        out: list[Message] = []
+    def _reads(self, limit: int | None) -> Iterator[bytes]:
+        """What the transport holds, one read at a time without waiting, at most `limit` reads (None: until it
+        is empty); sets `_exhausted` when the limit, not an empty transport, ended them."""
         reads = 0
         while True:
             if limit is not None and reads >= limit:
                 self._exhausted = True
-                break
+                return
             reads += 1
             try:
                 data = self._conn.recv(_MAX_READ)
             except OSError:  # link reset (tcp): pymavlink reconnects on the next read/write
-                break
+                return
             if not data:
-                break
+                return
+            yield data
+
+    def _drain(self, limit: int | None = None) -> list[Message]:
+        out: list[Message] = []
+        for data in self._reads(limit):
             msgs = self.codec.decode(bytes(data))
             for m in msgs:
                 if self._tlog_vehicle:
