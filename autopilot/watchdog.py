@@ -127,11 +127,11 @@ neutral without our knowing, so the estimate's applied inputs and the queued sen
 
 
 class StallDetector:
-    """Notices, by the wall clock, that the loop calling `observe` once per pass did not run for a while."""
+    """Notices, by the wall clock, that the loop calling `observe` once per pass did not run for a while. The
+    stalls acted on are counted by whoever acts (the core's Counters.stalls, real time only), not here."""
 
     def __init__(self, threshold_s: float = STALL_WALL_S) -> None:
         self.threshold_s = threshold_s
-        self.stalls = 0
         self.longest_s = 0.0
         self._last: float | None = None
 
@@ -142,6 +142,5 @@ class StallDetector:
         if last is None or wall_s - last <= self.threshold_s:
             return None
         gap = wall_s - last
-        self.stalls += 1
         self.longest_s = max(self.longest_s, gap)
         return gap
