@@ -349,22 +349,17 @@ class StreamSchedule:
         return name in self._slots
 
     def take_due(self, name: str, now: float) -> bool:
-        """True when stream `name` is due at `now`; it is then scheduled for its next slot."""
-        s = self._slots[name]
+        """True when stream `name` is due at `now`; it is then scheduled for its next slot. Taking a telemetry
+        slot here (not through telemetry_due) moves it: the quiet window is recomputed by the next call."""
         if name != "HEARTBEAT":
-            self._quiet_from = math.inf  # recomputed by the next telemetry_due
-        if now < s.due - 2 * s.interval_s:
-            s.due = now  # the clock went back (vehicle restart)
-        if s.interval_s <= 0 or now < s.due:
-            return False
-        s.due = max(s.due + s.interval_s, now) if s.due > 0 else now + s.interval_s
-        return True
+            self._quiet_from = math.inf
+        return _take(self._slots[name], now)
 
     def telemetry_due(self, now: float) -> list[str]:
         """The streams other than HEARTBEAT due at `now`, in registry order (each then rescheduled)."""
         if self._quiet_from <= now < self._quiet_until:
             return []
-        due = [name for name in self._slots if name != "HEARTBEAT" and self.take_due(name, now)]
+        due = [name for name, s in self._slots.items() if name != "HEARTBEAT" and _take(s, now)]
         live = [s for n, s in self._slots.items() if n != "HEARTBEAT" and s.interval_s > 0]
         self._quiet_from = max((s.due - 2 * s.interval_s for s in live), default=-math.inf)
         self._quiet_until = min((s.due for s in live), default=math.inf)
@@ -385,3 +380,13 @@ class StreamSchedule:
         slot.due = 0.0
         self._quiet_from = math.inf
         return mav.MAV_RESULT_ACCEPTED
+
+
+def _take(s: _Slot, now: float) -> bool:
+    """True when slot `s` is due at `now`, and then schedules its next slot."""
+    if now < s.due - 2 * s.interval_s:
+        s.due = now  # the clock went back (vehicle restart)
+    if s.interval_s <= 0 or now < s.due:
+        return False
+    s.due = max(s.due + s.interval_s, now) if s.due > 0 else now + s.interval_s
+    return True
