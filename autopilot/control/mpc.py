@@ -41,11 +41,11 @@ from autopilot.control.tick import (
     I_ITERATIONS,
     I_SOLVED,
     TickBuffers,
-    all_finite,
     bind_compiled_tick,
     finish_tick,
     prepare_tick,
 )
+from autopilot.model.finite import all_finite
 
 Array = NDArray[np.float64]
 IntArray = NDArray[np.int64]

@@ -88,12 +88,6 @@ def prepare_tick(plans: Array, u_prev: Array, vec_nu: Array, lb_cum: Array, ub_c
 
 
 @njit(cache=True)
-def all_finite(x: Array) -> bool:
-    """No NaN or ±inf in x (a sum of finite entries can only overflow beyond ~1e308, also rejected)."""
-    return bool(np.isfinite(np.sum(x)))
-
-
-@njit(cache=True)
 def finish_tick(fallback: bool, plans: Array, u_prev: Array, vec_nu: Array, ints: IntArray) -> None:
     """Accept the solved plan (guess) or fall back, then apply its first increment (eq. 24 with clips).
 

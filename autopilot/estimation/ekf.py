@@ -39,11 +39,11 @@ from autopilot.estimation.measurements import (
     Sensor,
     Stacked,
     UpdateStats,
-    all_finite,
     angle_residual,
     block_nis,
     trace_if_finite,
 )
+from autopilot.model.finite import all_finite
 from autopilot.model.kinematics import wrap_pi
 from autopilot.model.plant_jit import JitPlant, rk4_into, rk4_linearised_into
 from autopilot.model.state import NU_IN, NX, PHI, PSI, THETA, P, U, X, Y, Z

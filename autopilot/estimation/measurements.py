@@ -48,12 +48,6 @@ class UpdateStats:
     """NIS of the last finite measurement, accepted or not (dimensionless)."""
 
 
-def all_finite(a: Array) -> bool:
-    """No NaN or infinity in a: one sum for the common case, the element test only when the sum is not finite
-    (a sum of finite values can overflow)."""
-    return math.isfinite(float(a.sum())) or bool(np.isfinite(a).all())
-
-
 def angle_residual(z: Array, hx: Array) -> Array:
     """z - h(x) with every component wrapped to [-pi, pi] (filterpy ``residual``)."""
     d = z - hx
