@@ -130,6 +130,26 @@ def derivative_current_into(
 
 
 @njit(cache=True)
+def _rk4_stage(
+    x: Array,
+    slope: Array,
+    h: float,
+    U: Array,
+    k: Array,
+    Minv: Array,
+    cn: float,
+    ce: float,
+    cd: float,
+    xs: Array,
+    out: Array,
+) -> bool:  # pragma: no cover - compiled
+    """One RK4 stage: the derivative at xs = x + h * slope into ``out``."""
+    for i in range(12):
+        xs[i] = x[i] + h * slope[i]
+    return _derivative(xs, U, k, Minv, cn, ce, cd, out)
+
+
+@njit(cache=True)
 def rk4_into(
     x: Array, U: Array, k: Array, Minv: Array, current_ned: Array, dt: float, out: Array
 ) -> bool:  # pragma: no cover - compiled
@@ -137,22 +157,39 @@ def rk4_into(
     cn, ce, cd = current_ned[0], current_ned[1], current_ned[2]
     k1, k2, k3, k4, xs = np.empty(12), np.empty(12), np.empty(12), np.empty(12), np.empty(12)
     h = 0.5 * dt
-    if not _derivative(x, U, k, Minv, cn, ce, cd, k1):
-        return False
-    for i in range(12):
-        xs[i] = x[i] + h * k1[i]
-    if not _derivative(xs, U, k, Minv, cn, ce, cd, k2):
-        return False
-    for i in range(12):
-        xs[i] = x[i] + h * k2[i]
-    if not _derivative(xs, U, k, Minv, cn, ce, cd, k3):
-        return False
-    for i in range(12):
-        xs[i] = x[i] + dt * k3[i]
-    if not _derivative(xs, U, k, Minv, cn, ce, cd, k4):
+    if not (
+        _derivative(x, U, k, Minv, cn, ce, cd, k1)
+        and _rk4_stage(x, k1, h, U, k, Minv, cn, ce, cd, xs, k2)
+        and _rk4_stage(x, k2, h, U, k, Minv, cn, ce, cd, xs, k3)
+        and _rk4_stage(x, k3, dt, U, k, Minv, cn, ce, cd, xs, k4)
+    ):
         return False
     for i in range(12):
         out[i] = x[i] + (dt / 6.0) * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i])
+    return True
+
+
+@njit(cache=True)
+def _central_differences(
+    xp: Array, Up: Array, z: Array, ncols: int, k: Array, Minv: Array, current_ned: Array, out: Array
+) -> bool:  # pragma: no cover - compiled
+    """out[:, j] = df/dz_j for j < ncols by central differences at (xp, Up), where z is xp or Up (a copy the
+    caller made: each entry is moved by +-h and put back)."""
+    cn, ce, cd = current_ned[0], current_ned[1], current_ned[2]
+    fp, fm = np.empty(12), np.empty(12)
+    for j in range(ncols):
+        zj = z[j]
+        h = _FD_STEP * (1.0 + abs(zj))
+        z[j] = zj + h
+        ok = _derivative(xp, Up, k, Minv, cn, ce, cd, fp)
+        z[j] = zj - h
+        ok = ok and _derivative(xp, Up, k, Minv, cn, ce, cd, fm)
+        z[j] = zj
+        if not ok:
+            return False
+        inv = 1.0 / (2.0 * h)
+        for i in range(12):
+            out[i, j] = (fp[i] - fm[i]) * inv
     return True
 
 
@@ -161,22 +198,9 @@ def jacobian_x_into(
     x: Array, U: Array, k: Array, Minv: Array, current_ned: Array, F: Array
 ) -> bool:  # pragma: no cover - compiled
     """F = df/dx (12x12) by central differences; columns for x, y, z are exactly zero."""
-    cn, ce, cd = current_ned[0], current_ned[1], current_ned[2]
-    xp, fp, fm = x.copy(), np.empty(12), np.empty(12)
     F[:, :] = 0.0
-    for j in range(_N_DYN):
-        h = _FD_STEP * (1.0 + abs(x[j]))
-        xp[j] = x[j] + h
-        ok = _derivative(xp, U, k, Minv, cn, ce, cd, fp)
-        xp[j] = x[j] - h
-        ok = ok and _derivative(xp, U, k, Minv, cn, ce, cd, fm)
-        xp[j] = x[j]
-        if not ok:
-            return False
-        inv = 1.0 / (2.0 * h)
-        for i in range(12):
-            F[i, j] = (fp[i] - fm[i]) * inv
-    return True
+    xp = x.copy()
+    return _central_differences(xp, U, xp, _N_DYN, k, Minv, current_ned, F)
 
 
 @njit(cache=True)
@@ -184,21 +208,8 @@ def jacobian_u_into(
     x: Array, U: Array, k: Array, Minv: Array, current_ned: Array, G: Array
 ) -> bool:  # pragma: no cover - compiled
     """G = df/dU (12x3) by central differences."""
-    cn, ce, cd = current_ned[0], current_ned[1], current_ned[2]
-    Up, fp, fm = U.copy(), np.empty(12), np.empty(12)
-    for j in range(3):
-        h = _FD_STEP * (1.0 + abs(U[j]))
-        Up[j] = U[j] + h
-        ok = _derivative(x, Up, k, Minv, cn, ce, cd, fp)
-        Up[j] = U[j] - h
-        ok = ok and _derivative(x, Up, k, Minv, cn, ce, cd, fm)
-        Up[j] = U[j]
-        if not ok:
-            return False
-        inv = 1.0 / (2.0 * h)
-        for i in range(12):
-            G[i, j] = (fp[i] - fm[i]) * inv
-    return True
+    Up = U.copy()
+    return _central_differences(x, Up, Up, 3, k, Minv, current_ned, G)
 
 
 @njit(cache=True)
