@@ -64,6 +64,7 @@ IntArray = NDArray[np.int64]
 
 _OK, _ITER_LIMIT, _NOT_PD, _BAD = 0, 1, 2, 3
 _RECURSION_REVISION = 1  # bump on any change to riccati_recursion.py: numba caches these kernels with it compiled in
+_RECURSION_SOURCES = "c247b565852675f9"  # riccati_recursion.py's hash when the revision was bumped (test_numba_cache)
 _TAU = 0.995  # fraction to the boundary
 _BREAKDOWN_MU = 100.0  # a failed factorisation within this times tol_mu of the end (λ/s ~ 1e17) ends the solve
 _INIT_FRACTION = 1e-3  # initial slack at least this fraction of the bound's width (fewest iterations, measured)

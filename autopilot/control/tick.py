@@ -32,6 +32,7 @@ IntArray = NDArray[np.int64]
 # another file.
 _KERNELS_REVISION = 5  # 2: gi_solve warm-starts; 3: condense_kernel in control/condense.py; 4: gi_solve in
 # control/gi.py; 5: this tick moved here from model/lpv.py
+_KERNELS_SOURCES = "bf259eab34486167"  # the callee files' hash at the last bump (tests/test_numba_cache.py)
 
 # A final clip that moves the command by more than this fraction of du_max counts as a constraint violation;
 # smaller moves are within the QP solver's own tolerance.
