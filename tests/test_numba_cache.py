@@ -108,3 +108,4 @@ def test_the_callees_of_the_fused_tick_are_found() -> None:
 
     files = {str(f.relative_to(ROOT)) for f in callee_files(tick.compiled_tick)}
     assert {"autopilot/model/lpv.py", "autopilot/control/condense.py", "autopilot/control/gi.py"} <= files
+    assert "autopilot/model/forces.py" in files  # through lpv's kernels: transitive

@@ -31,6 +31,7 @@ from numpy.typing import NDArray
 from autopilot.control.base import Disturbance, Mode, Status, Tick
 from autopilot.control.mpc import MpcSettings
 from autopilot.model.dynamics import mass_matrix_inv
+from autopilot.model.forces import body_forces, current_in_body, param_tuple
 from autopilot.model.lpv import BIAS, BIAS_ROWS, CURRENT, ND
 from autopilot.model.state import NX_LPV, TRACKED
 from autopilot.model.vehicle import Vehicle
@@ -48,62 +49,19 @@ def casadi_dynamics(vehicle: Vehicle) -> ca.Function:
     """CasADi function f(x (9), U (3), d (lpv.ND)) -> dx/dt (9): ``dynamics.derivative(x, U, vehicle, d[0:3])[:9]``
     plus the biases d[3:9] on the body accelerations.
 
-    Mirrors ``dynamics.hydrostatics``, ``dynamics.forces`` (hydrodynamics on the velocity relative to the
-    current) and ``dynamics.derivative`` term by term; M^-1 is the same cached numeric matrix.
+    The force terms are :func:`autopilot.model.forces.body_forces`, the plant's own source, evaluated on CasADi
+    symbols; M^-1 is the same cached numeric matrix.
     """
     x = ca.SX.sym("x", NX_LPV)
     U = ca.SX.sym("U", NU)
     d = ca.SX.sym("d", ND)
     u, v, w, p, q, r, phi, theta, psi = (x[i] for i in range(9))
-    ds, dr, xprop = U[0], U[1], U[2]
-    ms, c, h = vehicle.mass, vehicle.centres, vehicle.hydro
-    m, Ixx, Iyy, Izz = ms.mass_kg, ms.ixx_kg_m2, ms.iyy_kg_m2, ms.izz_kg_m2
-    xg, yg, zg = c.xg_m, c.yg_m, c.zg_m
-    W, B = ms.weight_n, ms.buoyancy_n
     cf, sf, ct, st = ca.cos(phi), ca.sin(phi), ca.cos(theta), ca.sin(theta)
-    cp, sp = ca.cos(psi), ca.sin(psi)
-    # Relative velocity nu_r = nu - J1^T v_c (dynamics.J1, irrotational current).
-    cn, ce, cd = d[0], d[1], d[2]
-    ur = u - (cp * ct * cn + sp * ct * ce - st * cd)
-    vr = v - ((-sp * cf + cp * st * sf) * cn + (cp * cf + sf * st * sp) * ce + ct * sf * cd)
-    wr = w - ((sp * sf + cp * cf * st) * cn + (-cp * sf + st * sp * cf) * ce + ct * cf * cd)
-    # Hydrostatics (Prestero eq. 3.6).
-    XHS = -(W - B) * st
-    YHS = (W - B) * ct * sf
-    ZHS = (W - B) * ct * cf
-    KHS = -(yg * W - c.yb_m * B) * ct * cf - (zg * W - c.zb_m * B) * ct * sf
-    MHS = -(zg * W - c.zb_m * B) * st - (xg * W - c.xb_m * B) * ct * cf
-    NHS = -(-xg * W + c.xb_m * B) * ct * sf - (yg * W - c.yb_m * B) * st
-    uu = ur * ur
-    wq = w * q
-    # Rigid body (Prestero eq. 3.4), acceleration terms in M.
-    X_rb = -m * wq + m * v * r + m * xg * (q * q + r * r) - m * yg * p * q - m * zg * p * r
-    Y_rb = -m * (u * r - w * p) + m * yg * (r * r + p * p) - m * zg * q * r - m * xg * q * p
-    Z_rb = -m * (v * p - u * q) + m * zg * (p * p + q * q) - m * xg * r * p - m * yg * r * q
-    K_rb = -(Izz - Iyy) * q * r - m * (yg * (v * p - u * q) - zg * (u * r - w * p))
-    M_rb = -(Ixx - Izz) * r * p - m * (zg * (wq - v * r) - xg * (v * p - u * q))
-    N_rb = -(Iyy - Ixx) * p * q - m * (xg * (u * r - w * p) - yg * (wq - v * r))
-    # Hydrodynamics (Prestero eqs. 3.30-3.35), relative velocities.
-    fabs = ca.fabs
-    X_h = h.X_uu * ur * fabs(ur) + h.X_wq * wr * q + h.X_qq * q * q + h.X_vr * vr * r + h.X_rr * r * r
-    Y_h = h.Y_vv * vr * fabs(vr) + h.Y_rr * r * fabs(r) + h.Y_ur * ur * r + h.Y_wp * wr * p + h.Y_pq * p * q
-    Y_h += h.Y_uv * ur * vr
-    Z_h = h.Z_ww * wr * fabs(wr) + h.Z_qq * q * fabs(q) + h.Z_uq * ur * q + h.Z_vp * vr * p + h.Z_rp * r * p
-    Z_h += h.Z_uw * ur * wr
-    K_h = h.K_pp * p * fabs(p)
-    M_h = h.M_ww * wr * fabs(wr) + h.M_qq * q * fabs(q) + h.M_uq * ur * q + h.M_vp * vr * p + h.M_rp * r * p
-    M_h += h.M_uw * ur * wr
-    N_h = h.N_vv * vr * fabs(vr) + h.N_rr * r * fabs(r) + h.N_ur * ur * r + h.N_wp * wr * p + h.N_pq * p * q
-    N_h += h.N_uv * ur * vr
-    # Control inputs g(u) U.
-    K_prop = vehicle.propeller.torque_per_thrust_m * xprop
+    k = list(param_tuple(vehicle))
+    # Relative velocity nu_r = nu - J1^T v_c (irrotational current).
+    uc, vc, wc = current_in_body(cf, sf, ct, st, ca.cos(psi), ca.sin(psi), d[0], d[1], d[2])
     tau = ca.vertcat(
-        X_rb + XHS + X_h + xprop,
-        Y_rb + YHS + Y_h + h.Y_uudr * uu * dr,
-        Z_rb + ZHS + Z_h + h.Z_uuds * uu * ds,
-        K_rb + KHS + K_h + K_prop,
-        M_rb + MHS + M_h + h.M_uuds * uu * ds,
-        N_rb + NHS + N_h + h.N_uudr * uu * dr,
+        *body_forces(k, (u, v, w, p, q, r), (u - uc, v - vc, w - wc), (cf, sf, ct, st), (U[0], U[1], U[2]))
     )
     nu_dot = ca.DM(np.asarray(mass_matrix_inv(vehicle))) @ tau + d[BIAS.start : BIAS.stop]
     # Euler-angle rates J2 [p q r] (Fossen eq. 2.28).

@@ -19,6 +19,7 @@ from functools import lru_cache
 import numpy as np
 from numpy.typing import NDArray
 
+from autopilot.model.forces import body_forces, param_tuple
 from autopilot.model.kinematics import J1, J2
 from autopilot.model.state import NX
 from autopilot.model.vehicle import Vehicle
@@ -59,23 +60,9 @@ def mass_matrix_inv(vehicle: Vehicle) -> Array:
     return _mass_matrix_cached(vehicle)[1]
 
 
-def hydrostatics(phi: float, theta: float, vehicle: Vehicle) -> tuple[float, float, float, float, float, float]:
-    """Restoring forces and moments from W and B (Prestero eq. 3.6), body frame, N and N m."""
-    W, B = vehicle.mass.weight_n, vehicle.mass.buoyancy_n
-    c = vehicle.centres
-    cf, sf, ct, st = math.cos(phi), math.sin(phi), math.cos(theta), math.sin(theta)
-    return (
-        -(W - B) * st,
-        (W - B) * ct * sf,
-        (W - B) * ct * cf,
-        -(c.yg_m * W - c.yb_m * B) * ct * cf - (c.zg_m * W - c.zb_m * B) * ct * sf,
-        -(c.zg_m * W - c.zb_m * B) * st - (c.xg_m * W - c.xb_m * B) * ct * cf,
-        -(-c.xg_m * W + c.xb_m * B) * ct * sf - (c.yg_m * W - c.yb_m * B) * st,
-    )
-
-
 def forces(x: Array, U: Array, vehicle: Vehicle, current_body: Array | None = None) -> Array:
-    """Right-hand side f(nu, eta2) + g(u) U of M nu_dot = ... (N, N m), everything but the mass matrix.
+    """Right-hand side f(nu, eta2) + g(u) U of M nu_dot = ... (N, N m), everything but the mass matrix: the terms
+    of :func:`autopilot.model.forces.body_forces`.
 
     Rigid-body Coriolis terms use the absolute velocity; hydrodynamic terms use the velocity relative to the
     water, nu_r = nu - [current_body, 0] (an irrotational current; the small term M_A d(nu_c)/dt is neglected).
@@ -86,71 +73,9 @@ def forces(x: Array, U: Array, vehicle: Vehicle, current_body: Array | None = No
         ur, vr, wr = u, v, w
     else:
         ur, vr, wr = u - float(current_body[0]), v - float(current_body[1]), w - float(current_body[2])
-    ds, dr, xprop = float(U[0]), float(U[1]), float(U[2])
-    m = vehicle.mass.mass_kg
-    Ixx, Iyy, Izz = vehicle.mass.ixx_kg_m2, vehicle.mass.iyy_kg_m2, vehicle.mass.izz_kg_m2
-    c = vehicle.centres
-    xg, yg, zg = c.xg_m, c.yg_m, c.zg_m
-    h = vehicle.hydro
-    XHS, YHS, ZHS, KHS, MHS, NHS = hydrostatics(phi, theta, vehicle)
-    uu = ur * ur
-
-    # Rigid body (Prestero eq. 3.4, Fossen 3.45), acceleration terms removed (they sit in M).
-    X_rb = -m * (wq := w * q) + m * v * r + m * xg * (q * q + r * r) - m * yg * p * q - m * zg * p * r
-    Y_rb = -m * (u * r - w * p) + m * yg * (r * r + p * p) - m * zg * q * r - m * xg * q * p
-    Z_rb = -m * (v * p - u * q) + m * zg * (p * p + q * q) - m * xg * r * p - m * yg * r * q
-    K_rb = -(Izz - Iyy) * q * r - m * (yg * (v * p - u * q) - zg * (u * r - w * p))
-    M_rb = -(Ixx - Izz) * r * p - m * (zg * (wq - v * r) - xg * (v * p - u * q))
-    N_rb = -(Iyy - Ixx) * p * q - m * (xg * (u * r - w * p) - yg * (wq - v * r))
-
-    # Hydrodynamics (Prestero eqs. 3.30-3.35), relative velocities.
-    X_h = h.X_uu * ur * abs(ur) + h.X_wq * wr * q + h.X_qq * q * q + h.X_vr * vr * r + h.X_rr * r * r
-    Y_h = (
-        h.Y_vv * vr * abs(vr)
-        + h.Y_rr * r * abs(r)
-        + h.Y_ur * ur * r
-        + h.Y_wp * wr * p
-        + h.Y_pq * p * q
-        + h.Y_uv * ur * vr
-    )
-    Z_h = (
-        h.Z_ww * wr * abs(wr)
-        + h.Z_qq * q * abs(q)
-        + h.Z_uq * ur * q
-        + h.Z_vp * vr * p
-        + h.Z_rp * r * p
-        + h.Z_uw * ur * wr
-    )
-    K_h = h.K_pp * p * abs(p)
-    M_h = (
-        h.M_ww * wr * abs(wr)
-        + h.M_qq * q * abs(q)
-        + h.M_uq * ur * q
-        + h.M_vp * vr * p
-        + h.M_rp * r * p
-        + h.M_uw * ur * wr
-    )
-    N_h = (
-        h.N_vv * vr * abs(vr)
-        + h.N_rr * r * abs(r)
-        + h.N_ur * ur * r
-        + h.N_wp * wr * p
-        + h.N_pq * p * q
-        + h.N_uv * ur * vr
-    )
-
-    # Control inputs g(u) U: fin lift ~ u^2 delta, propeller thrust and its roll torque.
-    K_prop = vehicle.propeller.torque_per_thrust_m * xprop
-    return np.array(
-        [
-            X_rb + XHS + X_h + xprop,
-            Y_rb + YHS + Y_h + h.Y_uudr * uu * dr,
-            Z_rb + ZHS + Z_h + h.Z_uuds * uu * ds,
-            K_rb + KHS + K_h + K_prop,
-            M_rb + MHS + M_h + h.M_uuds * uu * ds,
-            N_rb + NHS + N_h + h.N_uudr * uu * dr,
-        ]
-    )
+    trig = (math.cos(phi), math.sin(phi), math.cos(theta), math.sin(theta))
+    U3 = (float(U[0]), float(U[1]), float(U[2]))
+    return np.array(body_forces(param_tuple(vehicle), (u, v, w, p, q, r), (ur, vr, wr), trig, U3))
 
 
 def derivative(x: Array, U: Array, vehicle: Vehicle, current_ned: Array | None = None) -> Array:

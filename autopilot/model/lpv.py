@@ -35,10 +35,16 @@ from numba import njit
 from numpy.typing import NDArray
 
 from autopilot.model.dynamics import mass_matrix_inv
+from autopilot.model.forces import current_in_body, pack_params, restoring
 from autopilot.model.vehicle import Vehicle
 
 Array = NDArray[np.float64]
 IntArray = NDArray[np.int64]
+
+# numba's on-disk cache of these kernels holds the force terms of model/forces.py compiled in, and is invalidated
+# only when this file changes: bump the revision after a change there (tests/test_numba_cache.py checks the hash).
+_FORCES_REVISION = 1
+_FORCES_SOURCES = "69b8561ee1b0dd6c"
 
 U_SCHED_MIN = 0.2  # m/s: the factorisation is exact for |u| >= this
 THRUST_STATE = 9  # index of the actual thrust (N) in the prediction state when the model has the thrust lag
@@ -47,55 +53,13 @@ CURRENT = slice(0, 3)
 BIAS = slice(3, 9)
 BIAS_ROWS = (0, 1, 2, 3, 4, 5)  # the state rows (u v w p q r) whose derivative carries b
 
-# Layout of the packed parameter vector used by the kernels.
-_NAMES = (
-    "m Ixx Iyy Izz xg yg zg W B xb yb zb kq "
-    "X_uu X_wq X_qq X_vr X_rr Y_vv Y_rr Y_ur Y_wp Y_pq Y_uv Z_ww Z_qq Z_uq Z_vp Z_rp Z_uw K_pp "
-    "M_ww M_qq M_uq M_vp M_rp M_uw N_vv N_rr N_ur N_wp N_pq N_uv Y_uudr Z_uuds M_uuds N_uudr"
-).split()
-
-
-def pack_params(vehicle: Vehicle) -> Array:
-    """Vehicle parameters as a flat float64 vector in the kernels' order."""
-    ms, c, h = vehicle.mass, vehicle.centres, vehicle.hydro
-    scalar = {
-        "m": ms.mass_kg,
-        "Ixx": ms.ixx_kg_m2,
-        "Iyy": ms.iyy_kg_m2,
-        "Izz": ms.izz_kg_m2,
-        "xg": c.xg_m,
-        "yg": c.yg_m,
-        "zg": c.zg_m,
-        "W": ms.weight_n,
-        "B": ms.buoyancy_n,
-        "xb": c.xb_m,
-        "yb": c.yb_m,
-        "zb": c.zb_m,
-        "kq": vehicle.propeller.torque_per_thrust_m,
-    }
-    return np.array([scalar[n] if n in scalar else getattr(h, n) for n in _NAMES], dtype=np.float64)
-
 
 @njit(cache=True)
 def _a1_b1(x: Array, k: Array, d: Array, A1: Array, B1: Array, e1: Array) -> None:  # pragma: no cover - compiled
     """Fill A1 (6x9), B1 (6x3) and e1 (6) so that A1 x + B1 U + e1 = forces(x, U, J1^T v_c) with the current
     v_c = d[0:3] (NED). See the module docstring."""
     u, v, w, p, q, r, phi, theta, psi = x[0], x[1], x[2], x[3], x[4], x[5], x[6], x[7], x[8]
-    (m, Ixx, Iyy, Izz, xg, yg, zg, W, B, xb, yb, zb, kq) = (
-        k[0],
-        k[1],
-        k[2],
-        k[3],
-        k[4],
-        k[5],
-        k[6],
-        k[7],
-        k[8],
-        k[9],
-        k[10],
-        k[11],
-        k[12],
-    )
+    m, Ixx, Iyy, Izz, xg, yg, zg, kq = k[0], k[1], k[2], k[3], k[4], k[5], k[6], k[12]
     X_uu, X_wq, X_qq, X_vr, X_rr = k[13], k[14], k[15], k[16], k[17]
     Y_vv, Y_rr, Y_ur, Y_wp, Y_pq, Y_uv = k[18], k[19], k[20], k[21], k[22], k[23]
     Z_ww, Z_qq, Z_uq, Z_vp, Z_rp, Z_uw = k[24], k[25], k[26], k[27], k[28], k[29]
@@ -109,19 +73,11 @@ def _a1_b1(x: Array, k: Array, d: Array, A1: Array, B1: Array, e1: Array) -> Non
     cn, ce, cd = d[0], d[1], d[2]
     uc, vc, wc = 0.0, 0.0, 0.0
     if cn != 0.0 or ce != 0.0 or cd != 0.0:
-        cp, sp = np.cos(psi), np.sin(psi)
-        uc = cp * ct * cn + sp * ct * ce - st * cd
-        vc = (-sp * cf + cp * st * sf) * cn + (cp * cf + sf * st * sp) * ce + ct * sf * cd
-        wc = (sp * sf + cp * cf * st) * cn + (-cp * sf + st * sp * cf) * ce + ct * cf * cd
+        uc, vc, wc = current_in_body(cf, sf, ct, st, np.cos(psi), np.sin(psi), cn, ce, cd)
     ur, vr, wr = u - uc, v - vc, w - wc
-    # Hydrostatics (dynamics.hydrostatics), divided by u into the u column.
+    # Restoring terms (forces.restoring), divided by u into the u column.
     us = u if abs(u) >= U_SCHED_MIN else (U_SCHED_MIN if u >= 0.0 else -U_SCHED_MIN)  # frozen at compile time
-    XHS = -(W - B) * st
-    YHS = (W - B) * ct * sf
-    ZHS = (W - B) * ct * cf
-    KHS = -(yg * W - yb * B) * ct * cf - (zg * W - zb * B) * ct * sf
-    MHS = -(zg * W - zb * B) * st - (xg * W - xb * B) * ct * cf
-    NHS = -(-xg * W + xb * B) * ct * sf - (yg * W - yb * B) * st
+    XHS, YHS, ZHS, KHS, MHS, NHS = restoring(k, cf, sf, ct, st)
 
     A1[:, :] = 0.0
     # X row: m(vr - wq + xg(q^2+r^2) - yg pq - zg pr) + X_uu u|u| + X_wq wq + X_qq q^2 + X_vr vr + X_rr r^2 + XHS

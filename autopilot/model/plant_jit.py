@@ -19,8 +19,8 @@ from numba import njit
 from numpy.typing import NDArray
 
 from autopilot.model.dynamics import mass_matrix_inv
+from autopilot.model.forces import body_forces, current_in_body, pack_params
 from autopilot.model.kinematics import GimbalLockError
-from autopilot.model.lpv import pack_params
 from autopilot.model.state import NU_IN, NX, THETA
 from autopilot.model.vehicle import Vehicle
 
@@ -29,6 +29,10 @@ Array = NDArray[np.float64]
 _COS_THETA_MIN = 1e-6  # same singularity threshold as kinematics.J2
 _FD_STEP = 6e-6  # central-difference step relative to 1 + |x_j|: ~cbrt(machine eps), balances truncation/rounding
 _N_DYN = 9  # f does not depend on the position x, y, z: those Jacobian columns are zero
+# numba's on-disk cache of these kernels holds the force terms of model/forces.py compiled in, and is invalidated
+# only when this file changes: bump the revision after a change there (tests/test_numba_cache.py checks the hash).
+_FORCES_REVISION = 1
+_FORCES_SOURCES = "69b8561ee1b0dd6c"
 
 
 @njit(cache=True)
@@ -41,77 +45,24 @@ def _derivative(
     ct = math.cos(theta)
     if abs(ct) < 1e-6:
         return False
-    # Parameter layout of lpv.pack_params.
-    m, Ixx, Iyy, Izz, xg, yg, zg = k[0], k[1], k[2], k[3], k[4], k[5], k[6]
-    W, B, xb, yb, zb, kq = k[7], k[8], k[9], k[10], k[11], k[12]
-    X_uu, X_wq, X_qq, X_vr, X_rr = k[13], k[14], k[15], k[16], k[17]
-    Y_vv, Y_rr, Y_ur, Y_wp, Y_pq, Y_uv = k[18], k[19], k[20], k[21], k[22], k[23]
-    Z_ww, Z_qq, Z_uq, Z_vp, Z_rp, Z_uw = k[24], k[25], k[26], k[27], k[28], k[29]
-    K_pp = k[30]
-    M_ww, M_qq, M_uq, M_vp, M_rp, M_uw = k[31], k[32], k[33], k[34], k[35], k[36]
-    N_vv, N_rr, N_ur, N_wp, N_pq, N_uv = k[37], k[38], k[39], k[40], k[41], k[42]
-    Y_uudr, Z_uuds, M_uuds, N_uudr = k[43], k[44], k[45], k[46]
-    ds, dr, xprop = U[0], U[1], U[2]
-
     cf, sf, st = math.cos(phi), math.sin(phi), math.sin(theta)
     cp, sp = math.cos(psi), math.sin(psi)
-    # J1 = R_zyx (Fossen eq. 2.18), row-major.
-    R00, R01, R02 = cp * ct, -sp * cf + cp * st * sf, sp * sf + cp * cf * st
-    R10, R11, R12 = sp * ct, cp * cf + sf * st * sp, -cp * sf + st * sp * cf
-    R20, R21, R22 = -st, ct * sf, ct * cf
     # Relative velocity nu_r = nu - J1^T v_c (irrotational current).
-    ur = u - (R00 * cn + R10 * ce + R20 * cd)
-    vr = v - (R01 * cn + R11 * ce + R21 * cd)
-    wr = w - (R02 * cn + R12 * ce + R22 * cd)
-    uu = ur * ur
-
-    # Hydrostatics (Prestero eq. 3.6).
-    XHS = -(W - B) * st
-    YHS = (W - B) * ct * sf
-    ZHS = (W - B) * ct * cf
-    KHS = -(yg * W - yb * B) * ct * cf - (zg * W - zb * B) * ct * sf
-    MHS = -(zg * W - zb * B) * st - (xg * W - xb * B) * ct * cf
-    NHS = -(-xg * W + xb * B) * ct * sf - (yg * W - yb * B) * st
-
-    # Rigid body (Prestero eq. 3.4), acceleration terms in M; absolute velocities.
-    wq = w * q
-    X_rb = -m * wq + m * v * r + m * xg * (q * q + r * r) - m * yg * p * q - m * zg * p * r
-    Y_rb = -m * (u * r - w * p) + m * yg * (r * r + p * p) - m * zg * q * r - m * xg * q * p
-    Z_rb = -m * (v * p - u * q) + m * zg * (p * p + q * q) - m * xg * r * p - m * yg * r * q
-    K_rb = -(Izz - Iyy) * q * r - m * (yg * (v * p - u * q) - zg * (u * r - w * p))
-    M_rb = -(Ixx - Izz) * r * p - m * (zg * (wq - v * r) - xg * (v * p - u * q))
-    N_rb = -(Iyy - Ixx) * p * q - m * (xg * (u * r - w * p) - yg * (wq - v * r))
-
-    # Hydrodynamics (Prestero eqs. 3.30-3.35), relative velocities.
-    X_h = X_uu * ur * abs(ur) + X_wq * wr * q + X_qq * q * q + X_vr * vr * r + X_rr * r * r
-    Y_h = Y_vv * vr * abs(vr) + Y_rr * r * abs(r) + Y_ur * ur * r + Y_wp * wr * p + Y_pq * p * q + Y_uv * ur * vr
-    Z_h = Z_ww * wr * abs(wr) + Z_qq * q * abs(q) + Z_uq * ur * q + Z_vp * vr * p + Z_rp * r * p + Z_uw * ur * wr
-    K_h = K_pp * p * abs(p)
-    M_h = M_ww * wr * abs(wr) + M_qq * q * abs(q) + M_uq * ur * q + M_vp * vr * p + M_rp * r * p + M_uw * ur * wr
-    N_h = N_vv * vr * abs(vr) + N_rr * r * abs(r) + N_ur * ur * r + N_wp * wr * p + N_pq * p * q + N_uv * ur * vr
-
-    # tau = f(nu, eta2) + g(u) U: fin lift ~ u_r^2 delta, propeller thrust and its roll torque.
-    tau = (
-        X_rb + XHS + X_h + xprop,
-        Y_rb + YHS + Y_h + Y_uudr * uu * dr,
-        Z_rb + ZHS + Z_h + Z_uuds * uu * ds,
-        K_rb + KHS + K_h + kq * xprop,
-        M_rb + MHS + M_h + M_uuds * uu * ds,
-        N_rb + NHS + N_h + N_uudr * uu * dr,
-    )
+    uc, vc, wc = current_in_body(cf, sf, ct, st, cp, sp, cn, ce, cd)
+    tau = body_forces(k, (u, v, w, p, q, r), (u - uc, v - vc, w - wc), (cf, sf, ct, st), (U[0], U[1], U[2]))
     for i in range(6):  # nu_dot = M^-1 tau
         acc = 0.0
         for j in range(6):
             acc += Minv[i, j] * tau[j]
         out[i] = acc
-    # eta2_dot = J2(phi, theta) [p q r] (Fossen eq. 2.28); eta1_dot = J1 [u v w].
+    # eta2_dot = J2(phi, theta) [p q r] (Fossen eq. 2.28); eta1_dot = J1 [u v w], J1 = R_zyx (Fossen eq. 2.18).
     tt = st / ct
     out[6] = p + sf * tt * q + cf * tt * r
     out[7] = cf * q - sf * r
     out[8] = sf / ct * q + cf / ct * r
-    out[9] = R00 * u + R01 * v + R02 * w
-    out[10] = R10 * u + R11 * v + R12 * w
-    out[11] = R20 * u + R21 * v + R22 * w
+    out[9] = cp * ct * u + (-sp * cf + cp * st * sf) * v + (sp * sf + cp * cf * st) * w
+    out[10] = sp * ct * u + (cp * cf + sf * st * sp) * v + (-cp * sf + st * sp * cf) * w
+    out[11] = -st * u + ct * sf * v + ct * cf * w
     return True
 
 
