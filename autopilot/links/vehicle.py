@@ -66,19 +66,11 @@ class MavlinkVehicleLink:
 
 
 class ZenohVehicleLink:
-    """The vehicle link over Zenoh: MAVLink 2 frames per sample (one, or a batch), channel chosen by type."""
+    """The vehicle link over a Zenoh transport: MAVLink 2 frames per sample (one, or a batch), channel chosen by
+    type; the transport (its session) is closed with the link."""
 
-    def __init__(
-        self,
-        vehicle_id: str,
-        role: Role,
-        listen: list[str],
-        connect: list[str],
-        source: tuple[int, int],
-        signing_key: bytes | None = None,
-        busy_poll: bool = False,
-    ) -> None:
-        self.transport = ZenohTransport(vehicle_id, role, listen, connect, polled=busy_poll, low_latency=busy_poll)
+    def __init__(self, transport: ZenohTransport, source: tuple[int, int], signing_key: bytes | None = None) -> None:
+        self.transport = transport
         self._codec = mav.Codec(*source)
         self.codec = self._codec
         if signing_key is not None:
@@ -132,7 +124,8 @@ def open_vehicle_link(
         endpoint = spec.removeprefix("zenoh:")
         listen, connect = ([endpoint], []) if role == "sitl" else ([], [endpoint])
         listen = [*listen, *debug_listen]
-        return ZenohVehicleLink(vehicle_id, role, listen, connect, source, signing_key, busy_poll)
+        transport = ZenohTransport(vehicle_id, role, listen, connect, polled=busy_poll, low_latency=busy_poll)
+        return ZenohVehicleLink(transport, source, signing_key)
     return MavlinkVehicleLink(spec, *source, signing_key=signing_key)
 
 
