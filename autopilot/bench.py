@@ -115,7 +115,9 @@ def bench_one(
         mpc.step(states[k], refs[k])
     total, build, solve = np.zeros((repeats, n)), np.zeros((repeats, n)), np.zeros((repeats, n))
     active = np.zeros((repeats, n), dtype=bool)
+    iterations = np.zeros(n, dtype=np.int64)  # the first replay's (the later ones solve the same problems)
     failures = 0
+    rescues = _rescues(mpc)
     gc_was = gc.isenabled()
     gc.disable()  # measured separately by the hot-loop discipline work; keep the tick figures about the tick
     try:
@@ -131,6 +133,8 @@ def bench_one(
                 total[rep, k] = (time.perf_counter_ns() - t0) / 1e3
                 build[rep, k], solve[rep, k] = out.build_us, out.solve_us
                 active[rep, k] = out.active_constraints > 0
+                if rep == 0:
+                    iterations[k] = out.iterations
             failures += mpc.failures
     finally:
         if gc_was:
@@ -147,7 +151,20 @@ def bench_one(
         "solve_p50_us": float(np.percentile(solve_min, 50)),
         "solve_p99_active_us": _percentile(solve_min[active[0]], 99),
         "failures": failures,
+        "iterations": iteration_histogram(iterations),
+        "rescues": _rescues(mpc) - rescues,
     }
+
+
+def iteration_histogram(iterations: NDArray[np.int64]) -> dict[str, int]:
+    """{"k": ticks whose solve took k QP iterations} (riccati: factorisations), ascending k (JSON keys)."""
+    values, counts = np.unique(iterations, return_counts=True)
+    return {str(int(v)): int(c) for v, c in zip(values, counts, strict=True)}
+
+
+def _rescues(mpc: LpvMpc) -> int:
+    """The riccati backend's rescued solves so far (0 for the other backends)."""
+    return mpc.stagewise_rescues
 
 
 def bench(
@@ -452,6 +469,10 @@ def format_bench(rows: list[dict[str, Any]]) -> str:
                 f"{r['max_us']:>8.1f} {_fmt(r['p50_active_us'], 8)} {_fmt(r['p99_active_us'], 8)} "
                 f"{build} {r['solve_p50_us']:>10.1f} {r['failures']:>5}"
             )
+    lines.append("QP iterations per tick (riccati: factorisations), iterations:ticks, first replay:")
+    for r in rows:
+        hist = " ".join(f"{k}:{v}" for k, v in r["iterations"].items())
+        lines.append(f"  {r['window']:<11} {r['backend']:<9} N {r['N']:>3}  {hist}  (rescues {r['rescues']})")
     if any(r["backend"] == Backend.GI.value for r in rows):
         lines.append("gi: schedule, condensing and solve run as one compiled call, timed as the solve")
     return "\n".join(lines)

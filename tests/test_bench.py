@@ -90,6 +90,8 @@ BENCH_KEYS = {
     "solve_p50_us",
     "solve_p99_active_us",
     "failures",
+    "iterations",
+    "rescues",
 }
 
 
@@ -100,8 +102,9 @@ def test_bench_json_has_both_windows_and_the_active_figures(capsys: pytest.Captu
     assert [(r["window"], r["backend"]) for r in rows] == [(w, b) for w in WINDOW_NAMES for b in ("gi", "daqp")]
     for r in rows:
         assert set(r) == BENCH_KEYS
-        assert (r["N"], r["repeats"], r["ticks"], r["failures"]) == (10, 2, 40, 0)
+        assert (r["N"], r["repeats"], r["ticks"], r["failures"], r["rescues"]) == (10, 2, 40, 0, 0)
         assert 0.0 < r["p50_us"] <= r["p99_us"] <= r["max_us"]
+        assert sum(r["iterations"].values()) == 40 and all(int(k) >= 0 for k in r["iterations"])
         if r["window"] == "free":
             assert r["active_fraction"] == 0.0 and r["p50_active_us"] is None and r["p99_active_us"] is None
         else:

@@ -16,6 +16,7 @@ from autopilot.control.gi import GiSolver
 from autopilot.control.mpc import RICCATI_MIN_HORIZON, Backend, LpvMpc, resolve_backend
 from autopilot.control.qp import DaqpSolver, QpResult, SolveStatus, cumulative_matrix
 from autopilot.control.riccati import RiccatiSolver
+from autopilot.control.riccati_recursion import factorise
 from autopilot.model.lpv import RemusLpv
 from autopilot.model.state import TRACKED
 from autopilot.model.vehicle import load_vehicle
@@ -124,6 +125,38 @@ def test_a_solve_after_earlier_solves_equals_a_fresh_one(
     np.testing.assert_allclose(again.x, gi.x, atol=1e-6 * scale)
     np.testing.assert_allclose(again.x, fresh.x, atol=2e-6 * scale)
     assert again.cost == pytest.approx(gi.cost + c0, rel=1e-7, abs=1e-9)
+
+
+@settings(max_examples=60, deadline=None)
+@given(
+    seed=st.integers(0, 2**32 - 1), ns=st.integers(1, 6), nu=st.integers(1, 3), horizon=st.integers(1, 15),
+    data=st.data(),
+)  # fmt: skip
+def test_refactorising_from_the_latest_changed_stage_equals_a_full_factorisation(
+    seed: int, ns: int, nu: int, horizon: int, data: st.DataObject
+) -> None:
+    """The active-set method changes the penalty diagonals of a few stages between sets and refactorises from
+    the latest of them (factorise's top): bit-identical to factorising every stage again."""
+    rng = np.random.default_rng(seed)
+    N, nk = horizon, ns + nu
+    stage = np.zeros((N, nk, nk))
+    stage[:, :ns, :] = 0.3 * rng.normal(size=(N, ns, nk))
+    Hx = np.array([_pd(rng, nk, False) for _ in range(N)])
+    R = _pd(rng, nu, False)
+    Du, Dx = rng.uniform(0.0, 2.0, (N, nu)), rng.uniform(0.0, 2.0, (N, nu))
+    top = data.draw(st.integers(0, N))
+    bufs = [(np.zeros((N + 1, nk, nk)), np.zeros((N, nu, nu)), np.zeros((N, nu, nk))) for _ in range(2)]
+    scratch = np.zeros((2, nk, nk))
+    P, L, W = bufs[0]
+    assert factorise(stage, ns, nu, Hx, R, Du, Dx, P, L, W, scratch[0], scratch[1], N)
+    Du[: top + 1] *= rng.choice([0.0, 1.0, 1e8], size=Du[: top + 1].shape)  # stages ≤ top: D_u[i], D_x[i − 1]
+    Dx[: max(top, 0)] *= rng.choice([0.0, 1.0, 1e8], size=Dx[: max(top, 0)].shape)
+    assert factorise(stage, ns, nu, Hx, R, Du, Dx, P, L, W, scratch[0], scratch[1], top)
+    P2, L2, W2 = bufs[1]
+    assert factorise(stage, ns, nu, Hx, R, Du, Dx, P2, L2, W2, scratch[0], scratch[1], N)
+    np.testing.assert_array_equal(L, L2)
+    np.testing.assert_array_equal(W, W2)
+    np.testing.assert_array_equal(P, P2)
 
 
 def test_a_stalled_interior_point_is_rescued_by_the_condensed_problem() -> None:

@@ -342,6 +342,11 @@ class LpvMpc:
         return self._nx
 
     @property
+    def stagewise_rescues(self) -> int:
+        """The RICCATI solver's rescued solves so far (RiccatiSolver.rescues; 0 for the other backends)."""
+        return 0 if self._stagewise is None else self._stagewise.rescues
+
+    @property
     def u_prev(self) -> Array:
         """u_{k-1}: the last applied command (a copy)."""
         return self._u_prev.copy()

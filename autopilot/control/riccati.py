@@ -63,7 +63,7 @@ Array = NDArray[np.float64]
 IntArray = NDArray[np.int64]
 
 _OK, _ITER_LIMIT, _NOT_PD, _BAD = 0, 1, 2, 3
-_RECURSION_REVISION = 1  # bump on any change to riccati_recursion.py: numba caches these kernels with it compiled in
+_RECURSION_REVISION = 2  # bump on any change to riccati_recursion.py: numba caches these kernels with it compiled in
 _TAU = 0.995  # fraction to the boundary
 _BREAKDOWN_MU = 100.0  # a failed factorisation within this times tol_mu of the end (λ/s ~ 1e17) ends the solve
 _INIT_FRACTION = 1e-3  # initial slack at least this fraction of the bound's width (fewest iterations, measured)
@@ -122,7 +122,8 @@ class RiccatiSolver:
         self._ipm = np.zeros((10, 4 * N * nu))  # s, λ, Δs, Δλ, Δs_aff, Δλ_aff, r_c, bound, z, Δz
         self._keep = np.zeros(nt, dtype=np.int64)
         self._out = np.zeros(N * nu)
-        self._info = np.zeros(5, dtype=np.int64)  # flag, iterations, kept x̃ components, active sets, their passes
+        # flag, iterations, kept x̃ components, active sets, their passes, recursion steps factorised (stages)
+        self._info = np.zeros(6, dtype=np.int64)
         self._cost = np.zeros(1)
         # The last solve's active set, per bounded variable (Δu stacked, then the u part of x̃_1..x̃_N): −1 free,
         # 0 on its lower bound, 1 on its upper bound; and the multipliers (ν, the gradient's term) of those bounds.
@@ -260,12 +261,14 @@ def _active_set(
     # Per chain (a variable's bounds over the stages): the stage the last drop ended at, its direction, its streak.
     gallop[:, :] = 0
     gallop[0, :] = -2
+    top = N  # the stages to refactorise from (factorise): all on the first set, then the latest changed one's
     for sets in range(1, _AS_SETS + 1):
         n_act = 0
         for v in range(2 * m):
             n_act += act[v] >= 0
         _penalised_gradient(Hx, qx, R, x, u, ipm, nk, nu, gx, gu, Du, Dx, act, mult, rho)
-        if not factorise(stage, ns, nu, Hx, R, Du, Dx, P, L, W, PM, G):
+        info[5] += min(top, N - 1) + 1
+        if not factorise(stage, ns, nu, Hx, R, Du, Dx, P, L, W, PM, G, top):
             return 0 if n_act == 0 else -sets
         converged = False
         for _ in range(_AS_PASSES):
@@ -298,6 +301,7 @@ def _active_set(
         # KKT: the other bounds satisfied, the active multipliers of the right sign (μ = −ν on a lower bound,
         # ν on an upper one). Else the violated bounds join and the wrongly signed leave, all at once.
         changed = False
+        top = -1
         for v in range(2 * m):
             drop[v] = False
             if act[v] >= 0:
@@ -312,9 +316,10 @@ def _active_set(
                     act[v] = side
                     mult[v] = 0.0
                     changed = True
+                    top = max(top, _changed_stage(v, m, nu))
                     _overshoot(gallop, (0 if v < m else nu) + q % nu)
         if changed:
-            _drop_galloping(act, mult, drop, m, nu, gallop)
+            top = max(top, _drop_galloping(act, mult, drop, m, nu, gallop))
         if not changed:
             _snap(stage, ns, nu, x, u, ipm, act)
             return sets
@@ -322,12 +327,22 @@ def _active_set(
 
 
 @njit(cache=True)
-def _drop_galloping(act: IntArray, mult: Array, drop: NDArray[np.bool_], m: int, nu: int, gallop: IntArray) -> None:
-    """Take the bounds marked in drop out of the active set. An arc of active bounds (one variable's bounds on
-    consecutive stages) that was guessed too long loses one stage per set, each time at the end where the
-    multiplier turned negative: a drop where the last one on the same chain ended, in the same direction,
-    doubles the block dropped (1, 2, 4, ... stages), so an arc shrinks to its length in O(log L) sets; a block
-    that overshoots has its violated bounds join again on the next set."""
+def _changed_stage(v: int, m: int, nu: int) -> int:
+    """The recursion step a change of bounded variable v's active bound reaches first (factorise's top): a box
+    bound on Δu_i changes D_u[i] (step i), an absolute one on x̃_{i+1} changes D_x[i] (step i + 1)."""
+    i = (v % m) // nu
+    return i if v < m else i + 1
+
+
+@njit(cache=True)
+def _drop_galloping(act: IntArray, mult: Array, drop: NDArray[np.bool_], m: int, nu: int, gallop: IntArray) -> int:
+    """Take the bounds marked in drop out of the active set; return the highest _changed_stage of those taken
+    (−1: none). An arc of active bounds (one variable's bounds on consecutive stages) that was guessed too long
+    loses one stage per set, each time at the end where the multiplier turned negative: a drop where the last
+    one on the same chain ended, in the same direction, doubles the block dropped (1, 2, 4, ... stages), so an
+    arc shrinks to its length in O(log L) sets; a block that overshoots has its violated bounds join again on
+    the next set."""
+    top = -1
     for v in range(2 * m):
         if not drop[v] or act[v] < 0:
             continue
@@ -351,9 +366,11 @@ def _drop_galloping(act: IntArray, mult: Array, drop: NDArray[np.bool_], m: int,
         while 0 <= k < N and count < block and act[base + k * nu + c] == side:
             act[base + k * nu + c] = -1
             mult[base + k * nu + c] = 0.0
+            top = max(top, _changed_stage(base + k * nu + c, m, nu))
             k += step if step != 0 else N
             count += 1
         gallop[0, chain], gallop[1, chain], gallop[2, chain] = k, step, streak
+    return top
 
 
 @njit(cache=True)
@@ -389,12 +406,13 @@ def riccati_ipm(
     mult: Array, rho: Array, drop: NDArray[np.bool_], gallop: IntArray,
 ) -> None:  # fmt: skip
     """RiccatiSolver's solve: the warm-started active set, then if needed the interior point; out = stacked ΔU,
-    info = (flag, factorisations, kept x̃ components, active sets tried), cost[0] = J (eq. 21). act, mult: the
-    last solve's active set and multipliers in, this one's out."""
+    info = (flag, factorisations, kept x̃ components, active sets tried, their passes, recursion steps run by
+    the factorisations: N each, fewer when the active set refactorises from its latest changed stage), cost[0]
+    = J (eq. 21). act, mult: the last solve's active set and multipliers in, this one's out."""
     N, nx, nu = Bd.shape
     p = tracked.shape[0]
     m = N * nu
-    info[0], info[1], info[3], info[4] = _BAD, 0, 0, 0
+    info[0], info[1], info[3], info[4], info[5] = _BAD, 0, 0, 0, 0
     nk = kept_states(Ad, Bd, tracked, keep)
     info[2] = nk
     ns = nk - nu
@@ -496,7 +514,8 @@ def riccati_ipm(
         for j in range(4 * m):
             rc[j] = -sl[j] * lam[j]
         newton_gradient(Hx, qx, R, x, u, ipm, nk, nu, gx, gu, Du, Dx, True)
-        if not factorise(stage, ns, nu, Hx, R, Du, Dx, P, L, W, PM, G):
+        info[5] += N
+        if not factorise(stage, ns, nu, Hx, R, Du, Dx, P, L, W, PM, G, N):
             # Next to the end the barrier diagonals of the active bounds reach ~1e17 and P's cancellation
             # breaks Cholesky: the iterate is then as good as converged.
             if primal <= tol and mu <= _BREAKDOWN_MU * tol_mu and dual * dual_scale <= tol:

@@ -60,21 +60,28 @@ def kept_states(Ad: Array, Bd: Array, tracked: IntArray, keep: IntArray) -> int:
 @njit(cache=True)
 def factorise(
     stage: Array, ns: int, nu: int, Hx: Array, R: Array, Du: Array, Dx: Array, P: Array, L: Array, W: Array,
-    PM: Array, G: Array,
+    PM: Array, G: Array, top: int,
 ) -> bool:  # fmt: skip
     """Riccati factorisation of the Newton LQ problem, stage Hessians Hx_i + diag(D_x) (on x̃_{i+1}'s u part)
     and R + diag(D_u). With Ã = [[A, B], [0, I]] and B̃ = [B; I] (eq. 22) B̃ is Ã's u columns, so one product
     G = Ãᵀ P_{i+1} Ã gives all three blocks: P_N = H_N and for i = N−1..0
         Re = R̃_i + G_uu = L_i L_iᵀ,   W_i = L_i⁻¹ G_u·,   P_i = H_i + G − W_iᵀ W_i.
-    False if some Re is not positive definite (or not finite). PM, G (nk, nk) are scratch."""
+    False if some Re is not positive definite (or not finite). PM, G (nk, nk) are scratch.
+
+    Only the recursion's steps i = top..0 are run (top ≥ N: all, P_N included): the recursion runs backwards,
+    so P_i, L_i, W_i for i > top depend only on stages above top. Valid, and then bit-identical to a full
+    factorisation, when the last call completed (returned True) on the same stage, Hx and R, and since then
+    only D_u[i] for i ≤ top and D_x[i − 1] for 1 ≤ i ≤ top (x̃_i's diagonal enters P_i) changed."""
     N = stage.shape[0]
     nk = ns + nu
-    for a in range(nk):
-        for b in range(nk):
-            P[N, a, b] = Hx[N - 1, a, b]
-    for c in range(nu):
-        P[N, ns + c, ns + c] += Dx[N - 1, c]
-    for i in range(N - 1, -1, -1):
+    if top >= N:
+        for a in range(nk):
+            for b in range(nk):
+                P[N, a, b] = Hx[N - 1, a, b]
+        for c in range(nu):
+            P[N, ns + c, ns + c] += Dx[N - 1, c]
+        top = N - 1
+    for i in range(top, -1, -1):
         M, Pn = stage[i], P[i + 1]
         # PM = P Ã: the state columns P_·s A, the u columns P_·s B + P_·u.
         for a in range(nk):
