@@ -69,6 +69,7 @@ _BREAKDOWN_MU = 100.0  # a failed factorisation within this times tol_mu of the 
 _INIT_FRACTION = 1e-3  # initial slack at least this fraction of the bound's width (fewest iterations, measured)
 _AS_SETS = 16  # active sets the warm-started active-set method tries (one factorisation each) before the IPM
 _NO_GALLOP = -1000  # a chain's streak once a bound of it joined again after a drop
+_NO_DROP = -2  # a chain's last drop stage before its first drop
 _AS_PASSES = 12  # augmented-Lagrangian passes on one factorisation before the active set is given up
 _AS_KAPPA = 1e8  # penalty on an active bound: this times the input's weight R_cc
 _AS_PRIMAL_RTOL = 1e-10  # an inactive bound counts as violated beyond this times (1 + |bound|)
@@ -260,7 +261,7 @@ def _active_set(
     drop[:] = False
     # Per chain (a variable's bounds over the stages): the stage the last drop ended at, its direction, its streak.
     gallop[:, :] = 0
-    gallop[0, :] = -2
+    gallop[0, :] = _NO_DROP
     top = N  # the stages to refactorise from (factorise): all on the first set, then the latest changed one's
     for sets in range(1, _AS_SETS + 1):
         n_act = 0
@@ -301,29 +302,75 @@ def _active_set(
         # KKT: the other bounds satisfied, the active multipliers of the right sign (μ = −ν on a lower bound,
         # ν on an upper one). Else the violated bounds join and the wrongly signed leave, all at once.
         changed = False
-        top = -1
         for v in range(2 * m):
-            drop[v] = False
-            if act[v] >= 0:
-                drop[v] = (-mult[v] if act[v] == 0 else mult[v]) < -_AS_DUAL_RTOL * dual_scale
-                changed |= drop[v]
-                continue
-            g, q = (0 if v < m else 2), v % m
-            for side in range(2):
-                j = (g + side) * m + q
-                sign = 1.0 if side == 0 else -1.0
-                if math.isfinite(bound[j]) and sign * (z[j] - bound[j]) < -_AS_PRIMAL_RTOL * (1.0 + abs(bound[j])):
-                    act[v] = side
-                    mult[v] = 0.0
-                    changed = True
-                    top = max(top, _changed_stage(v, m, nu))
-                    _overshoot(gallop, (0 if v < m else nu) + q % nu)
+            drop[v] = act[v] >= 0 and (-mult[v] if act[v] == 0 else mult[v]) < -_AS_DUAL_RTOL * dual_scale
+            changed |= drop[v]
+        top = _join_violated(act, mult, z, bound, m, nu, gallop)
+        changed |= top >= 0
         if changed:
             top = max(top, _drop_galloping(act, mult, drop, m, nu, gallop))
         if not changed:
             _snap(stage, ns, nu, x, u, ipm, act)
             return sets
     return -_AS_SETS
+
+
+@njit(cache=True)
+def _violation(z: Array, bound: Array, j: int, side: int) -> float:
+    """How far z[j] is beyond bound j (side 0: a lower bound, 1: an upper one), relative to 1 + |bound|; ≤ 0
+    when it holds (or the bound is missing)."""
+    if not math.isfinite(bound[j]):
+        return 0.0
+    sign = 1.0 if side == 0 else -1.0
+    return -sign * (z[j] - bound[j]) / (1.0 + abs(bound[j]))
+
+
+@njit(cache=True)
+def _join_violated(act: IntArray, mult: Array, z: Array, bound: Array, m: int, nu: int, gallop: IntArray) -> int:
+    """The violated bounds of the free variables join the active set; return the highest _changed_stage of
+    those (−1: none). Per chain, a run of consecutive stages violating one side that continues an arc already
+    active on that side (the arc was guessed short) joins by its half next to the arc (whole if it fills a gap
+    between two arcs); a run on its own joins by its most violated stage. The optimum's arc is often much
+    shorter than the run the less constrained plan violates (measured on the N = 100 replay: a thrust arc at
+    the horizon's end violated on 15 stages, active on 4; an arc guessed 7 stages short whose next 11 stages
+    are violated), and an arc that grows too little grows again on the next set, while one that grew too much
+    shrinks by one stage (or a doubling block) per set. Only the time depends on this: the KKT test decides."""
+    N = m // nu
+    top = -1
+    for g in range(2):  # Δu (box bounds), then the u part of x̃ (absolute bounds)
+        for c in range(nu):
+            for side in range(2):
+                i = 0
+                while i < N:
+                    start, worst, most = i, -1, _AS_PRIMAL_RTOL
+                    while i < N and act[g * m + i * nu + c] < 0:
+                        e = _violation(z, bound, (2 * g + side) * m + i * nu + c, side)
+                        if e <= _AS_PRIMAL_RTOL:
+                            break
+                        if e > most:
+                            worst, most = i, e
+                        i += 1
+                    if worst < 0:
+                        i += 1
+                        continue
+                    end = i - 1
+                    before = start > 0 and act[g * m + (start - 1) * nu + c] == side
+                    after = end < N - 1 and act[g * m + (end + 1) * nu + c] == side
+                    half = (end - start + 2) // 2
+                    if before and after:  # a gap between two arcs
+                        first, last = start, end
+                    elif before:
+                        first, last = start, start + half - 1
+                    elif after:
+                        first, last = end - half + 1, end
+                    else:
+                        first, last = worst, worst
+                    for k in range(first, last + 1):
+                        v = g * m + k * nu + c
+                        act[v], mult[v] = side, 0.0
+                        top = max(top, _changed_stage(v, m, nu))
+                    _overshoot(gallop, g * nu + c)
+    return top
 
 
 @njit(cache=True)
@@ -376,8 +423,10 @@ def _drop_galloping(act: IntArray, mult: Array, drop: NDArray[np.bool_], m: int,
 @njit(cache=True)
 def _overshoot(gallop: IntArray, chain: int) -> None:
     """A bound of the chain joins again after a drop: a doubled block may have gone too far, and doubling again
-    can cycle (measured), so the chain drops one stage per set from now on."""
-    gallop[2, chain] = _NO_GALLOP
+    can cycle (measured), so the chain drops one stage per set from now on. A join before any drop (the first
+    sets) leaves the chain free to gallop."""
+    if gallop[0, chain] != _NO_DROP:
+        gallop[2, chain] = _NO_GALLOP
 
 
 @njit(cache=True)
