@@ -58,21 +58,25 @@ from autopilot.control.riccati_recursion import (
     recover,
     solve_lq,
 )
+from autopilot.control.riccati_sets import (
+    NO_DROP,
+    drop_galloping,
+    join_violated,
+    shift_stages,
+)
 
 Array = NDArray[np.float64]
 IntArray = NDArray[np.int64]
 
 _OK, _ITER_LIMIT, _NOT_PD, _BAD = 0, 1, 2, 3
-_RECURSION_REVISION = 2  # bump on any change to riccati_recursion.py: numba caches these kernels with it compiled in
+_RECURSION_REVISION = 2  # bump on any change to riccati_recursion.py or riccati_sets.py: numba caches riccati.py's
+# kernels with theirs compiled in
 _TAU = 0.995  # fraction to the boundary
 _BREAKDOWN_MU = 100.0  # a failed factorisation within this times tol_mu of the end (λ/s ~ 1e17) ends the solve
 _INIT_FRACTION = 1e-3  # initial slack at least this fraction of the bound's width (fewest iterations, measured)
 _AS_SETS = 16  # active sets the warm-started active-set method tries (one factorisation each) before the IPM
-_NO_GALLOP = -1000  # a chain's streak once a bound of it joined again after a drop
-_NO_DROP = -2  # a chain's last drop stage before its first drop
 _AS_PASSES = 12  # augmented-Lagrangian passes on one factorisation before the active set is given up
 _AS_KAPPA = 1e8  # penalty on an active bound: this times the input's weight R_cc
-_AS_PRIMAL_RTOL = 1e-10  # an inactive bound counts as violated beyond this times (1 + |bound|)
 _AS_DUAL_RTOL = 1e-10  # an active bound's multiplier counts as negative below −this times the gradient's scale
 _AS_STEP_RTOL = 1e-13  # a pass converged: step and active-bound residual below this times (1 + the plan's size)
 
@@ -198,17 +202,6 @@ class RiccatiSolver:
 
 
 @njit(cache=True)
-def _shift_stages(act: IntArray, mult: Array, N: int, nu: int) -> None:
-    """The last solve's active set and multipliers one stage on (a receding horizon): stage i takes stage i + 1's,
-    the last stage keeps its own."""
-    m = N * nu
-    for g in range(2):
-        for q in range(m - nu):
-            act[g * m + q] = act[g * m + q + nu]
-            mult[g * m + q] = mult[g * m + q + nu]
-
-
-@njit(cache=True)
 def _penalised_gradient(
     Hx: Array, qx: Array, R: Array, x: Array, u: Array, ipm: Array, nk: int, nu: int, gx: Array, gu: Array,
     Du: Array, Dx: Array, act: IntArray, mult: Array, rho: Array,
@@ -261,7 +254,7 @@ def _active_set(
     drop[:] = False
     # Per chain (a variable's bounds over the stages): the stage the last drop ended at, its direction, its streak.
     gallop[:, :] = 0
-    gallop[0, :] = _NO_DROP
+    gallop[0, :] = NO_DROP
     top = N  # the stages to refactorise from (factorise): all on the first set, then the latest changed one's
     for sets in range(1, _AS_SETS + 1):
         n_act = 0
@@ -305,128 +298,14 @@ def _active_set(
         for v in range(2 * m):
             drop[v] = act[v] >= 0 and (-mult[v] if act[v] == 0 else mult[v]) < -_AS_DUAL_RTOL * dual_scale
             changed |= drop[v]
-        top = _join_violated(act, mult, z, bound, m, nu, gallop)
+        top = join_violated(act, mult, z, bound, m, nu, gallop)
         changed |= top >= 0
         if changed:
-            top = max(top, _drop_galloping(act, mult, drop, m, nu, gallop))
+            top = max(top, drop_galloping(act, mult, drop, m, nu, gallop))
         if not changed:
             _snap(stage, ns, nu, x, u, ipm, act)
             return sets
     return -_AS_SETS
-
-
-@njit(cache=True)
-def _violation(z: Array, bound: Array, j: int, side: int) -> float:
-    """How far z[j] is beyond bound j (side 0: a lower bound, 1: an upper one), relative to 1 + |bound|; ≤ 0
-    when it holds (or the bound is missing)."""
-    if not math.isfinite(bound[j]):
-        return 0.0
-    sign = 1.0 if side == 0 else -1.0
-    return -sign * (z[j] - bound[j]) / (1.0 + abs(bound[j]))
-
-
-@njit(cache=True)
-def _join_violated(act: IntArray, mult: Array, z: Array, bound: Array, m: int, nu: int, gallop: IntArray) -> int:
-    """The violated bounds of the free variables join the active set; return the highest _changed_stage of
-    those (−1: none). Per chain, a run of consecutive stages violating one side that continues an arc already
-    active on that side (the arc was guessed short) joins by its half next to the arc (whole if it fills a gap
-    between two arcs); a run on its own joins by its most violated stage. The optimum's arc is often much
-    shorter than the run the less constrained plan violates (measured on the N = 100 replay: a thrust arc at
-    the horizon's end violated on 15 stages, active on 4; an arc guessed 7 stages short whose next 11 stages
-    are violated), and an arc that grows too little grows again on the next set, while one that grew too much
-    shrinks by one stage (or a doubling block) per set. Only the time depends on this: the KKT test decides."""
-    N = m // nu
-    top = -1
-    for g in range(2):  # Δu (box bounds), then the u part of x̃ (absolute bounds)
-        for c in range(nu):
-            for side in range(2):
-                i = 0
-                while i < N:
-                    start, worst, most = i, -1, _AS_PRIMAL_RTOL
-                    while i < N and act[g * m + i * nu + c] < 0:
-                        e = _violation(z, bound, (2 * g + side) * m + i * nu + c, side)
-                        if e <= _AS_PRIMAL_RTOL:
-                            break
-                        if e > most:
-                            worst, most = i, e
-                        i += 1
-                    if worst < 0:
-                        i += 1
-                        continue
-                    end = i - 1
-                    before = start > 0 and act[g * m + (start - 1) * nu + c] == side
-                    after = end < N - 1 and act[g * m + (end + 1) * nu + c] == side
-                    half = (end - start + 2) // 2
-                    if before and after:  # a gap between two arcs
-                        first, last = start, end
-                    elif before:
-                        first, last = start, start + half - 1
-                    elif after:
-                        first, last = end - half + 1, end
-                    else:
-                        first, last = worst, worst
-                    for k in range(first, last + 1):
-                        v = g * m + k * nu + c
-                        act[v], mult[v] = side, 0.0
-                        top = max(top, _changed_stage(v, m, nu))
-                    _overshoot(gallop, g * nu + c)
-    return top
-
-
-@njit(cache=True)
-def _changed_stage(v: int, m: int, nu: int) -> int:
-    """The recursion step a change of bounded variable v's active bound reaches first (factorise's top): a box
-    bound on Δu_i changes D_u[i] (step i), an absolute one on x̃_{i+1} changes D_x[i] (step i + 1)."""
-    i = (v % m) // nu
-    return i if v < m else i + 1
-
-
-@njit(cache=True)
-def _drop_galloping(act: IntArray, mult: Array, drop: NDArray[np.bool_], m: int, nu: int, gallop: IntArray) -> int:
-    """Take the bounds marked in drop out of the active set; return the highest _changed_stage of those taken
-    (−1: none). An arc of active bounds (one variable's bounds on consecutive stages) that was guessed too long
-    loses one stage per set, each time at the end where the multiplier turned negative: a drop where the last
-    one on the same chain ended, in the same direction, doubles the block dropped (1, 2, 4, ... stages), so an
-    arc shrinks to its length in O(log L) sets; a block that overshoots has its violated bounds join again on
-    the next set."""
-    top = -1
-    for v in range(2 * m):
-        if not drop[v] or act[v] < 0:
-            continue
-        base, q = (0 if v < m else m), v % m
-        i, c = q // nu, q % nu
-        chain = (0 if v < m else nu) + c
-        side = act[v]
-        N = m // nu
-        step = 0
-        for d in (1, -1):
-            k = i + d
-            if 0 <= k < N and act[base + k * nu + c] == side and not drop[base + k * nu + c]:
-                step = d
-                break
-        if gallop[2, chain] == _NO_GALLOP:
-            streak, block = _NO_GALLOP, 1
-        else:
-            streak = gallop[2, chain] + 1 if step != 0 and gallop[0, chain] == i and gallop[1, chain] == step else 0
-            block = 1 << min(streak, 20)
-        k, count = i, 0
-        while 0 <= k < N and count < block and act[base + k * nu + c] == side:
-            act[base + k * nu + c] = -1
-            mult[base + k * nu + c] = 0.0
-            top = max(top, _changed_stage(base + k * nu + c, m, nu))
-            k += step if step != 0 else N
-            count += 1
-        gallop[0, chain], gallop[1, chain], gallop[2, chain] = k, step, streak
-    return top
-
-
-@njit(cache=True)
-def _overshoot(gallop: IntArray, chain: int) -> None:
-    """A bound of the chain joins again after a drop: a doubled block may have gone too far, and doubling again
-    can cycle (measured), so the chain drops one stage per set from now on. A join before any drop (the first
-    sets) leaves the chain free to gallop."""
-    if gallop[0, chain] != _NO_DROP:
-        gallop[2, chain] = _NO_GALLOP
 
 
 @njit(cache=True)
@@ -504,7 +383,7 @@ def riccati_ipm(
         x[0, j] = x_aug[keep[j]]
     # First the active-set method from the last active set shifted one stage (with no guess: the unconstrained
     # optimum, and a tick with no active constraint costs one recursion).
-    _shift_stages(act, mult, N, nu)
+    shift_stages(act, mult, N, nu)
     sets = _active_set(
         stage, ns, nu, Hx, qx, R, x, u, dx, du, gx, gu, w, Du, Dx, P, L, W, PM, G, pv, ipm, act, mult, info, rho,
         drop, gallop,
