@@ -14,7 +14,7 @@ from autopilot.model.dynamics import derivative
 from autopilot.model.integrate import rk4_step
 from autopilot.model.kinematics import GimbalLockError
 from autopilot.model.lpv import pack_params
-from autopilot.model.plant_jit import JitPlant, derivative_into
+from autopilot.model.plant_jit import JitPlant, derivative_into, rk4_into, rk4_linearised_into, rk4_transition_into
 from autopilot.model.state import NX, THETA
 from autopilot.model.vehicle import load_vehicle
 
@@ -115,3 +115,27 @@ def test_gimbal_lock_is_reported() -> None:
 def test_shape_errors() -> None:
     with pytest.raises(ValueError, match="expected"):
         PLANTS[0.0].derivative(np.zeros(9), np.zeros(3))
+
+
+@given(states, inputs, arrays(np.float64, 3, elements=st.floats(-1.0, 1.0)), st.floats(0.001, 0.05))
+@settings(max_examples=40, deadline=None)
+def test_the_fused_transition_is_bit_for_bit_the_separate_kernels(
+    x: np.ndarray, U: np.ndarray, c: np.ndarray, dt: float
+) -> None:
+    """rk4_transition_into (the EKF predict's one call) = rk4_linearised_into, then 4 rk4_into at c +- dc."""
+    plant, dc = PLANTS[0.0], 1e-4
+    k, Minv = plant.params, plant.Minv
+    x_next, Phi, dx_dc = np.zeros(12), np.zeros((12, 12)), np.zeros((12, 2))
+    ok = rk4_transition_into(x, U, k, Minv, c, dt, dc, x_next, Phi, dx_dc)
+    x_ref, Phi_ref = np.zeros(12), np.zeros((12, 12))
+    assert ok == rk4_linearised_into(x, U, k, Minv, c, dt, x_ref, Phi_ref)
+    if not ok:
+        return
+    c4 = c + np.array([[dc, 0.0, 0.0], [-dc, 0.0, 0.0], [0.0, dc, 0.0], [0.0, -dc, 0.0]])
+    hi, lo, cols = np.zeros(12), np.zeros(12), np.zeros((12, 2))
+    for j in range(2):
+        rk4_into(x, U, k, Minv, c4[2 * j], dt, hi)
+        rk4_into(x, U, k, Minv, c4[2 * j + 1], dt, lo)
+        cols[:, j] = (hi - lo) / (2.0 * dc)
+    assert np.array_equal(x_next, x_ref) and np.array_equal(Phi, Phi_ref)
+    assert np.array_equal(dx_dc, cols, equal_nan=True)

@@ -45,7 +45,7 @@ from autopilot.estimation.measurements import (
     trace_if_finite,
 )
 from autopilot.model.kinematics import wrap_pi
-from autopilot.model.plant_jit import JitPlant, rk4_into, rk4_linearised_into
+from autopilot.model.plant_jit import JitPlant, rk4_transition_into
 from autopilot.model.state import NU_IN, NX, PHI, PSI, THETA, P, U, X, Y, Z
 from autopilot.model.vehicle import Vehicle
 
@@ -96,12 +96,7 @@ class Estimator:
         self._still.setflags(write=False)
         # Scratch of _propagate: copied out (x_next, Phi) or only read by filterpy's predict (F), so reusable.
         self._c = np.zeros(3)
-        # The four perturbed currents of the finite difference: c + dc_north, c - dc_north, c + dc_east, c - dc_east
-        # (c - dc computed as c + (-dc): the same in IEEE arithmetic).
-        self._dc4 = np.array([[_DC, 0.0, 0.0], [-_DC, 0.0, 0.0], [0.0, _DC, 0.0], [0.0, -_DC, 0.0]])
-        self._c4 = np.zeros((4, 3))
-        self._hi, self._lo = np.zeros(NX), np.zeros(NX)
-        self._x12_next, self._Phi12 = np.zeros(NX), np.zeros((NX, NX))
+        self._x12_next, self._Phi12, self._dx_dc = np.zeros(NX), np.zeros((NX, NX)), np.zeros((NX, 2))
         self._Phi = np.eye(NA)
         self._untraced = np.array([X, Y], dtype=np.int64)
 
@@ -202,8 +197,10 @@ class Estimator:
         c = self._c
         c[0], c[1], c[2] = c_known[0] + x[NC], c_known[1] + x[NC + 1], c_known[2] + 0.0
         x12_next, Phi12, Phi = self._x12_next, self._Phi12, self._Phi
-        params, Minv = self._plant.params, self._plant.Minv
-        if not rk4_linearised_into(x12, Ua, params, Minv, c, dt, x12_next, Phi12):
+        # The RK4 step, its Jacobian and d x_next / d current by central differences, in one compiled call.
+        if not rk4_transition_into(
+            x12, Ua, self._plant.params, self._plant.Minv, c, dt, _DC, x12_next, Phi12, self._dx_dc
+        ):
             return False
         x_next = np.empty(NA)  # becomes the state: a new array every time
         x_next[:NX], x_next[NX:] = x12_next, x[NX:]
@@ -211,13 +208,7 @@ class Estimator:
         # angles and positions is left out, as the Jacobian's). Their Jacobian block dt I is set once (init).
         x_next[U : U + 6] += x[NB:NA] * dt
         Phi[:NX, :NX] = Phi12  # the rows of the current and of the biases keep [0 I]
-        # d x_next / d current by central differences of the compiled RK4 step (4 small kernel calls).
-        hi, lo, c4 = self._hi, self._lo, self._c4
-        np.add(c, self._dc4, out=c4)
-        for j in range(2):
-            rk4_into(x12, Ua, params, Minv, c4[2 * j], dt, hi)
-            rk4_into(x12, Ua, params, Minv, c4[2 * j + 1], dt, lo)
-            Phi[:NX, NX + j] = (hi - lo) / (2.0 * _DC)
+        Phi[:NX, NX : NX + 2] = self._dx_dc
         x_next[PSI] = wrap_pi(float(x_next[PSI]))
         if dt != self._Q_dt:
             self._Q_dt = dt

@@ -53,13 +53,14 @@ class Convergence:
             self._init_t_s = t_s
         dt = 0.0 if self._last_t_s is None else max(0.0, t_s - self._last_t_s)
         self._last_t_s = t_s
-        self.attitude_ok = bool(
+        s = std.tolist()  # plain floats: a handful of comparisons, every step
+        self.attitude_ok = (
             healthy
-            and np.all(np.isfinite(std))
-            and float(np.max(std[PHI : THETA + 1])) <= MAX_ROLL_PITCH_STD_RAD
-            and float(std[PSI]) <= MAX_YAW_STD_RAD
+            and all(math.isfinite(v) for v in s)
+            and max(s[PHI : THETA + 1]) <= MAX_ROLL_PITCH_STD_RAD
+            and s[PSI] <= MAX_YAW_STD_RAD
         )
-        self.ok_now = self.attitude_ok and float(np.max(std[U : W + 1])) <= MAX_VELOCITY_STD_M_S
+        self.ok_now = self.attitude_ok and max(s[U : W + 1]) <= MAX_VELOCITY_STD_M_S
         self.held_s = self.held_s + dt if self.ok_now else 0.0
 
     @property

@@ -121,6 +121,9 @@ class EstimatorFrontEnd:
         self._actuators = ActuatorModel.of(vehicle)
         self._position = np.zeros(3)
         """The actuator positions the actuator model reached with the commands sent: what the EKF predicts with."""
+        self._applied: tuple[bytes, bytes, float, Array] | None = None
+        """The last `_applied_input` (position, command, dt, result): the predict made ahead and the next step's
+        predict ask the same question."""
         self.needs_init = True
         """No estimate yet (or dropped): the next step with an attitude initialises the filter."""
 
@@ -176,7 +179,12 @@ class EstimatorFrontEnd:
         """The actuator positions after dt (s) of the command last sent, held over the step as the plant holds
         them (autopilot.model.actuators: the fins slew at their rate limit, the thrust follows its lag): the
         inputs the EKF predicts with. A new array; the positions themselves are not advanced."""
-        return self._actuators.step(self._position, u_last, max(dt, 0.0))
+        pos, cmd, memo = self._position.tobytes(), np.asarray(u_last, dtype=np.float64).tobytes(), self._applied
+        if memo is not None and memo[0] == pos and memo[1] == cmd and memo[2] == dt:
+            return memo[3].copy()
+        out = self._actuators.step(self._position, u_last, max(dt, 0.0))
+        self._applied = (pos, cmd, dt, out.copy())
+        return out
 
     @property
     def actuator_position(self) -> Array:

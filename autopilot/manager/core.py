@@ -192,7 +192,8 @@ class VehicleCore:
             self.ctrl.reset(np.zeros(3))
         u = self.guard(u)
         self.u_last = u
-        act = mav.message(
+        # Packed at once (one struct.pack, no pymavlink object): framed byte-identically to mav.message's.
+        act = mav.packed_message(
             "REMUS_ACTUATOR",
             time_usec=t_usec,
             step=wire.step_of(t_usec),

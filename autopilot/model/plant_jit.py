@@ -215,6 +215,28 @@ def rk4_linearised_into(
     return rk4_into(x, U, k, Minv, current_ned, dt, x_next)
 
 
+@njit(cache=True)
+def rk4_transition_into(
+    x: Array, U: Array, k: Array, Minv: Array, c: Array, dt: float, dc: float, x_next: Array, Phi: Array, dx_dc: Array
+) -> bool:  # pragma: no cover - compiled
+    """What an EKF predict in an estimated current needs, in one call: x_next and Phi as rk4_linearised_into, and
+    dx_dc (12x2) = d x_next / d (current north, east), central differences of step dc (m/s), each perturbed
+    current c + d computed as numpy's c + d (so c - dc is c + (-dc)). False (nothing else computed) at gimbal
+    lock."""
+    if not rk4_linearised_into(x, U, k, Minv, c, dt, x_next, Phi):
+        return False
+    cp, hi, lo = np.empty(3), np.empty(12), np.empty(12)
+    for j in range(2):
+        for sign in range(2):
+            d = dc if sign == 0 else -dc
+            for i in range(3):
+                cp[i] = c[i] + (d if i == j else 0.0)
+            rk4_into(x, U, k, Minv, cp, dt, hi if sign == 0 else lo)
+        for i in range(12):
+            dx_dc[i, j] = (hi[i] - lo[i]) / (2.0 * dc)
+    return True
+
+
 class Jacobian(NamedTuple):
     """Continuous-time linearisation of the plant at (x, U): F = df/dx (12x12), G = df/dU (12x3), SI units."""
 
