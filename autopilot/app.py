@@ -11,7 +11,9 @@ The wire protocol is messages/README.md.
 
 from __future__ import annotations
 
+import contextlib
 import gc
+import select
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -46,6 +48,13 @@ ControllerHook = Callable[[Supervisor], None]
 LINK_DOWN_WALL_S = 2.0
 """No sensor frame for this wall time on a link that cannot tell (UDP): the vehicle link is lost."""
 HELLO_PERIOD_S = 0.2
+IDLE_POLL_S = 0.002
+"""Lockstep (and a link select() cannot wait on): how long a loop pass waits for the vehicle link before it looks
+at the GCS link and the housekeeping again."""
+REALTIME_WAIT_S = 0.01
+"""Real time, both links select()able: the longest a loop pass waits for input on either link. Input on either
+ends the wait at once, so the housekeeping (heartbeats, 10 Hz telemetry, the failsafe timers, all paced in tens of
+ms or more) runs at least this often without ~4 empty passes a step (IDLE_POLL_S) costing CPU (issue 16)."""
 PARAM_SAVE_MIN_INTERVAL_S = 1.0
 """--param-file: changed parameters are written at most this often (wall clock) and at exit, so a PARAM_SET flood
 costs one fsync a second, not one per message."""
@@ -85,6 +94,12 @@ class AppConfig:
     param_file: Path | None = None
     """Parameters persisted here (--param-file), rewritten atomically after a PARAM_SET changed one (at most once
     a second, and at exit)."""
+
+
+def wait_readable(fds: list[int], timeout_s: float) -> None:
+    """Wait up to `timeout_s` until one of `fds` has input (an error or a signal ends the wait early)."""
+    with contextlib.suppress(OSError, ValueError):  # a descriptor closed under us: the next pass reads it
+        select.select(fds, [], [], timeout_s)
 
 
 def controller_builder(cfg: AppConfig) -> Callable[[ParamTable], Supervisor]:
@@ -161,14 +176,27 @@ class Autopilot:
         self._send_hello()
         self._notifier.ready()  # both links open, JIT warm: serving (waiting for the vehicle is not a hang)
         while not stop():
-            # Busy-poll only while the vehicle is stepping (a frame within SPIN_IDLE_S): not while it is gone.
-            spin = self.cfg.vehicle_spin_s if time.monotonic() - self._sensor_wall < SPIN_IDLE_S else 0.0
-            self.serve_vehicle(0.002, spin)
+            fds = self._select_fds() if self.cfg.realtime else None
+            if fds is not None:
+                # An FTP burst is paced by loop passes (ftp_pump): it keeps the short wait while it runs.
+                wait_readable(fds, IDLE_POLL_S if self.station.ftp.bursting else REALTIME_WAIT_S)
+                self.serve_vehicle(0.0)
+            else:
+                # Busy-poll only while the vehicle is stepping (a frame within SPIN_IDLE_S): not while it is gone.
+                spin = self.cfg.vehicle_spin_s if time.monotonic() - self._sensor_wall < SPIN_IDLE_S else 0.0
+                self.serve_vehicle(IDLE_POLL_S, spin)
             if self.intake.serve():  # the vehicle's step first, then a bounded share of wall time for the GCS
                 self.status.reject("GCS input over budget: dropped")
             self.housekeeping(time.monotonic())
             self._notifier.ping()  # rate-limited; a hung loop stops pinging and systemd restarts the service
         self._notifier.stopping()
+
+    def _select_fds(self) -> list[int] | None:
+        """The vehicle link's and the GCS link's descriptors, None unless select() can wait on both (Zenoh)."""
+        fileno = getattr(self.link, "fileno", None)
+        vehicle = fileno() if fileno is not None else None
+        gcs = self.gcs.fileno()
+        return None if vehicle is None or gcs is None else [vehicle, gcs]
 
     def housekeeping(self, wall: float) -> None:
         """The wall-clock duties of one loop pass at wall time `wall` (time.monotonic, s)."""

@@ -120,6 +120,12 @@ class Connection:
             out = self._drain()
         return out
 
+    def fileno(self) -> int | None:
+        """The file descriptor select() can wait on for input (a socket, a serial port), None if there is none
+        now (e.g. a tcp link between reconnects)."""
+        fd = getattr(self._conn, "fd", None)
+        return fd if isinstance(fd, int) and fd >= 0 else None
+
     def enable_signing(self, key: bytes, link_id: int, allow_unsigned: Callable[[int], bool] | None = None) -> None:
         """See `Codec.enable_signing`."""
         self.codec.enable_signing(key, link_id, allow_unsigned)

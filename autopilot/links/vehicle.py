@@ -61,6 +61,10 @@ class MavlinkVehicleLink:
     def peer_alive(self) -> bool | None:
         return None
 
+    def fileno(self) -> int | None:
+        """What select() waits on for this link's input (messages.mav.Connection.fileno)."""
+        return self._conn.fileno()
+
     def close(self) -> None:
         self._conn.close()
 
