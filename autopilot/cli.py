@@ -240,7 +240,7 @@ def _main(argv: list[str], configure_controller: ControllerHook | None) -> int:
         cfg.link_warning = f"UNSIGNED GCS link open to {exposed_host(gcs_str)}"[:50]
     try:
         gcs = mav.Connection(gcs_str, *source)
-    except cliargs.LINK_OPEN_ERRORS as exc:
+    except cliargs.link_open_errors() as exc:
         raise cliargs.open_error("--mavlink", args.mavlink, exc) from exc
     if gcs_key is not None:
         gcs.enable_signing(gcs_key, GCS_LINK_ID, lambda msg_id: msg_id in SIGNING_ALLOW_UNSIGNED)
@@ -254,7 +254,7 @@ def _main(argv: list[str], configure_controller: ControllerHook | None) -> int:
             args.debug_vehicle_listen,
             busy_poll=args.spin_us > 0,
         )
-    except cliargs.LINK_OPEN_ERRORS as exc:
+    except cliargs.link_open_errors() as exc:
         gcs.close()
         raise cliargs.open_error("--vehicle", args.vehicle, exc) from exc
     except BaseException:

@@ -13,15 +13,19 @@ import contextlib
 import math
 import os
 import re
+import sys
 import tempfile
 from collections.abc import Callable
 from pathlib import Path
 from typing import NoReturn
 
-import zenoh
 
-LINK_OPEN_ERRORS: tuple[type[BaseException], ...] = (OSError, ValueError, zenoh.ZError)
-"""What opening a link raises for a bad address, a port in use or a refused connection."""
+def link_open_errors() -> tuple[type[BaseException], ...]:
+    """What opening a link raises for a bad address, a port in use or a refused connection: zenoh's ZError too
+    once zenoh is imported (only a Zenoh link imports it, and only its opening can raise it)."""
+    zenoh = sys.modules.get("zenoh")
+    return (OSError, ValueError) if zenoh is None else (OSError, ValueError, zenoh.ZError)
+
 
 VEHICLE_ID = re.compile(r"[A-Za-z0-9_-]+")
 """One Zenoh key chunk (the transport's own rule, checked before any session opens)."""

@@ -1,5 +1,5 @@
 """A MAVLink 2 connection: pymavlink's transports (connection strings, sockets, serial, tcp reconnect) under this
-package's `Codec`. `pymavlink.mavutil` is imported lazily, here only."""
+package's `Codec`. `pymavlink.mavutil` is imported lazily, here only, and not for UDP (messages/udp.py)."""
 
 from __future__ import annotations
 
@@ -14,6 +14,7 @@ from typing import IO, Any, Final, Literal
 
 from messages.codec import Codec
 from messages.dialect import Message
+from messages.udp import open_udp
 
 _MAX_READ: Final = 65535
 
@@ -59,11 +60,14 @@ class Connection:
         tlog_path: str | Path | None = None,
         tlog_clock: Literal["wall", "vehicle"] = "wall",
     ) -> None:
-        mavutil = _mavutil()
-        self._conn: Any = mavutil.mavlink_connection(
-            conn_str, baud=baud, source_system=source_system, source_component=source_component
-        )
-        datagram = isinstance(self._conn, mavutil.mavudp | mavutil.mavmcast)
+        self._conn: Any = open_udp(conn_str)  # UDP without mavutil (messages/udp.py); the rest through mavutil
+        datagram = self._conn is not None
+        if self._conn is None:
+            mavutil = _mavutil()
+            self._conn = mavutil.mavlink_connection(
+                conn_str, baud=baud, source_system=source_system, source_component=source_component
+            )
+            datagram = isinstance(self._conn, mavutil.mavudp | mavutil.mavmcast)
         self.codec = Codec(source_system, source_component, stream=not datagram)
         self._tlog: IO[bytes] | None = None
         self._exhausted = False

@@ -158,7 +158,7 @@ def _main_gcs(argv: Sequence[str] | None) -> int:
     key = load_signing_key(args.signing_key) if args.signing_key else None
     try:
         connection = mav.Connection(args.connect, GCS_SYSID, GCS_COMPID, tlog_path=args.tlog)
-    except cliargs.LINK_OPEN_ERRORS as exc:
+    except cliargs.link_open_errors() as exc:
         raise cliargs.open_error("--connect", args.connect, exc) from exc
     with connection as conn:
         if key is not None:

@@ -259,7 +259,7 @@ def _main_vehicle(argv: list[str] | None) -> int:
         link: VehicleLink = open_vehicle_link(
             args.link, "sitl", args.vehicle_id, (1, SITL_COMPONENT), key, busy_poll=args.spin_us > 0
         )
-    except cliargs.LINK_OPEN_ERRORS as exc:
+    except cliargs.link_open_errors() as exc:
         raise cliargs.open_error("--link", args.link, exc) from exc
     if args.link_faults is not None:
         link = FaultyLink(link, args.link_faults)

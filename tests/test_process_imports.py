@@ -1,4 +1,5 @@
-"""The autopilot process imports only what it uses (issue 16): no scipy.stats, no peer QP solver, no CasADi."""
+"""The autopilot process imports only what it uses (issue 16): no scipy.stats or scipy.ndimage (filterpy's other
+subpackages), no peer QP solver, no CasADi, no zenoh on MAVLink links, no pymavlink.mavutil for UDP links."""
 
 from __future__ import annotations
 
@@ -10,7 +11,7 @@ from scipy.stats import chi2
 from autopilot.estimation.ekf import chi2_quantile
 from autopilot.estimation.filterpy_ekf import ExtendedKalmanFilter
 
-_UNUSED = ("scipy.stats", "osqp", "daqp", "casadi", "sitl")
+_UNUSED = ("scipy.stats", "scipy.ndimage", "osqp", "daqp", "casadi", "sitl", "zenoh", "pymavlink.mavutil")
 
 
 def test_the_autopilot_process_does_not_import_what_its_default_configuration_does_not_use() -> None:
@@ -36,3 +37,15 @@ def test_the_ekf_class_is_filterpy_s_own_and_its_log_likelihood_still_works() ->
     ekf = ExtendedKalmanFilter(dim_x=2, dim_z=1)
     ekf.update(np.array([0.5]), lambda x: np.array([[1.0, 0.0]]), lambda x: x[:1])
     assert np.isfinite(ekf.log_likelihood)  # through the lazily imported filterpy.stats.logpdf
+
+
+def test_a_process_on_udp_links_loads_neither_zenoh_nor_mavutil() -> None:
+    """The links the default deployment opens (GCS udpout, vehicle udpout) as autopilot.cli opens them."""
+    code = (
+        "import sys; from autopilot.links.vehicle import open_vehicle_link; from messages import mav; "
+        "g = mav.Connection('udpout:127.0.0.1:9', 1, 1); "
+        "v = open_vehicle_link('udpout:127.0.0.1:9', 'autopilot', 'remus', (1, 1)); v.close(); g.close(); "
+        "print(' '.join(m for m in ('zenoh', 'pymavlink.mavutil') if m in sys.modules))"
+    )
+    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert done.stdout.split() == []

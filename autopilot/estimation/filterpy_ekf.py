@@ -1,12 +1,14 @@
-"""filterpy's ExtendedKalmanFilter, imported with `filterpy.stats` loaded lazily (so without scipy.stats).
+"""filterpy's ExtendedKalmanFilter, imported with `filterpy.stats` and `filterpy.discrete_bayes` loaded lazily (so
+without scipy.stats and scipy.ndimage).
 
-`import filterpy` imports every filterpy subpackage, `filterpy.stats` among them, and that imports scipy.stats:
-~45 MB of the autopilot's memory and over a second of its start (issue 16), for one function the EKF module
-takes from it (`logpdf`, read only by the EKF's `log_likelihood` property, which the autopilot never reads).
-While filterpy is imported here, `filterpy.stats` is a stand-in module (PEP 562): its `logpdf` and any other name
-asked of it import the real `filterpy.stats` on first use. The stand-in leaves `sys.modules` right after, so
-a later `import filterpy.stats` loads the real package (and rebinds `filterpy.stats`); `ExtendedKalmanFilter`
-is filterpy's own class, unchanged. When filterpy is already imported, nothing is stood in.
+`import filterpy` imports every filterpy subpackage: `filterpy.stats` imports scipy.stats (~45 MB of the
+autopilot's memory and over a second of its start, issue 16) for one function the EKF module takes from it
+(`logpdf`, read only by the EKF's `log_likelihood` property, which the autopilot never reads), and
+`filterpy.discrete_bayes` imports scipy.ndimage (~5 MB, ~0.9 s at start under load) for filters the autopilot
+does not use. While filterpy is imported here, those two are stand-in modules (PEP 562): `logpdf`, and any other
+name asked of them, import the real subpackage on first use. The stand-ins leave `sys.modules` right after, so a
+later `import filterpy.stats` loads the real package (and rebinds `filterpy.stats`); `ExtendedKalmanFilter` is
+filterpy's own class, unchanged. When filterpy is already imported, nothing is stood in.
 """
 
 from __future__ import annotations
@@ -17,28 +19,32 @@ import types
 from typing import Any
 
 _STATS = "filterpy.stats"
+_LAZY = (_STATS, "filterpy.discrete_bayes")
 
 
-def _real_stats() -> types.ModuleType:
-    stand_in = sys.modules.get(_STATS)
-    if isinstance(stand_in, _LazyStats):
-        del sys.modules[_STATS]
-    return importlib.import_module(_STATS)
+def _real(name: str) -> types.ModuleType:
+    if isinstance(sys.modules.get(name), _Lazy):
+        del sys.modules[name]
+    return importlib.import_module(name)
 
 
 def _logpdf(*args: Any, **kwargs: Any) -> Any:
-    return _real_stats().logpdf(*args, **kwargs)
+    return _real(_STATS).logpdf(*args, **kwargs)
 
 
-class _LazyStats(types.ModuleType):
-    """`filterpy.stats` until something uses it: then the real module answers."""
-
-    logpdf = staticmethod(_logpdf)
+class _Lazy(types.ModuleType):
+    """A filterpy subpackage until something uses it: then the real module answers."""
 
     def __getattr__(self, name: str) -> Any:
         if name.startswith("__"):
             raise AttributeError(name)
-        return getattr(_real_stats(), name)
+        return getattr(_real(self.__name__), name)
+
+
+class _LazyStats(_Lazy):
+    """`filterpy.stats`: its `logpdf` is bound by filterpy's EKF module at import, so it is there already."""
+
+    logpdf = staticmethod(_logpdf)
 
 
 def _import() -> Any:
@@ -46,12 +52,14 @@ def _import() -> Any:
         from filterpy.kalman import ExtendedKalmanFilter
 
         return ExtendedKalmanFilter
-    sys.modules[_STATS] = _LazyStats(_STATS)
+    for name in _LAZY:
+        sys.modules[name] = _LazyStats(name) if name == _STATS else _Lazy(name)
     try:
         from filterpy.kalman import ExtendedKalmanFilter
     finally:
-        if isinstance(sys.modules.get(_STATS), _LazyStats):
-            del sys.modules[_STATS]
+        for name in _LAZY:
+            if isinstance(sys.modules.get(name), _Lazy):
+                del sys.modules[name]
     return ExtendedKalmanFilter
 
 

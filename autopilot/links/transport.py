@@ -18,9 +18,10 @@ import threading
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Any, Literal, Protocol, Self
+from typing import TYPE_CHECKING, Any, Literal, Protocol, Self
 
-import zenoh
+if TYPE_CHECKING:
+    import zenoh
 
 Channel = Literal["sensor", "truth", "actuator", "control"]
 Role = Literal["sitl", "autopilot"]
@@ -115,12 +116,20 @@ def _check_endpoint(endpoint: str) -> None:
         raise ValueError(f"bad zenoh endpoint {endpoint!r}; expected e.g. 'tcp/127.0.0.1:7447'")
 
 
+def import_zenoh() -> None:
+    """Import zenoh (its native runtime, a few MB) into this module: done by the first Zenoh link configured, not
+    by every process that imports the links (an autopilot on MAVLink links never needs it, issue 16)."""
+    global zenoh  # the module, bound on first use
+    import zenoh
+
+
 def zenoh_config(listen: list[str], connect: list[str], low_latency: bool = False) -> zenoh.Config:
     """Peer config with explicit endpoints only: no multicast scouting, no gossip.
 
     `low_latency`: zenoh's low-latency unicast transport (frames written by the sending thread, no batching
     task; QoS off, so priorities and congestion control are not applied). It is negotiated per link: a peer
     without it gets the ordinary transport on that link (tested), so one end may ask for it alone."""
+    import_zenoh()
     for endpoint in [*listen, *connect]:
         _check_endpoint(endpoint)
     if not listen and not connect:
