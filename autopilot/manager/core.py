@@ -231,7 +231,7 @@ class VehicleCore:
         self.sensor_ages.observe(
             t_s,
             {
-                "gyro": bool(np.all(np.isfinite(step.gyro_rad_s))),
+                "gyro": all(math.isfinite(v) for v in step.gyro_rad_s.tolist()),
                 "depth": math.isfinite(step.depth_m),
                 "attitude": step.attitude_rad is not None,
                 "dvl": step.dvl_m_s is not None,

@@ -17,7 +17,10 @@ def guard_command(u: Array, limits: Limits) -> tuple[Array, bool]:
     limits. Returns a new array (never `u` itself) and whether anything changed (a controller bug or bad input
     got this far). Property: the result is always finite and inside the limits."""
     fin = limits.fin_max_rad
-    raw = [float(v) for v in np.asarray(u, dtype=float).reshape(3)]
-    bounds = ((-fin, fin), (-fin, fin), (limits.thrust_min_n, limits.thrust_max_n))
-    safe = [min(max(v if math.isfinite(v) else 0.0, lo), hi) for v, (lo, hi) in zip(raw, bounds, strict=True)]
+    stern, rudder, thrust = raw = np.asarray(u, dtype=float).reshape(3).tolist()
+    safe = [
+        min(max(stern if math.isfinite(stern) else 0.0, -fin), fin),
+        min(max(rudder if math.isfinite(rudder) else 0.0, -fin), fin),
+        min(max(thrust if math.isfinite(thrust) else 0.0, limits.thrust_min_n), limits.thrust_max_n),
+    ]
     return np.array(safe), safe != raw  # NaN != 0.0: a replaced non-finite value counts too
