@@ -89,3 +89,32 @@ def test_udp_connections_do_not_import_mavutil() -> None:
     )
     done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert done.stdout.split() == ["False"]
+
+
+def test_the_real_time_loop_waits_on_both_links_and_wakes_for_input() -> None:
+    from autopilot.app import AppConfig, Autopilot, wait_readable
+    from autopilot.control.factory import Kind, params_check
+    from autopilot.links.vehicle import MavlinkVehicleLink
+    from autopilot.manager.params import ParamTable
+    from autopilot.model.vehicle import load_vehicle
+
+    vehicle = load_vehicle()
+    gcs_port, vehicle_port = free_port(), free_port()
+    with mav.Connection(f"udpin:127.0.0.1:{gcs_port}", 255, 190):  # where the GCS link sends
+        gcs = mav.Connection(f"udpout:127.0.0.1:{gcs_port}", 1, 1)
+        link = MavlinkVehicleLink(f"udpin:127.0.0.1:{vehicle_port}", 1, 1)
+        try:
+            cfg = AppConfig(vehicle=vehicle, params=ParamTable(Kind.PID, params_check(vehicle)), realtime=True)
+            app = Autopilot(cfg, gcs, link)
+            fds = app._select_fds()
+            assert fds == [link.fileno(), gcs.fileno()]
+            wait_readable([gcs.fileno() or -1], 0.0)  # nothing sent to us yet: returns, nothing read
+            sender = open_udp(f"udpout:127.0.0.1:{vehicle_port}")
+            assert sender is not None
+            sender.write(b"\xfd")  # a byte on the vehicle link ends the wait
+            wait_readable(fds, 30.0)
+            assert link.poll(0.0) == [] and link.codec.bad_frames == 1  # it was there to read (and is garbage)
+            sender.close()
+        finally:
+            link.close()
+            gcs.close()
