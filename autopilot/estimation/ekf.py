@@ -327,7 +327,8 @@ class Estimator:
     def std(self) -> Array:
         """Standard deviations sqrt(diag P) (12,), in state units."""
         # maximum, not clip: the same values (NaN stays NaN), without np.clip's dispatch (asked every step)
-        return np.sqrt(np.maximum(self._ekf.P.diagonal()[:NX], 0.0))
+        std: Array = np.sqrt(np.maximum(self._ekf.P.diagonal()[:NX], 0.0))
+        return std
 
     def stats(self, sensor: Sensor) -> UpdateStats:
         """Counters of one measurement channel since the last reset (a copy)."""
