@@ -178,8 +178,10 @@ class Autopilot:
         while not stop():
             fds = self._select_fds() if self.cfg.realtime else None
             if fds is not None:
-                # An FTP burst is paced by loop passes (ftp_pump): it keeps the short wait while it runs.
-                wait_readable(fds, IDLE_POLL_S if self.station.ftp.bursting else REALTIME_WAIT_S)
+                if self.intake.over_budget:  # GCS input waits for the next window: wake for the vehicle only
+                    wait_readable(fds[:1], IDLE_POLL_S)
+                else:  # an FTP burst is paced by loop passes (ftp_pump): it keeps the short wait while it runs
+                    wait_readable(fds, IDLE_POLL_S if self.station.ftp.bursting else REALTIME_WAIT_S)
                 self.serve_vehicle(0.0)
             else:
                 # Busy-poll only while the vehicle is stepping (a frame within SPIN_IDLE_S): not while it is gone.

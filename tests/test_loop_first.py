@@ -70,7 +70,9 @@ def test_lockstep_input_is_never_interleaved_with_a_step_nor_dropped_however_lon
 def test_a_burst_over_the_budget_waits_for_the_next_window() -> None:
     conn, log = Backlog(50), []
     intake = _intake(conn, log)
+    assert not intake.over_budget
     assert intake.serve() == 0 and 0 < conn.waiting < 50  # the rest waits: not a sustained flood
+    assert intake.over_budget  # the real-time loop then waits for the vehicle link only, not spinning on input
     conn.now += GCS_WINDOW_S
     while conn.waiting:
         assert intake.serve() == 0

@@ -68,6 +68,12 @@ class GcsIntake:
         self._hit = False
         self._streak = 0
 
+    @property
+    def over_budget(self) -> bool:
+        """This window's budget ran out with input still waiting (it waits for the next window): the loop should
+        not wake for GCS input until then."""
+        return self._hit
+
     def serve(self) -> int:
         """One pass: GCS input until the window's budget is spent or none waits; returns the datagrams dropped.
         Lockstep: up to LOCKSTEP_READS_PER_PASS datagrams, nothing dropped."""
