@@ -58,21 +58,26 @@ from autopilot.control.riccati_recursion import (
     recover,
     solve_lq,
 )
+from autopilot.control.riccati_sets import (
+    NO_DROP,
+    drop_galloping,
+    join_violated,
+    shift_stages,
+)
 
 Array = NDArray[np.float64]
 IntArray = NDArray[np.int64]
 
 _OK, _ITER_LIMIT, _NOT_PD, _BAD = 0, 1, 2, 3
-_RECURSION_REVISION = 1  # bump on any change to riccati_recursion.py: numba caches these kernels with it compiled in
-_RECURSION_SOURCES = "c247b565852675f9"  # riccati_recursion.py's hash when the revision was bumped (test_numba_cache)
+_RECURSION_REVISION = 2  # bump on any change to riccati_recursion.py or riccati_sets.py: numba caches riccati.py's
+# kernels with theirs compiled in
+_RECURSION_SOURCES = "60530b1caea7f529"  # those files' hash when the revision was bumped (test_numba_cache)
 _TAU = 0.995  # fraction to the boundary
 _BREAKDOWN_MU = 100.0  # a failed factorisation within this times tol_mu of the end (λ/s ~ 1e17) ends the solve
 _INIT_FRACTION = 1e-3  # initial slack at least this fraction of the bound's width (fewest iterations, measured)
 _AS_SETS = 16  # active sets the warm-started active-set method tries (one factorisation each) before the IPM
-_NO_GALLOP = -1000  # a chain's streak once a bound of it joined again after a drop
 _AS_PASSES = 12  # augmented-Lagrangian passes on one factorisation before the active set is given up
 _AS_KAPPA = 1e8  # penalty on an active bound: this times the input's weight R_cc
-_AS_PRIMAL_RTOL = 1e-10  # an inactive bound counts as violated beyond this times (1 + |bound|)
 _AS_DUAL_RTOL = 1e-10  # an active bound's multiplier counts as negative below −this times the gradient's scale
 _AS_STEP_RTOL = 1e-13  # a pass converged: step and active-bound residual below this times (1 + the plan's size)
 
@@ -123,7 +128,8 @@ class RiccatiSolver:
         self._ipm = np.zeros((10, 4 * N * nu))  # s, λ, Δs, Δλ, Δs_aff, Δλ_aff, r_c, bound, z, Δz
         self._keep = np.zeros(nt, dtype=np.int64)
         self._out = np.zeros(N * nu)
-        self._info = np.zeros(5, dtype=np.int64)  # flag, iterations, kept x̃ components, active sets, their passes
+        # flag, iterations, kept x̃ components, active sets, their passes, recursion steps factorised (stages)
+        self._info = np.zeros(6, dtype=np.int64)
         self._cost = np.zeros(1)
         # The last solve's active set, per bounded variable (Δu stacked, then the u part of x̃_1..x̃_N): −1 free,
         # 0 on its lower bound, 1 on its upper bound; and the multipliers (ν, the gradient's term) of those bounds.
@@ -197,17 +203,6 @@ class RiccatiSolver:
 
 
 @njit(cache=True)
-def _shift_stages(act: IntArray, mult: Array, N: int, nu: int) -> None:
-    """The last solve's active set and multipliers one stage on (a receding horizon): stage i takes stage i + 1's,
-    the last stage keeps its own."""
-    m = N * nu
-    for g in range(2):
-        for q in range(m - nu):
-            act[g * m + q] = act[g * m + q + nu]
-            mult[g * m + q] = mult[g * m + q + nu]
-
-
-@njit(cache=True)
 def _penalised_gradient(
     Hx: Array, qx: Array, R: Array, x: Array, u: Array, ipm: Array, nk: int, nu: int, gx: Array, gu: Array,
     Du: Array, Dx: Array, act: IntArray, mult: Array, rho: Array,
@@ -260,13 +255,15 @@ def _active_set(
     drop[:] = False
     # Per chain (a variable's bounds over the stages): the stage the last drop ended at, its direction, its streak.
     gallop[:, :] = 0
-    gallop[0, :] = -2
+    gallop[0, :] = NO_DROP
+    top = N  # the stages to refactorise from (factorise): all on the first set, then the latest changed one's
     for sets in range(1, _AS_SETS + 1):
         n_act = 0
         for v in range(2 * m):
             n_act += act[v] >= 0
         _penalised_gradient(Hx, qx, R, x, u, ipm, nk, nu, gx, gu, Du, Dx, act, mult, rho)
-        if not factorise(stage, ns, nu, Hx, R, Du, Dx, P, L, W, PM, G):
+        info[5] += min(top, N - 1) + 1
+        if not factorise(stage, ns, nu, Hx, R, Du, Dx, P, L, W, PM, G, top):
             return 0 if n_act == 0 else -sets
         converged = False
         for _ in range(_AS_PASSES):
@@ -300,68 +297,16 @@ def _active_set(
         # ν on an upper one). Else the violated bounds join and the wrongly signed leave, all at once.
         changed = False
         for v in range(2 * m):
-            drop[v] = False
-            if act[v] >= 0:
-                drop[v] = (-mult[v] if act[v] == 0 else mult[v]) < -_AS_DUAL_RTOL * dual_scale
-                changed |= drop[v]
-                continue
-            g, q = (0 if v < m else 2), v % m
-            for side in range(2):
-                j = (g + side) * m + q
-                sign = 1.0 if side == 0 else -1.0
-                if math.isfinite(bound[j]) and sign * (z[j] - bound[j]) < -_AS_PRIMAL_RTOL * (1.0 + abs(bound[j])):
-                    act[v] = side
-                    mult[v] = 0.0
-                    changed = True
-                    _overshoot(gallop, (0 if v < m else nu) + q % nu)
+            drop[v] = act[v] >= 0 and (-mult[v] if act[v] == 0 else mult[v]) < -_AS_DUAL_RTOL * dual_scale
+            changed |= drop[v]
+        top = join_violated(act, mult, z, bound, m, nu, gallop)
+        changed |= top >= 0
         if changed:
-            _drop_galloping(act, mult, drop, m, nu, gallop)
+            top = max(top, drop_galloping(act, mult, drop, m, nu, gallop))
         if not changed:
             _snap(stage, ns, nu, x, u, ipm, act)
             return sets
     return -_AS_SETS
-
-
-@njit(cache=True)
-def _drop_galloping(act: IntArray, mult: Array, drop: NDArray[np.bool_], m: int, nu: int, gallop: IntArray) -> None:
-    """Take the bounds marked in drop out of the active set. An arc of active bounds (one variable's bounds on
-    consecutive stages) that was guessed too long loses one stage per set, each time at the end where the
-    multiplier turned negative: a drop where the last one on the same chain ended, in the same direction,
-    doubles the block dropped (1, 2, 4, ... stages), so an arc shrinks to its length in O(log L) sets; a block
-    that overshoots has its violated bounds join again on the next set."""
-    for v in range(2 * m):
-        if not drop[v] or act[v] < 0:
-            continue
-        base, q = (0 if v < m else m), v % m
-        i, c = q // nu, q % nu
-        chain = (0 if v < m else nu) + c
-        side = act[v]
-        N = m // nu
-        step = 0
-        for d in (1, -1):
-            k = i + d
-            if 0 <= k < N and act[base + k * nu + c] == side and not drop[base + k * nu + c]:
-                step = d
-                break
-        if gallop[2, chain] == _NO_GALLOP:
-            streak, block = _NO_GALLOP, 1
-        else:
-            streak = gallop[2, chain] + 1 if step != 0 and gallop[0, chain] == i and gallop[1, chain] == step else 0
-            block = 1 << min(streak, 20)
-        k, count = i, 0
-        while 0 <= k < N and count < block and act[base + k * nu + c] == side:
-            act[base + k * nu + c] = -1
-            mult[base + k * nu + c] = 0.0
-            k += step if step != 0 else N
-            count += 1
-        gallop[0, chain], gallop[1, chain], gallop[2, chain] = k, step, streak
-
-
-@njit(cache=True)
-def _overshoot(gallop: IntArray, chain: int) -> None:
-    """A bound of the chain joins again after a drop: a doubled block may have gone too far, and doubling again
-    can cycle (measured), so the chain drops one stage per set from now on."""
-    gallop[2, chain] = _NO_GALLOP
 
 
 @njit(cache=True)
@@ -390,12 +335,13 @@ def riccati_ipm(
     mult: Array, rho: Array, drop: NDArray[np.bool_], gallop: IntArray,
 ) -> None:  # fmt: skip
     """RiccatiSolver's solve: the warm-started active set, then if needed the interior point; out = stacked ΔU,
-    info = (flag, factorisations, kept x̃ components, active sets tried), cost[0] = J (eq. 21). act, mult: the
-    last solve's active set and multipliers in, this one's out."""
+    info = (flag, factorisations, kept x̃ components, active sets tried, their passes, recursion steps run by
+    the factorisations: N each, fewer when the active set refactorises from its latest changed stage), cost[0]
+    = J (eq. 21). act, mult: the last solve's active set and multipliers in, this one's out."""
     N, nx, nu = Bd.shape
     p = tracked.shape[0]
     m = N * nu
-    info[0], info[1], info[3], info[4] = _BAD, 0, 0, 0
+    info[0], info[1], info[3], info[4], info[5] = _BAD, 0, 0, 0, 0
     nk = kept_states(Ad, Bd, tracked, keep)
     info[2] = nk
     ns = nk - nu
@@ -438,7 +384,7 @@ def riccati_ipm(
         x[0, j] = x_aug[keep[j]]
     # First the active-set method from the last active set shifted one stage (with no guess: the unconstrained
     # optimum, and a tick with no active constraint costs one recursion).
-    _shift_stages(act, mult, N, nu)
+    shift_stages(act, mult, N, nu)
     sets = _active_set(
         stage, ns, nu, Hx, qx, R, x, u, dx, du, gx, gu, w, Du, Dx, P, L, W, PM, G, pv, ipm, act, mult, info, rho,
         drop, gallop,
@@ -497,7 +443,8 @@ def riccati_ipm(
         for j in range(4 * m):
             rc[j] = -sl[j] * lam[j]
         newton_gradient(Hx, qx, R, x, u, ipm, nk, nu, gx, gu, Du, Dx, True)
-        if not factorise(stage, ns, nu, Hx, R, Du, Dx, P, L, W, PM, G):
+        info[5] += N
+        if not factorise(stage, ns, nu, Hx, R, Du, Dx, P, L, W, PM, G, N):
             # Next to the end the barrier diagonals of the active bounds reach ~1e17 and P's cancellation
             # breaks Cholesky: the iterate is then as good as converged.
             if primal <= tol and mu <= _BREAKDOWN_MU * tol_mu and dual * dual_scale <= tol:
