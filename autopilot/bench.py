@@ -34,9 +34,8 @@ import numpy as np
 from numpy.typing import NDArray
 
 from autopilot.control.base import Array, Supervisor
-from autopilot.control.factory import Kind, mpc_settings
+from autopilot.control.factory import Kind, lpv_model, mpc_settings
 from autopilot.control.mpc import Backend, LpvMpc
-from autopilot.model.lpv import RemusLpv
 from autopilot.model.state import TRACKED, TRACKED_NAMES
 from autopilot.model.vehicle import Vehicle
 from autopilot.replay import (
@@ -108,9 +107,9 @@ def bench_one(
     window's ticks. Failures count the timed ticks of every replay.
     """
     s = mpc_settings(vehicle, settings)
-    mpc = LpvMpc(RemusLpv(vehicle), s, TRACKED)
+    mpc = LpvMpc(lpv_model(vehicle, s), s, TRACKED)
     n = window.ticks if ticks is None else min(ticks, window.ticks)
-    states, refs = window.states[: window.lead + n], window.refs[: window.lead + n]
+    states, refs = window.model_states(mpc.nx)[: window.lead + n], window.refs[: window.lead + n]
     for k in range(min(20, n)):  # compile / warm caches
         mpc.step(states[k], refs[k])
     total, build, solve = np.zeros((repeats, n)), np.zeros((repeats, n)), np.zeros((repeats, n))

@@ -27,12 +27,11 @@ from typing import Any
 
 import numpy as np
 
-from autopilot.control.factory import mpc_settings
+from autopilot.control.factory import lpv_model, mpc_settings
 from autopilot.control.gi import GiSolver
 from autopilot.control.mpc import Backend, LpvMpc, affine_response
 from autopilot.control.qp import DaqpSolver, QpResult, QpSolver, SolveStatus, cumulative_matrix
 from autopilot.control.riccati import RiccatiSolver
-from autopilot.model.lpv import RemusLpv
 from autopilot.model.state import TRACKED
 from autopilot.replay import Window, load_scenario, replay_windows
 
@@ -92,7 +91,8 @@ class _Capture:
 def capture(window: Window, settings: dict[str, Any], ticks: int | None) -> tuple[list[Problem], LpvMpc]:
     """The window's problems as a GI controller with ``settings`` meets them (lead ticks untimed)."""
     data_vehicle = load_scenario().vehicle
-    mpc = LpvMpc(RemusLpv(data_vehicle), mpc_settings(data_vehicle, settings), TRACKED)
+    s = mpc_settings(data_vehicle, settings)
+    mpc = LpvMpc(lpv_model(data_vehicle, s), s, TRACKED)
     holder: list[_Capture] = []
 
     def wrap(inner: QpSolver) -> QpSolver:
@@ -102,10 +102,11 @@ def capture(window: Window, settings: dict[str, Any], ticks: int | None) -> tupl
     mpc.wrap_solver(wrap)
     cap = holder[0]
     n = window.ticks if ticks is None else min(ticks, window.ticks)
+    states = window.model_states(mpc.nx)
     mpc.reset(window.u_prev)
     for k in range(window.lead + n):
         cap.on = k >= window.lead
-        mpc.step(window.states[k], window.refs[k])
+        mpc.step(states[k], window.refs[k])
     return cap.problems, mpc
 
 
@@ -119,7 +120,7 @@ def _project(backend: Backend) -> Callable[[int, int, LpvMpc], Solve]:
     def make(nu: int, N: int, mpc: LpvMpc) -> Solve:
         if backend is Backend.RICCATI:
             Q, S, R = mpc.settings.weights()
-            ric = RiccatiSolver(RemusLpv.nx, nu, N, TRACKED, Q, S, R)
+            ric = RiccatiSolver(mpc.nx, nu, N, TRACKED, Q, S, R)
 
             def solve_ric(p: Problem) -> Array | None:
                 r = ric.solve(*p.stages, *p.bounds, p.warm)

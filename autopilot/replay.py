@@ -108,6 +108,8 @@ class ClosedLoop:
     dt_s: float
     u0: Array = field(default_factory=lambda: np.zeros(3))
     """(3,) the command in force before the first tick."""
+    actual: Array = field(default_factory=lambda: np.zeros((0, 3)))
+    """(n, 3) the plant's actual actuator positions before the tick [stern rad, rudder rad, thrust N]."""
 
 
 def closed_loop(data: ScenarioData, controller: Supervisor, ticks: int | None = None) -> ClosedLoop:
@@ -116,6 +118,7 @@ def closed_loop(data: ScenarioData, controller: Supervisor, ticks: int | None = 
     dt = data.dt_s
     n = data.refs.shape[0] if ticks is None else min(ticks, data.refs.shape[0])
     out = ClosedLoop(np.zeros((n, NX)), data.refs[:n].copy(), np.zeros((n, 3)), np.zeros(n, np.int64), np.zeros(n), dt)
+    out.actual = np.zeros((n, 3))
     plant = Plant(data.vehicle, data.current_ned_m_s)
     state = plant.initial(data.x0)
     controller.reset(state.actuators.copy())  # the command in force at t = 0: fins centred, thrust at trim
@@ -126,6 +129,7 @@ def closed_loop(data: ScenarioData, controller: Supervisor, ticks: int | None = 
         tick = controller.step(state.x, data.refs[k], disturbance)
         out.tick_us[k] = (time.perf_counter_ns() - t0) / 1e3
         out.states[k], out.inputs[k], out.active[k] = state.x, tick.u, tick.active_constraints
+        out.actual[k] = state.actuators
         state = plant.step(state, tick.u, dt)
     return out
 
@@ -176,10 +180,21 @@ class Window:
     """(3,) the closed loop's command in force before the first (lead) tick."""
     closed_loop_active_fraction: float
     """Fraction of the window's ticks with an active row in the closed loop (N = 10, scenario settings)."""
+    thrust_n: Array = field(default_factory=lambda: np.zeros(0))
+    """(lead + ticks,) the actual thrust before each tick (N): the 10th prediction state with the thrust lag."""
 
     @property
     def ticks(self) -> int:
         return int(self.states.shape[0]) - self.lead
+
+    def model_states(self, nx: int) -> Array:
+        """The states as a prediction model of ``nx`` states takes them: the 9, or with the thrust lag (nx = 10)
+        the 9 and the actual thrust (what MpcController hands its LpvMpc)."""
+        if nx == self.states.shape[1]:
+            return self.states
+        if nx == self.states.shape[1] + 1:
+            return np.column_stack([self.states, self.thrust_n])
+        raise ValueError(f"a window has 9 states and the thrust; a model of {nx} states does not fit")
 
 
 def replay_windows(data: ScenarioData | None = None, run: ClosedLoop | None = None) -> list[Window]:
@@ -200,6 +215,7 @@ def replay_windows(data: ScenarioData | None = None, run: ClosedLoop | None = No
                 t0_s=s * data.dt_s,
                 lead=lead,
                 states=run.states[s - lead : s + length, :9].copy(),
+                thrust_n=run.actual[s - lead : s + length, 2].copy(),
                 refs=run.refs[s - lead : s + length].copy(),
                 u_prev=np.array(u_prev, dtype=np.float64),
                 closed_loop_active_fraction=float(np.mean(active[s : s + length])),

@@ -282,3 +282,30 @@ def test_no_python_loop_over_the_horizon(vehicle: Vehicle, backend: Backend) -> 
             mpc.step(x[k], ref[k])
         counts.append(_lines_executed(mpc, x[30], ref[30]))
     assert counts[0] == counts[1] == counts[2], counts
+
+
+def test_the_replay_predicts_the_thrust_lag_when_the_settings_do(vehicle: Vehicle) -> None:
+    """With MpcSettings.thrust_lag the bench replays the model the product flies (10 states, the actual thrust
+    from the plant): replaying a lag-aware closed loop gives back its commands (up to the observer's bias,
+    which the replay rebuilds from zero), and bench_one solves every tick."""
+    from autopilot.bench import bench_one
+    from autopilot.control.factory import lpv_model
+    from autopilot.replay import replay_windows
+
+    data = load_scenario()
+    lag = {"thrust_lag": True}
+    run = closed_loop(data, scenario_controller(data, Kind.LPV_MPC, lag))
+    np.testing.assert_array_equal(run.actual[0], run.u0)
+    for w in replay_windows(data, run):
+        s = mpc_settings(data.vehicle, lag)
+        mpc = LpvMpc(lpv_model(data.vehicle, s), s, TRACKED)
+        assert mpc.nx == 10
+        states = w.model_states(mpc.nx)
+        k0 = round(w.t0_s / data.dt_s) - w.lead
+        np.testing.assert_array_equal(states[:, 9], run.actual[k0 : k0 + len(states), 2])
+        mpc.reset(w.u_prev)
+        got = np.array([mpc.step(states[k], w.refs[k]).u for k in range(len(states))])
+        np.testing.assert_allclose(got, run.inputs[k0 : k0 + len(states)], rtol=0.0, atol=5e-4)
+        assert bench_one(data.vehicle, w, lag, repeats=1, ticks=20)["failures"] == 0
+    with pytest.raises(ValueError, match="does not fit"):
+        w.model_states(12)

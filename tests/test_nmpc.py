@@ -113,3 +113,74 @@ def test_missing_casadi_is_a_clear_error(vehicle: Vehicle, monkeypatch: pytest.M
     monkeypatch.delitem(sys.modules, "autopilot.control.nmpc", raising=False)
     with pytest.raises(RuntimeError, match=r"pip install '\.\[bench\]'"):
         build_controller(Kind.NMPC, vehicle)
+
+
+@pytest.fixture(scope="module")
+def lag_nmpc(vehicle: Vehicle) -> Any:
+    """An NMPC that predicts the thrust lag (MpcSettings.thrust_lag), built once (IPOPT set-up takes ~1 s)."""
+    from autopilot.control.nmpc import Nmpc
+
+    return Nmpc(vehicle, mpc_settings(vehicle, {"thrust_lag": True}))
+
+
+@needs_casadi
+@settings(max_examples=100, deadline=None)
+@given(
+    st.lists(st.floats(-1.0, 1.0), min_size=12, max_size=12),
+    st.lists(st.floats(-1.0, 1.0), min_size=3, max_size=3),
+    st.floats(0.0, 1.0),
+)
+def test_nmpc_thrust_lag_steps_as_the_actuator_model_and_as_the_lpv_model(
+    vehicle: Vehicle, lag_nmpc: Any, xs: list[float], us: list[float], t: float
+) -> None:
+    """The NMPC's prediction step with the thrust lag: the 10th state (actual thrust) steps exactly as the
+    actuator model steps it, the 9 states by forward Euler of the plant driven by the stepped thrust (what the
+    plant holds over the step), and the whole step equals the LPV-MPC's (RemusLpv(thrust_lag=True)) stage."""
+    from autopilot.model.actuators import ActuatorModel
+    from autopilot.model.lpv import RemusLpv
+
+    act, dt = ActuatorModel.of(vehicle), lag_nmpc.settings.dt_s
+    assert lag_nmpc.nx == 10
+    lo, hi = vehicle.limits.thrust_min_n, vehicle.limits.thrust_max_n
+    x = np.r_[_state(xs)[:9], lo + t * (hi - lo)]
+    x[0] = 1.5 + xs[0]  # 0.5-2.5 m/s: above the LPV model's scheduling floor (lpv.U_SCHED_MIN), where it is exact
+    U = np.array(us) * np.array([0.2, 0.2, 0.0]) + np.array([0.0, 0.0, lo + 0.5 * (1 + us[2]) * (hi - lo)])
+    d = np.r_[np.array(us) * 0.3, np.array(xs[:6]) * 0.1]
+    got = np.asarray(lag_nmpc.model_step(x, U, d)).reshape(-1)
+    held = act.step(np.array([U[0], U[1], x[9]]), U, dt)  # fins within one step's slew follow at once
+    want = np.r_[x[:9] + dt * (derivative(np.r_[x[:9], 0, 0, 0], held, vehicle, d[:3])[:9] + np.r_[d[3:], 0, 0, 0])]
+    tol = 1e-10 * (1.0 + np.max(np.abs(want)))
+    np.testing.assert_allclose(got[:9], want, rtol=0.0, atol=tol)
+    assert got[9] == pytest.approx(held[2], abs=1e-12)
+    lpv = RemusLpv(vehicle, thrust_lag=True)
+    Ad, Bd, Ed = np.zeros((1, 10, 10)), np.zeros((1, 10, 3)), np.zeros((1, 10))
+    lpv.schedule(x, U, np.zeros((1, 3)), dt, d, Ad, Bd, Ed)
+    np.testing.assert_allclose(got, Ad[0] @ x + Bd[0] @ U + Ed[0], rtol=0.0, atol=tol)
+
+
+@needs_casadi
+def test_nmpc_keeps_the_actual_thrust_and_plans_through_the_lag(vehicle: Vehicle, lag_nmpc: Any) -> None:
+    """Closed loop on the actuator-model plant: the NMPC's actual thrust is the plant's after every tick, and
+    its plan's thrust states follow T_{i+1} = T_i + alpha (X_i - T_i) from that thrust."""
+    from autopilot.model.plant import Plant
+
+    plant = Plant(vehicle)
+    x0 = np.zeros(12)
+    x0[0] = 1.2
+    state = plant.initial(x0)
+    nmpc, s = lag_nmpc, lag_nmpc.settings
+    nmpc.reset(state.actuators)
+    alpha = nmpc.actuators.thrust_gain(s.dt_s)
+    ref = np.array([1.6, 0.0, np.radians(2.0)])
+    for _ in range(40):
+        thrust = state.actuators[2]
+        assert nmpc.actual_thrust_n == pytest.approx(thrust, abs=1e-9)
+        out = nmpc.step(state.x, ref)
+        assert not out.fallback
+        plan = nmpc._w.reshape(s.horizon, 3 + 10)
+        t_i = thrust
+        for i in range(s.horizon):
+            t_i = t_i + alpha * (plan[i, 2] - t_i)
+            assert plan[i, 3 + 9] == pytest.approx(t_i, abs=1e-6)
+        state = plant.step(state, out.u, s.dt_s)
+    assert state.x[0] > x0[0]  # it speeds up towards the reference through the lag

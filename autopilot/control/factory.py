@@ -132,6 +132,12 @@ def mpc_settings(
     return dataclasses.replace(s, du_max=actuator_du_max(vehicle, s.du_max, s.dt_s))
 
 
+def lpv_model(vehicle: Vehicle, settings: MpcSettings) -> RemusLpv:
+    """The LPV-MPC's prediction model for these settings: the thrust lag in it when ``settings.thrust_lag``
+    (every builder of an LpvMpc goes through here, so the bench replays the model the product flies)."""
+    return RemusLpv(vehicle, thrust_lag=settings.thrust_lag)
+
+
 def params_check(vehicle: Vehicle) -> Callable[[dict[str, Any]], None]:
     """The parameter table's check (autopilot.manager.params.ParamTable): ValueError if the controller overrides
     of a candidate table (ParamTable.controller_overrides) make invalid MPC settings for this vehicle."""
@@ -190,8 +196,7 @@ def build_controller(
     pid_s = pid_settings(ov.get("pid"))
     main: Controller
     if kind is Kind.LPV_MPC:
-        model = RemusLpv(vehicle, thrust_lag=mpc_s.thrust_lag)
-        main = MpcController(LpvMpc(model, mpc_s, TRACKED), ActuatorModel.of(vehicle))
+        main = MpcController(LpvMpc(lpv_model(vehicle, mpc_s), mpc_s, TRACKED), ActuatorModel.of(vehicle))
     elif kind is Kind.NMPC:
         main = _nmpc_controller(vehicle, mpc_s)
     else:

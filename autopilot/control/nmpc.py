@@ -13,8 +13,16 @@ control problem is the one :class:`autopilot.control.mpc.LpvMpc` condenses, with
 
 with e_i = r − [u q r](x_i) and the reference held over the horizon. Multiple shooting: the decision vector is
 w = [u_0, x_1, u_1, x_2, …, u_{N-1}, x_N] (inputs absolute, increments as linear constraints), warm-started from
-the previous solution shifted one stage (primal and dual). CasADi is imported by this module only: it is the
-optional ``bench`` extra (``pip install .[bench]``), used to compare against, not by the flight controller.
+the previous solution shifted one stage (primal and dual).
+
+With ``MpcSettings.thrust_lag`` (and a vehicle file with a thrust time constant) it predicts the thrust lag as
+the LPV-MPC does (``RemusLpv(..., thrust_lag=True)``): x_i gets a 10th state, the actual thrust T, stepped as the
+actuator model steps it, T_{i+1} = T_i + α (X_prop,i − T_i) with α = 1 − exp(−T_s/τ), and the Euler step is
+driven by T_{i+1} (the thrust the plant holds over the step); the controller keeps T_k from the commands it
+sent (``ActuatorModel.step``), as ``MpcController`` does, and hands it to the problem with x_k.
+
+CasADi is imported by this module only: it is the optional ``bench`` extra (``pip install .[bench]``), used to
+compare against, not by the flight controller.
 """
 
 from __future__ import annotations
@@ -30,6 +38,7 @@ from numpy.typing import NDArray
 
 from autopilot.control.base import Disturbance, Mode, Status, Tick
 from autopilot.control.mpc import MpcSettings
+from autopilot.model.actuators import ActuatorModel
 from autopilot.model.dynamics import mass_matrix_inv
 from autopilot.model.lpv import BIAS, BIAS_ROWS, CURRENT, ND
 from autopilot.model.state import NX_LPV, TRACKED
@@ -144,9 +153,14 @@ class Nmpc:
             raise ValueError(f"the REMUS NMPC has {NU} inputs, settings have {len(settings.u_min)}")
         self.settings = settings
         self.options = options if options is not None else NmpcOptions()
-        N, dt, nx = settings.horizon, settings.dt_s, NX_LPV
+        self.actuators = ActuatorModel.of(vehicle)
+        lag = settings.thrust_lag and self.actuators.thrust_time_constant_s > 0.0
+        self.nx = NX_LPV + 1 if lag else NX_LPV
+        """Prediction state: the 9 LPV states, plus the actual thrust (N) with the thrust lag (as RemusLpv)."""
+        N, dt, nx = settings.horizon, settings.dt_s, self.nx
         Q, S, R = (ca.DM(M) for M in settings.weights())
-        f = self._f = casadi_dynamics(vehicle)
+        self._f = casadi_dynamics(vehicle)
+        step = self.model_step = self._model_step(self.actuators.thrust_gain(dt) if lag else None)
         w = ca.SX.sym("w", N * (NU + nx))
         par = ca.SX.sym("par", nx + NU + len(TRACKED) + ND)  # x_k, u_{k-1}, reference, disturbance
         n_ref = nx + NU + len(TRACKED)
@@ -159,7 +173,7 @@ class Nmpc:
             u_i, x_next = w[base : base + NU], w[base + NU : base + NU + nx]
             du = u_i - u_last
             cost += 0.5 * ca.dot(du, R @ du)
-            g += [x_i + dt * f(x_i, u_i, dist) - x_next, du]  # shooting gap (Euler), increment
+            g += [step(x_i, u_i, dist) - x_next, du]  # shooting gap (Euler), increment
             e = ref - ca.vertcat(*(x_next[t] for t in TRACKED))
             cost += 0.5 * ca.dot(e, (S if i == N - 1 else Q) @ e)
             x_i, u_last = x_next, u_i
@@ -188,16 +202,37 @@ class Nmpc:
         self._lam_g = np.zeros(N * (nx + NU))
         self._has_plan = False
         self._u_prev = np.zeros(NU)
+        self._actual = np.zeros(NU)  # the actuator model's positions under the commands sent (thrust lag)
+        self._x = np.zeros(nx)
         # The LPV-MPC's lumped-disturbance observer (autopilot.control.mpc.observe_bias) on this model.
         self._bias = np.zeros(len(BIAS_ROWS))
         self._x_pred: Array | None = None
         self.failures = 0
         self.fallbacks = 0
 
+    def _model_step(self, alpha: float | None) -> ca.Function:
+        """The prediction's one step x_{i+1} = step(x_i, u_i, d): forward Euler of ``casadi_dynamics`` (eq. 18);
+        with the thrust lag (``alpha``, the actuator model's thrust gain) x has the actual thrust as a 10th state,
+        stepped first, and the Euler step is driven by the stepped thrust."""
+        dt, nx = self.settings.dt_s, self.nx
+        x, U, d = ca.SX.sym("x", nx), ca.SX.sym("U", NU), ca.SX.sym("d", ND)
+        if alpha is None:
+            out = x + dt * self._f(x, U, d)
+        else:
+            thrust = x[NX_LPV] + alpha * (U[2] - x[NX_LPV])
+            x9 = x[:NX_LPV]
+            out = ca.vertcat(x9 + dt * self._f(x9, ca.vertcat(U[0], U[1], thrust), d), thrust)
+        return ca.Function("remus_step", [x, U, d], [out], ["x", "U", "d"], ["x_next"])
+
     @property
     def bias(self) -> Array:
         """The observer's bias estimate (6,) (a copy)."""
         return self._bias.copy()
+
+    @property
+    def actual_thrust_n(self) -> float:
+        """The thrust the actuator model reaches under the commands sent so far (N): the next tick's x_k[9]."""
+        return float(self._actual[2])
 
     def reset(self, u_prev: Array) -> None:
         """Bumpless transfer from the last applied command (clipped into the limits); drop the warm start."""
@@ -205,6 +240,7 @@ class Nmpc:
         if u.shape != (NU,) or not np.all(np.isfinite(u)):
             raise ValueError(f"u_prev must be {NU} finite values, got {u_prev!r}")
         self._u_prev = np.clip(u, self._u_min, self._u_max)
+        self._actual = self._u_prev.copy()  # a hand-over starts from a settled thrust (as MpcController)
         self._has_plan = False
         self._bias[:] = 0.0
         self._x_pred = None
@@ -225,21 +261,25 @@ class Nmpc:
 
     def step(self, x: Array, ref: Array, disturbance: Array | None = None) -> NmpcOutput:
         """One tick from the state x (≥ 9 entries) towards ref = [u m/s, q rad/s, r rad/s] held over the horizon;
-        ``disturbance``: d (lpv.ND,) as for the LPV-MPC (None = zeros), the observer's biases added."""
-        x9 = np.asarray(x[:NX_LPV], dtype=np.float64)
+        ``disturbance``: d (lpv.ND,) as for the LPV-MPC (None = zeros), the observer's biases added. With the
+        thrust lag the 10th prediction state is the actual thrust the controller keeps (``actual_thrust_n``)."""
+        xm = self._x
+        xm[:NX_LPV] = x[:NX_LPV]
+        if self.nx > NX_LPV:
+            xm[NX_LPV] = self._actual[2]
         d = np.zeros(ND) if disturbance is None else np.array(disturbance, dtype=np.float64)
         tau = self.settings.observer_tau_s
         if tau is not None:
             if self._x_pred is not None:
-                resid = (x9 - self._x_pred)[list(BIAS_ROWS)] / self.settings.dt_s
+                resid = (xm - self._x_pred)[list(BIAS_ROWS)] / self.settings.dt_s
                 if np.all(np.isfinite(resid)):
                     self._bias += self.settings.dt_s / tau * resid
             d[BIAS] += self._bias
         if self._has_plan:
             self._shift()
         else:
-            self._initial_guess(x9)
-        par = np.concatenate([x9, self._u_prev, np.asarray(ref, dtype=np.float64), d])
+            self._initial_guess(xm)
+        par = np.concatenate([xm, self._u_prev, np.asarray(ref, dtype=np.float64), d])
         t0 = time.perf_counter_ns()
         sol = self._solver(
             x0=self._w,
@@ -277,7 +317,8 @@ class Nmpc:
         u = np.clip(np.clip(want, self._u_prev - self._du_max, self._u_prev + self._du_max), self._u_min, self._u_max)
         self._u_prev = u.copy()
         if tau is not None:
-            self._x_pred = x9 + self.settings.dt_s * np.asarray(self._f(x9, u, d)).reshape(-1)
+            self._x_pred = np.asarray(self.model_step(xm, u, d)).reshape(-1)
+        self._actual = self.actuators.step(self._actual, u, self.settings.dt_s)
         return NmpcOutput(
             u=u,
             status=status,
