@@ -141,3 +141,31 @@ def test_stability_catches_a_steady_rate_offset_under_the_rmse_bounds() -> None:
     assert not v["s.stable"] and v["s.reason"] == "steady rate offset"
     states[:, 5] = refs[:, 2] + np.where((t >= 10.0) & (t < 11.0), -np.radians(4.0), 0.0)  # transient only
     assert verdict(states, metrics, s, refs, dt)["s.stable"]
+
+
+def _turn(rate_deg_s: float) -> str:
+    """A 14 s campaign scenario: 1 m/s, a yaw-rate ramp to rate_deg_s held for 11 s."""
+    return (
+        'name = "turn"\nduration_s = 14.0\n[initial]\nu_m_s = 1.0\n[vehicle]\nballast_n = 0.0\n'
+        f"[reference.u_m_s]\noffset = 1.0\n[reference.r_deg_s]\nramps = [{{ t0_s = 1.0, t1_s = 3.0, amplitude = "
+        f"{rate_deg_s} }}]\n"
+    )
+
+
+@pytest.mark.parametrize(("rate_deg_s", "stable"), [(9.0, True), (11.0, False)])
+def test_a_real_run_holding_a_rate_offset_is_judged_unstable(tmp_path: Path, rate_deg_s: float, stable: bool) -> None:
+    """A whole campaign run through run_job on the actuator-model plant: at 1 m/s the rudder's 13.6 deg hold
+    about 9.5 deg/s of yaw rate, so an 11 deg/s demand leaves a constant ~1.5 deg/s yaw-rate error for 9 s while
+    the RMSE (~1.5 deg/s) stays inside the 3 deg/s bound: the steady-offset test must fail it; 9 deg/s is held."""
+    from sitl.campaign.runs import jobs_of, run_job
+
+    (tmp_path / "turn.toml").write_text(_turn(rate_deg_s))
+    spec = parse_spec(
+        'name = "t"\nseed = 1\nruns = 1\ncontrollers = ["pid"]\nscenarios = ["turn.toml"]\n', str(tmp_path / "c.toml")
+    )
+    (job,) = jobs_of(spec)
+    row = run_job(job)
+    assert row["error"] == "" and np.degrees(row["m.channels.r.rmse"]) < spec.stability.rmse_r_max_deg_s
+    assert row["s.stable"] is stable
+    if not stable:
+        assert row["s.reason"] == "steady rate offset" and row["s.steady_rate_error_deg_s"] > 1.2
