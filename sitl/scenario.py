@@ -17,6 +17,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from autopilot.model.state import NX, PHI, PSI, THETA, P, Q, R, U, V, W, Z
+from autopilot.model.vehicle import VehicleFileError, load_vehicle
 from autopilot.textfile import read_utf8
 from sitl import tomlcheck
 
@@ -158,7 +159,7 @@ def _reference(path: str, ref: dict[str, Any], key: str, limit: float) -> Profil
     return profile
 
 
-def _initial_limit(key: str) -> tuple[float, float | None]:
+def initial_limit(key: str) -> tuple[float, float | None]:
     """(limit, lower bound or None for -limit) of one [initial] field."""
     if key.endswith("_m_s"):
         return MAX_SPEED_M_S, None
@@ -228,7 +229,7 @@ def parse_scenario(text: str, path: str = "<string>") -> Scenario:
     r_ref = _reference(path, ref, "r_deg_s", MAX_RATE_DEG_S).scaled(math.pi / 180.0)
     x0 = np.zeros(NX)
     for key, val in _table(path, "initial", top.get("initial", {}), set(INITIAL_FIELDS)).items():
-        x = _bounded(path, f"initial.{key}", val, *_initial_limit(key))
+        x = _bounded(path, f"initial.{key}", val, *initial_limit(key))
         x0[INITIAL_FIELDS[key]] = math.radians(x) if key.endswith("_deg") or key.endswith("_deg_s") else x
     cur = _table(path, "current", top.get("current", {}), {"north_m_s", "east_m_s", "down_m_s"})
     current = tuple(
@@ -239,6 +240,11 @@ def parse_scenario(text: str, path: str = "<string>") -> Scenario:
     vfile = veh.get("file")
     if vfile is not None and not isinstance(vfile, str):
         raise ScenarioError(path, "vehicle.file", "must be a string path")
+    if vfile is not None:
+        try:  # checked now: a campaign would otherwise fail every run on it, in its workers
+            load_vehicle(vfile)
+        except VehicleFileError as exc:
+            raise ScenarioError(path, "vehicle.file", str(exc)) from exc
     ctrl = _controller(path, top.get("controller", {}))
     return Scenario(
         name=top["name"],

@@ -41,6 +41,12 @@ def files(tmp_path: Path) -> dict[str, str]:
     (tmp_path / "not_utf8.toml").write_bytes(NOT_UTF8)
     (tmp_path / "not_toml.toml").write_text("this is = = not toml\n")
     (tmp_path / "good.toml").write_text(GOOD_SCENARIO)
+    nominal = (Path(__file__).parent.parent / "autopilot" / "data" / "remus100.toml").read_text()
+    assert "mass_kg = 30.48" in nominal
+    (tmp_path / "bad_vehicle.toml").write_text(nominal.replace("mass_kg = 30.48", "mass_kg = -3.0"))
+    (tmp_path / "bad_vehicle_ref.toml").write_text(f'{GOOD_SCENARIO}[vehicle]\nfile = "{tmp_path / "nosuch.toml"}"\n')
+    campaign = 'name = "c"\nseed = 1\nruns = 1\nscenarios = ["bad_vehicle_ref.toml"]\n'
+    (tmp_path / "campaign.toml").write_text(campaign)
     (tmp_path / "a_file").write_text("x")
     (tmp_path / "a_dir").mkdir()
     return {
@@ -48,6 +54,9 @@ def files(tmp_path: Path) -> dict[str, str]:
         "not_utf8": str(tmp_path / "not_utf8.toml"),
         "not_toml": str(tmp_path / "not_toml.toml"),
         "good": str(tmp_path / "good.toml"),
+        "bad_vehicle": str(tmp_path / "bad_vehicle.toml"),
+        "bad_vehicle_ref": str(tmp_path / "bad_vehicle_ref.toml"),
+        "campaign_bad_vehicle": str(tmp_path / "campaign.toml"),
         "dir": str(tmp_path / "a_dir"),
         "file": str(tmp_path / "a_file"),
         "no_parent": str(tmp_path / "nosuch" / "out.csv"),
@@ -108,6 +117,16 @@ SITL_ARGS = [
     (["run", "--noise-scale", "-1"], "--noise-scale"),
     (["run", "--controller", "lqr"], "--controller"),
     (["validate", "--vehicle", "{not_utf8}"], "not UTF-8"),
+    # issue 12: the plant a run flies (--plant-file), the vehicle file a scenario names, through each command
+    (["run", "--in-process", "--scenario", "{good}", "--plant-file", "{missing}"], "nosuch.toml: cannot read"),
+    (["run", "--in-process", "--scenario", "{good}", "--plant-file", "{not_utf8}"], "not UTF-8"),
+    (["run", "--in-process", "--scenario", "{good}", "--plant-file", "{bad_vehicle}"], "mass.mass_kg"),
+    (["run", "--scenario", "{good}", "--plant-file", "{bad_vehicle}"], "bad_vehicle.toml: mass.mass_kg"),
+    (["run", "--in-process", "--scenario", "{bad_vehicle_ref}"], "bad_vehicle_ref.toml: vehicle.file: "),
+    (["evaluate", "--plant-file", "{bad_vehicle}"], "bad_vehicle.toml: mass.mass_kg"),
+    (["evaluate", "--plant-file", "{dir}"], "a_dir"),
+    (["evaluate", "--scenarios", "{bad_vehicle_ref}"], "bad_vehicle_ref.toml: vehicle.file: "),
+    (["evaluate", "--scenarios", "{not_toml}"], "not valid TOML"),
     (["nosuch"], "nosuch"),
 ]
 
@@ -130,6 +149,7 @@ CAMPAIGN_ARGS = [
     (["{not_utf8}"], "not UTF-8"),
     (["{good}", "--workers", "-1"], "--workers"),
     (["{good}", "--runs", "0"], "--runs"),
+    (["{campaign_bad_vehicle}"], "campaign.toml: scenarios[0]: "),  # ... bad_vehicle_ref.toml: vehicle.file: ...
 ]
 
 

@@ -98,6 +98,11 @@ def test_cli_writes_summary_and_figures(tmp_path: Path, capsys: pytest.CaptureFi
         (("level = [0.0, 1.0]", "level = [1.0, 0.0]"), "perturb.noise.level"),
         (("max_abs_theta_deg = 60.0", "max_abs_theta = 60.0"), "stability.max_abs_theta"),
         (('scenarios = ["paper"]', 'scenarios = ["no-such-scenario"]'), "scenarios[0]"),
+        (("# duration_s = 30.0", "duration_s = 0.0"), "duration_s"),  # zero-length runs: every one an exception
+        (("max_m_s = 0.3", "max_m_s = 1e300"), "perturb.current.max_m_s"),
+        (("theta_deg = 3.0", "theta_deg = 1e6"), "perturb.initial.theta_deg"),
+        (("steady_window_s = 1.0", "steady_window_s = 0.0"), "stability.steady_window_s"),
+        (("steady_window_s = 1.0", "steady_window_s = 5.0"), "stability.steady_window_s"),
     ],
 )
 def test_invalid_spec_names_file_and_field(

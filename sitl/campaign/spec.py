@@ -14,7 +14,16 @@ from autopilot.control.factory import Kind
 from autopilot.model.vehicle import Hydrodynamics
 from autopilot.textfile import read_utf8
 from sitl import tomlcheck
-from sitl.scenario import INITIAL_FIELDS, Scenario, ScenarioError, load_scenario
+from sitl.scenario import (
+    INITIAL_FIELDS,
+    MAX_CURRENT_M_S,
+    MAX_DURATION_S,
+    MIN_DURATION_S,
+    Scenario,
+    ScenarioError,
+    initial_limit,
+    load_scenario,
+)
 
 HYDRO_NAMES: tuple[str, ...] = tuple(f.name for f in dataclasses.fields(Hydrodynamics))
 
@@ -92,6 +101,14 @@ def _num(path: str, where: str, v: object, lo: float = -math.inf) -> float:
     return tomlcheck.number(CampaignSpecError, path, where, v, lo)
 
 
+def _within(path: str, where: str, v: object, lo: float, hi: float) -> float:
+    """A finite number in [lo, hi]: the bounds the scenario files have, so a draw stays a valid scenario."""
+    x = _num(path, where, v, lo)
+    if x > hi:
+        raise CampaignSpecError(path, where, f"must be within [{lo:g}, {hi:g}], got {x:g}")
+    return x
+
+
 def _int(path: str, where: str, v: object, lo: int) -> int:
     return tomlcheck.integer(CampaignSpecError, path, where, v, lo)
 
@@ -128,13 +145,15 @@ def _perturbations(path: str, doc: dict[str, Any]) -> Perturbations:
     if hi < lo:
         raise CampaignSpecError(path, "perturb.noise.level", "high must be >= low")
     init_t = _table(path, "perturb.initial", t.get("initial", {}), set(_INITIAL))
-    initial = tuple((k, _num(path, f"perturb.initial.{k}", init_t[k], 0.0)) for k in _INITIAL if k in init_t)
+    initial = tuple(
+        (k, _within(path, f"perturb.initial.{k}", init_t[k], 0.0, initial_limit(k)[0])) for k in _INITIAL if k in init_t
+    )
     return Perturbations(
         hydro=tuple(hydro),
         mass=rel["mass"],
         inertia=rel["inertia"],
         zg=rel["zg"],
-        current_max_m_s=_num(path, "perturb.current.max_m_s", cur_t.get("max_m_s", 0.0), 0.0),
+        current_max_m_s=_within(path, "perturb.current.max_m_s", cur_t.get("max_m_s", 0.0), 0.0, MAX_CURRENT_M_S),
         noise_sigma=(sig[0], math.radians(sig[1]), math.radians(sig[2])),
         noise_level=(lo, hi),
         initial=initial,
@@ -155,7 +174,9 @@ def parse_spec(text: str, path: str = "<string>") -> CampaignSpec:
     names = top.get("scenarios", ["paper"])
     if not isinstance(names, list) or not names or not all(isinstance(n, str) for n in names):
         raise CampaignSpecError(path, "scenarios", "must be a non-empty list of names or files")
-    duration = None if "duration_s" not in top else _num(path, "duration_s", top["duration_s"], 0.0)
+    duration = None
+    if "duration_s" in top:
+        duration = _within(path, "duration_s", top["duration_s"], MIN_DURATION_S, MAX_DURATION_S)
     scenarios = []
     for i, n in enumerate(names):
         rel = Path(path).parent / n
@@ -166,6 +187,11 @@ def parse_spec(text: str, path: str = "<string>") -> CampaignSpec:
         scenarios.append(sc if duration is None else dataclasses.replace(sc, duration_s=min(duration, sc.duration_s)))
     stab_t = _table(path, "stability", top.get("stability", {}), {f.name for f in dataclasses.fields(Stability)})
     stability = Stability(**{k: _num(path, f"stability.{k}", v, 0.0) for k, v in stab_t.items()})
+    if not stability.steady_window_s > 0.0:
+        raise CampaignSpecError(path, "stability.steady_window_s", "must be > 0")
+    if stability.steady_window_s > stability.steady_settle_s:
+        where = "stability.steady_window_s" if "steady_window_s" in stab_t else "stability.steady_settle_s"
+        raise CampaignSpecError(path, where, "the steady window must not be longer than steady_settle_s")
     return CampaignSpec(
         name=top["name"],
         description=str(top.get("description", "")),
