@@ -206,6 +206,16 @@ def tick_stats(tick_us: Array) -> dict[str, Any]:
     }
 
 
+def cpu_stats(tick_cpu_us: Array) -> dict[str, float]:
+    """p50, p99 and max of the ticks' thread CPU time (µs). On a loaded machine the wall-clock percentiles are
+    set by preemption (a tick that loses its core for a time slice); the CPU time is the tick's own cost."""
+    return {
+        "p50_us": float(np.percentile(tick_cpu_us, 50)),
+        "p99_us": float(np.percentile(tick_cpu_us, 99)),
+        "max_us": float(np.max(tick_cpu_us)),
+    }
+
+
 @dataclass(frozen=True)
 class CompareCase:
     """One controller of the comparison: its kind and, for the LPV-MPC, the QP backend."""
@@ -264,8 +274,9 @@ def compare_one(
     return {
         "controller": case.kind.value,
         "backend": None if case.backend is None else case.backend.value,
-        "N": int(data.controller.get("mpc", {}).get("horizon", 10)) if case.kind is not Kind.PID else 0,
+        "N": _horizon(data, case) if case.kind is not Kind.PID else 0,
         **tick_stats(run.tick_us),
+        "cpu": cpu_stats(run.tick_cpu_us),
         "rmse": {name: float(rmse[i]) for i, name in enumerate(TRACKED_NAMES)},
         "duration_s": float(n * run.dt_s),
         "ticks": int(n),
@@ -273,6 +284,12 @@ def compare_one(
         "tick_us": run.tick_us.copy(),  # not in the JSON schema: for plots
         "run": run,  # not in the JSON schema
     }
+
+
+def _horizon(data: ScenarioData, case: CompareCase) -> int:
+    """The horizon the case's MPC flies: the product's defaults (TUNED_MPC) under the scenario's overrides."""
+    mpc = {**data.controller.get("mpc", {}), **({"backend": case.backend} if case.backend is not None else {})}
+    return mpc_settings(data.vehicle, mpc).horizon
 
 
 def with_windows(rows: list[dict[str, Any]], windows: Sequence[Window], dt_s: float) -> list[dict[str, Any]]:
@@ -325,6 +342,8 @@ def with_ratios(rows: list[dict[str, Any]]) -> list[dict[str, Any]]:
         ratios = {
             "p50_speedup": ref["p50_us"] / r["p50_us"],
             "p99_speedup": ref["p99_us"] / r["p99_us"],
+            "cpu_p50_speedup": ref["cpu"]["p50_us"] / r["cpu"]["p50_us"],
+            "cpu_p99_speedup": ref["cpu"]["p99_us"] / r["cpu"]["p99_us"],
             "rmse_ratio": {c: r["rmse"][c] / ref["rmse"][c] for c in TRACKED_NAMES},
         }
         out.append({**r, "vs_nmpc": ratios})
@@ -367,12 +386,22 @@ def format_compare(rows: list[dict[str, Any]]) -> str:
             checks = [
                 ("p50", v["p50_speedup"] >= TARGETS["p50_speedup"]),
                 ("p99", v["p99_speedup"] >= TARGETS["p99_speedup"]),
+                ("cpu p50", v["cpu_p50_speedup"] >= TARGETS["p50_speedup"]),
+                ("cpu p99", v["cpu_p99_speedup"] >= TARGETS["p99_speedup"]),
                 *((f"rmse {c}", v["rmse_ratio"][c] <= TARGETS["rmse_ratio_max"]) for c in TRACKED_NAMES),
             ]
             verdict = ", ".join(f"{name} {'met' if ok else 'MISSED'}" for name, ok in checks)
             lines.append(f"  lpv-mpc/{r['backend']}: {verdict}")
     else:
         lines.append("no NMPC row (CasADi not installed: pip install '.[bench]'): no ratios")
+    lines.append("thread CPU time per tick (µs; not inflated by other jobs taking the core):")
+    for r in rows:
+        label = r["controller"] if r["backend"] is None else f"{r['controller']}/{r['backend']}"
+        c = r["cpu"]
+        line = f"  {label:<18} p50 {c['p50_us']:>9.1f} p99 {c['p99_us']:>9.1f} max {c['max_us']:>9.1f}"
+        if "vs_nmpc" in r:
+            line += f"   p50 × {r['vs_nmpc']['cpu_p50_speedup']:>7.1f} p99 × {r['vs_nmpc']['cpu_p99_speedup']:>7.1f}"
+        lines.append(line)
     return "\n".join(lines)
 
 
@@ -410,9 +439,11 @@ def _fmt(v: float | None, width: int) -> str:
 
 
 def _schema_row(r: dict[str, Any]) -> dict[str, Any]:
-    """The --json object: controller, backend (None but for the LPV-MPC), N (0 for the PID), tick figures, RMSE,
-    and the tick figures over each replay window inside the run ("windows": {name: window_stats + t0_s})."""
-    keys = ("controller", "backend", "N", "p50_us", "p99_us", "p999_us", "max_us", "deadline_misses", "rmse", "windows")
+    """The --json object: controller, backend (None but for the LPV-MPC), N (0 for the PID), wall-clock tick
+    figures, "cpu": the thread CPU time's (cpu_stats), RMSE, and the tick figures over each replay window inside
+    the run ("windows": {name: window_stats + t0_s})."""
+    keys = ["controller", "backend", "N", "p50_us", "p99_us", "p999_us", "max_us", "deadline_misses", "cpu", "rmse"]
+    keys.append("windows")
     return {k: r[k] for k in keys}
 
 

@@ -110,6 +110,8 @@ class ClosedLoop:
     """(3,) the command in force before the first tick."""
     actual: Array = field(default_factory=lambda: np.zeros((0, 3)))
     """(n, 3) the plant's actual actuator positions before the tick [stern rad, rudder rad, thrust N]."""
+    tick_cpu_us: Array = field(default_factory=lambda: np.zeros(0))
+    """(n,) CPU time of the controller step on this thread (µs): what preemption by other jobs does not add."""
 
 
 def closed_loop(data: ScenarioData, controller: Supervisor, ticks: int | None = None) -> ClosedLoop:
@@ -118,16 +120,17 @@ def closed_loop(data: ScenarioData, controller: Supervisor, ticks: int | None = 
     dt = data.dt_s
     n = data.refs.shape[0] if ticks is None else min(ticks, data.refs.shape[0])
     out = ClosedLoop(np.zeros((n, NX)), data.refs[:n].copy(), np.zeros((n, 3)), np.zeros(n, np.int64), np.zeros(n), dt)
-    out.actual = np.zeros((n, 3))
+    out.actual, out.tick_cpu_us = np.zeros((n, 3)), np.zeros(n)
     plant = Plant(data.vehicle, data.current_ned_m_s)
     state = plant.initial(data.x0)
     controller.reset(state.actuators.copy())  # the command in force at t = 0: fins centred, thrust at trim
     out.u0 = state.actuators.copy()
     disturbance = Disturbance(current_ned_m_s=np.array(data.current_ned_m_s, dtype=np.float64))  # as the runner
     for k in range(n):
-        t0 = time.perf_counter_ns()
+        c0, t0 = time.thread_time_ns(), time.perf_counter_ns()
         tick = controller.step(state.x, data.refs[k], disturbance)
         out.tick_us[k] = (time.perf_counter_ns() - t0) / 1e3
+        out.tick_cpu_us[k] = (time.thread_time_ns() - c0) / 1e3
         out.states[k], out.inputs[k], out.active[k] = state.x, tick.u, tick.active_constraints
         out.actual[k] = state.actuators
         state = plant.step(state, tick.u, dt)

@@ -62,9 +62,12 @@ def test_compare_json_schema(capsys: pytest.CaptureFixture[str]) -> None:
             "p999_us",
             "max_us",
             "deadline_misses",
+            "cpu",
             "rmse",
             "windows",
         }
+        assert set(r["cpu"]) == {"p50_us", "p99_us", "max_us"}
+        assert 0.0 < r["cpu"]["p50_us"] <= r["cpu"]["p99_us"] <= r["cpu"]["max_us"]
         assert r["windows"] == {}  # the windows lie beyond the first 2 s
         assert isinstance(r["N"], int) and isinstance(r["deadline_misses"], int)
         assert r["N"] == (10 if r["controller"] != "pid" else 0)
@@ -198,9 +201,9 @@ def test_closed_loop_reproduces_the_sitl_runner() -> None:
 def test_compare_text_names_the_run_and_the_targets(capsys: pytest.CaptureFixture[str]) -> None:
     assert main_bench(["--compare", "--duration", "0.5"]) == 0
     out = capsys.readouterr().out
-    assert "0.5 s (50 ticks" in out
+    assert "0.5 s (50 ticks" in out and "thread CPU time per tick" in out
     if HAS_CASADI:
-        assert "lpv-mpc/daqp: p50 " in out and "rmse r" in out
+        assert "lpv-mpc/daqp: p50 " in out and "cpu p99 " in out and "rmse r" in out
     else:
         assert "no NMPC row" in out
 
