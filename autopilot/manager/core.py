@@ -192,7 +192,8 @@ class VehicleCore:
             self.ctrl.reset(np.zeros(3))
         u = self.guard(u)
         self.u_last = u
-        act = mav.message(
+        # Packed at once (one struct.pack, no pymavlink object): framed byte-identically to mav.message's.
+        act = mav.packed_message(
             "REMUS_ACTUATOR",
             time_usec=t_usec,
             step=wire.step_of(t_usec),
@@ -230,7 +231,7 @@ class VehicleCore:
         self.sensor_ages.observe(
             t_s,
             {
-                "gyro": bool(np.all(np.isfinite(step.gyro_rad_s))),
+                "gyro": all(math.isfinite(v) for v in step.gyro_rad_s.tolist()),
                 "depth": math.isfinite(step.depth_m),
                 "attitude": step.attitude_rad is not None,
                 "dvl": step.dvl_m_s is not None,
