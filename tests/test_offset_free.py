@@ -52,8 +52,8 @@ class Untold:
     def reset(self, u_prev: Array) -> None:
         self.inner.reset(u_prev)
 
-    def step(self, x: Array, ref: Array, disturbance: Disturbance | None = None) -> Tick:
-        return self.inner.step(x, ref, None)
+    def step(self, x: Array, ref: Array, disturbance: Disturbance | None = None, preview: Array | None = None) -> Tick:
+        return self.inner.step(x, ref, None, preview)
 
 
 def steady_error(

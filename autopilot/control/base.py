@@ -1,6 +1,7 @@
 """The controller interface shared by LPV-MPC and PID, and the start-from-rest supervisor.
 
-A controller takes the estimated 12-state x, the reference r = [u m/s, q rad/s, r rad/s] and what the
+A controller takes the estimated 12-state x, the reference r = [u m/s, q rad/s, r rad/s] in force now, the
+references known to take effect at the next ticks (the preview, r_{k+1..k+M}, or None: r held) and what the
 estimator knows about the disturbances (:class:`Disturbance`: the ocean current, optionally lumped biases) once
 per tick and returns a :class:`Tick`: the command to apply, always finite, within the actuator limits and within the
 per-tick rate limits, plus what the tick did (for telemetry and logs). ``reset(u_prev)`` makes the next tick
@@ -86,7 +87,22 @@ class Controller(Protocol):
 
     def reset(self, u_prev: Array) -> None: ...
 
-    def step(self, x: Array, ref: Array, disturbance: Disturbance | None = None) -> Tick: ...
+    def step(
+        self, x: Array, ref: Array, disturbance: Disturbance | None = None, preview: Array | None = None
+    ) -> Tick: ...
+
+
+def horizon_references(ref: Array, preview: Array | None, out: Array) -> Array:
+    """Fill ``out`` (N, p) with r_{k+1..k+N} for a controller of horizon N: the preview's first N rows (M, p),
+    its last row held beyond M; ``ref`` (p,) held over the whole horizon without a preview (or an empty one).
+    Returns ``out``."""
+    if preview is None or preview.shape[0] == 0:
+        out[:] = ref
+        return out
+    m = min(out.shape[0], preview.shape[0])
+    out[:m] = preview[:m]
+    out[m:] = preview[m - 1]
+    return out
 
 
 @dataclass(frozen=True)
@@ -131,7 +147,7 @@ class Supervisor:
         self._active = self.startup
         self.startup.reset(self._u_last)
 
-    def step(self, x: Array, ref: Array, disturbance: Disturbance | None = None) -> Tick:
+    def step(self, x: Array, ref: Array, disturbance: Disturbance | None = None, preview: Array | None = None) -> Tick:
         speed = float(x[U])
         want = self._active
         if self._active is self.startup and speed >= self.engage_speed:
@@ -142,6 +158,6 @@ class Supervisor:
             want.reset(self._u_last)
             self._active = want
             self.switches += 1
-        tick = self._active.step(x, ref, disturbance)
+        tick = self._active.step(x, ref, disturbance, preview)
         self._u_last = tick.u
         return tick

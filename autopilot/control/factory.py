@@ -19,10 +19,11 @@ from autopilot.control.base import (
     Status,
     Supervisor,
     Tick,
+    horizon_references,
 )
 from autopilot.control.base import Kind as Kind  # re-exported: callers name the kind they build
+from autopilot.control.mpc import PRODUCT_MPC, Backend, LpvMpc, MpcSettings
 from autopilot.control.mpc import TUNED_MPC as TUNED_MPC  # re-exported: scripts/tune.py starts from it
-from autopilot.control.mpc import Backend, LpvMpc, MpcSettings
 from autopilot.control.pid import Pid, PidGains, PidSettings
 from autopilot.control.qp import SolveStatus
 from autopilot.model.actuators import ActuatorModel
@@ -66,7 +67,8 @@ class MpcController:
 
     With a model that predicts the thrust lag (``RemusLpv(..., thrust_lag=True)``, nx = 10) the controller keeps
     the actual thrust as the actuator model (``autopilot.model.actuators``) takes it from the commands it sent,
-    and hands it to the prediction as the 10th state.
+    and hands it to the prediction as the 10th state. With ``MpcSettings.preview`` the horizon's references are
+    the caller's preview (``horizon_references``), else the reference in force held.
     """
 
     mode = Mode.LPV_MPC
@@ -77,17 +79,19 @@ class MpcController:
         self._actuators = actuators
         self._x = np.zeros(mpc.nx)
         self._actual = np.zeros(3)
+        self._refs = np.zeros((mpc.settings.horizon, 3))
 
     def reset(self, u_prev: Array) -> None:
         self.mpc.reset(u_prev)
         self._actual = np.array(u_prev, dtype=np.float64)  # a hand-over starts from a settled thrust
 
-    def step(self, x: Array, ref: Array, disturbance: Disturbance | None = None) -> Tick:
+    def step(self, x: Array, ref: Array, disturbance: Disturbance | None = None, preview: Array | None = None) -> Tick:
         xm = self._x
         xm[:9] = x[:9]
         if xm.size > 9:
             xm[THRUST_STATE] = self._actual[2]
-        out = self.mpc.step(xm, ref, disturbance=disturbance_vector(disturbance, self._d))
+        refs = horizon_references(ref, preview if self.mpc.settings.preview else None, self._refs)
+        out = self.mpc.step(xm, refs, disturbance=disturbance_vector(disturbance, self._d))
         if self._actuators is not None:
             self._actual = self._actuators.step(self._actual, out.u, self.mpc.settings.dt_s)
         status = Status.DEADLINE_OVERRUN if out.overrun else _STATUS[out.status]
@@ -107,7 +111,8 @@ class MpcController:
 def mpc_settings(
     vehicle: Vehicle, overrides: dict[str, Any] | None = None, actuator_increments: bool = True
 ) -> MpcSettings:
-    """MpcSettings with the vehicle's limits and the tuned weights TUNED_MPC, then ``overrides`` (field: value);
+    """MpcSettings with the vehicle's limits and the product's PRODUCT_MPC (the tuned weights, horizon, preview),
+    then ``overrides`` (field: value);
     with ``actuator_increments`` the fin increments are then tightened to what the fins can slew in one sample
     (actuator_du_max), so that the MPC never plans a move the servo cannot make.
 
@@ -115,7 +120,7 @@ def mpc_settings(
     raise ValueError.
     """
     lim = limits_of(vehicle)
-    kw: dict[str, Any] = {"u_min": lim.u_min, "u_max": lim.u_max, **TUNED_MPC}
+    kw: dict[str, Any] = {"u_min": lim.u_min, "u_max": lim.u_max, **PRODUCT_MPC}
     names = {f.name for f in dataclasses.fields(MpcSettings)}
     for key, value in (overrides or {}).items():
         if key not in names:

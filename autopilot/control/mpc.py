@@ -21,7 +21,7 @@ import math
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
-from typing import Protocol
+from typing import Any, Protocol
 
 import numpy as np
 from numba import njit
@@ -166,6 +166,10 @@ class MpcSettings:
     REMUS: ``RemusLpv(..., thrust_lag=True)``, built so by ``autopilot.control.factory``). Off by default: with
     N = 10 at 10 ms the horizon equals the REMUS lag (0.1 s), and the lag-aware prediction sees half the thrust
     effect over it, so with the same weights the speed loop is softer (docs/control.md)."""
+    preview: bool = False
+    """Track the reference trajectory the caller previews (``Controller.step``'s ``preview``: the references known
+    to take effect at the next ticks, e.g. timed setpoints) instead of holding the reference in force over the
+    horizon. Off here (the paper holds it); the product turns it on (PRODUCT_MPC)."""
     observer_tau_s: float | None = 0.5
     """Time constant (s) of the lumped-disturbance observer: it estimates the biases on the model's bias_rows
     from what the model failed to predict one tick ago, and adds them to the disturbance the caller gives, so
@@ -219,6 +223,11 @@ TUNED_MPC: dict[str, tuple[float, float, float]] = {
 """The product's LPV-MPC weights (diagonals), chosen by scripts/tune.py on the tuning scenarios with the same
 budget as the PID's gains (docs/evaluation.md); the paper's Table 1 values are MpcSettings' own defaults and the
 scenario paper_table1."""
+
+PRODUCT_MPC: dict[str, Any] = {**TUNED_MPC, "horizon": 10, "preview": True}
+"""What the product flies besides the vehicle's limits (autopilot.control.factory.mpc_settings, the parameter
+table's defaults): the tuned weights, the horizon and reference preview (docs/evaluation.md, the measurements
+they were chosen by)."""
 
 
 @dataclass(slots=True)

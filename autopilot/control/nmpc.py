@@ -11,7 +11,8 @@ control problem is the one :class:`autopilot.control.mpc.LpvMpc` condenses, with
     s.t. x_{i+1} = x_i + T_s f(x_i, u_i)     (forward Euler, the LPV-MPC's model step, eq. 18)
          u_i = u_{i-1} + Δu_i,  |Δu_i| ≤ Δu_max,  u_min ≤ u_i ≤ u_max,   x_0 = x_k, u_{-1} = u_{k-1}
 
-with e_i = r − [u q r](x_i) and the reference held over the horizon. Multiple shooting: the decision vector is
+with e_i = r_i − [u q r](x_i), r_i the reference of stage i (held over the horizon, or the caller's preview
+when ``MpcSettings.preview``, as the LPV-MPC). Multiple shooting: the decision vector is
 w = [u_0, x_1, u_1, x_2, …, u_{N-1}, x_N] (inputs absolute, increments as linear constraints), warm-started from
 the previous solution shifted one stage (primal and dual). CasADi is imported by this module only: it is the
 optional ``bench`` extra (``pip install .[bench]``), used to compare against, not by the flight controller.
@@ -28,7 +29,7 @@ import casadi as ca
 import numpy as np
 from numpy.typing import NDArray
 
-from autopilot.control.base import Disturbance, Mode, Status, Tick
+from autopilot.control.base import Disturbance, Mode, Status, Tick, horizon_references
 from autopilot.control.mpc import MpcSettings
 from autopilot.model.dynamics import mass_matrix_inv
 from autopilot.model.lpv import BIAS, BIAS_ROWS, CURRENT, ND
@@ -148,9 +149,10 @@ class Nmpc:
         Q, S, R = (ca.DM(M) for M in settings.weights())
         f = self._f = casadi_dynamics(vehicle)
         w = ca.SX.sym("w", N * (NU + nx))
-        par = ca.SX.sym("par", nx + NU + len(TRACKED) + ND)  # x_k, u_{k-1}, reference, disturbance
-        n_ref = nx + NU + len(TRACKED)
-        x_k, u_prev, ref, dist = par[:nx], par[nx : nx + NU], par[nx + NU : n_ref], par[n_ref:]
+        p = len(TRACKED)
+        par = ca.SX.sym("par", nx + NU + N * p + ND)  # x_k, u_{k-1}, references r_{k+1..k+N}, disturbance
+        n_ref = nx + NU + N * p
+        x_k, u_prev, refs, dist = par[:nx], par[nx : nx + NU], par[nx + NU : n_ref], par[n_ref:]
         x_i, u_last = x_k, u_prev
         cost = ca.SX(0.0)
         g = []
@@ -160,7 +162,7 @@ class Nmpc:
             du = u_i - u_last
             cost += 0.5 * ca.dot(du, R @ du)
             g += [x_i + dt * f(x_i, u_i, dist) - x_next, du]  # shooting gap (Euler), increment
-            e = ref - ca.vertcat(*(x_next[t] for t in TRACKED))
+            e = refs[i * p : (i + 1) * p] - ca.vertcat(*(x_next[t] for t in TRACKED))
             cost += 0.5 * ca.dot(e, (S if i == N - 1 else Q) @ e)
             x_i, u_last = x_next, u_i
         nlp: dict[str, Any] = {"x": w, "p": par, "f": cost, "g": ca.vertcat(*g)}
@@ -224,8 +226,9 @@ class Nmpc:
             stages[:-1] = stages[1:].copy()
 
     def step(self, x: Array, ref: Array, disturbance: Array | None = None) -> NmpcOutput:
-        """One tick from the state x (≥ 9 entries) towards ref = [u m/s, q rad/s, r rad/s] held over the horizon;
-        ``disturbance``: d (lpv.ND,) as for the LPV-MPC (None = zeros), the observer's biases added."""
+        """One tick from the state x (≥ 9 entries) towards ref: (3,) [u m/s, q rad/s, r rad/s] held over the
+        horizon or (N, 3) r_{k+1..k+N}; ``disturbance``: d (lpv.ND,) as for the LPV-MPC (None = zeros), the
+        observer's biases added."""
         x9 = np.asarray(x[:NX_LPV], dtype=np.float64)
         d = np.zeros(ND) if disturbance is None else np.array(disturbance, dtype=np.float64)
         tau = self.settings.observer_tau_s
@@ -239,7 +242,8 @@ class Nmpc:
             self._shift()
         else:
             self._initial_guess(x9)
-        par = np.concatenate([x9, self._u_prev, np.asarray(ref, dtype=np.float64), d])
+        refs = np.broadcast_to(np.asarray(ref, dtype=np.float64), (self.settings.horizon, len(TRACKED)))
+        par = np.concatenate([x9, self._u_prev, refs.reshape(-1), d])
         t0 = time.perf_counter_ns()
         sol = self._solver(
             x0=self._w,
@@ -295,17 +299,19 @@ class NmpcController:
 
     def __init__(self, nmpc: Nmpc) -> None:
         self.nmpc = nmpc
+        self._refs = np.zeros((nmpc.settings.horizon, len(TRACKED)))
 
     def reset(self, u_prev: Array) -> None:
         self.nmpc.reset(u_prev)
 
-    def step(self, x: Array, ref: Array, disturbance: Disturbance | None = None) -> Tick:
+    def step(self, x: Array, ref: Array, disturbance: Disturbance | None = None, preview: Array | None = None) -> Tick:
         d = None
         if disturbance is not None:
             d = np.zeros(ND)
             d[CURRENT] = disturbance.current_ned_m_s
             d[BIAS] = 0.0 if disturbance.bias is None else disturbance.bias
-        out = self.nmpc.step(x, ref, d)
+        refs = horizon_references(ref, preview if self.nmpc.settings.preview else None, self._refs)
+        out = self.nmpc.step(x, refs, d)
         return Tick(
             u=out.u,
             mode=Mode.NMPC,

@@ -103,8 +103,9 @@ class Pid:
         u = max(u_m_s, s.schedule_min_speed_m_s) if np.isfinite(u_m_s) else s.schedule_speed_m_s
         return float((s.schedule_speed_m_s / u) ** 2)
 
-    def step(self, x: Array, ref: Array, disturbance: Disturbance | None = None) -> Tick:
-        """One tick; ``disturbance`` is not used (the integrators take out a constant one)."""
+    def step(self, x: Array, ref: Array, disturbance: Disturbance | None = None, preview: Array | None = None) -> Tick:
+        """One tick; ``disturbance`` is not used (the integrators take out a constant one), nor ``preview``: a
+        standard PID acts on the error now and has no preview of the references to come."""
         s = self.settings
         y = np.array([x[_MEAS[i]] for i in _LOOP_OF_INPUT])
         r = np.array([ref[i] for i in _LOOP_OF_INPUT])
