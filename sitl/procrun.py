@@ -235,7 +235,7 @@ _DIAG_PARAMS = {"Q": ("MPC_Q_U", "MPC_Q_Q", "MPC_Q_R"), "S": ("MPC_S_U", "MPC_S_
 def scenario_params(scenario: Scenario) -> dict[str, float]:
     """The scenario's controller overrides as autopilot parameters, set by the GCS before arming.
 
-    Supported: [controller.mpc] horizon, Q, S, R (diagonals), du_max, and engage_speed_m_s; anything else
+    Supported: [controller.mpc] horizon, preview, Q, S, R (diagonals), du_max, and engage_speed_m_s; anything else
     cannot be expressed in the parameter protocol and is refused here rather than silently dropped.
     """
     ctrl = dict(scenario.controller)
@@ -248,6 +248,8 @@ def scenario_params(scenario: Scenario) -> dict[str, float]:
         raise ValueError(f"{scenario.source}: controller override(s) {sorted(ctrl)} have no autopilot parameter")
     if "horizon" in mpc:
         out["MPC_N"] = float(mpc.pop("horizon"))
+    if "preview" in mpc:
+        out["MPC_PREVIEW"] = float(bool(mpc.pop("preview")))
     for key, names in {**_DIAG_PARAMS, "R": ("MPC_R_DS", "MPC_R_DR", "MPC_R_X")}.items():
         if key in mpc:
             values = [float(v) for v in mpc.pop(key)]

@@ -40,6 +40,7 @@ from autopilot.manager.setpoints import (
     DEFAULT_SPEED_M_S,
     TimedSchedule,
     TimedSetpoint,
+    preview_references,
     rates_in_envelope,
     speed_in_envelope,
     timed_rejection,
@@ -181,7 +182,8 @@ class VehicleCore:
         if self.armed and first_armed_answer and not (self.fs.estimator or self.fs.sensors):
             ref = self.pilot.references(self.ekf.x, self.ref, self._step_usec * 1e-6)
             ekf = self.ekf
-            tick = self.ctrl.step(ekf.x, ref, Disturbance(ekf.current_ned, ekf.bias))  # offset-free MPC
+            preview = self._preview(ref, t_usec)
+            tick = self.ctrl.step(ekf.x, ref, Disturbance(ekf.current_ned, ekf.bias), preview)  # offset-free MPC
             self.tick = tick
             if tick.fallback:
                 self.count.fallbacks += 1
@@ -206,6 +208,22 @@ class VehicleCore:
         self._last = answer
         self.count.steps += 1
         return answer
+
+    def _preview(self, ref: Array, t_usec: int) -> Array | None:
+        """The references of the controller's horizon (MPC_N ticks) from the timed setpoints held, in GUIDED only:
+        a live setpoint cancels the schedule, and the other modes' references come from outer loops on the
+        state, not known ahead (None: the reference in force held)."""
+        if not (self.pilot.takes_setpoints and self.timed):
+            return None
+        return preview_references(
+            ref,
+            self.timed.held(),
+            t_usec,
+            self._step_usec,
+            int(self.params["MPC_N"]),
+            round(self.last_setpoint_s * 1e6),
+            round(self.params["FS_SP_TIMEOUT"] * 1e6),
+        )
 
     def prepare_next_step(self) -> None:
         """Off the critical path, once the answer is sent: prepare the EKF predict of the next step, assuming it

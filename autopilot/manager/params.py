@@ -16,7 +16,7 @@ from dataclasses import dataclass
 from typing import Any
 
 from autopilot.control.base import ENGAGE_SPEED_M_S, Kind
-from autopilot.control.mpc import TUNED_MPC, MpcSettings
+from autopilot.control.mpc import PRODUCT_MPC, MpcSettings
 
 
 @dataclass(frozen=True)
@@ -40,14 +40,15 @@ class ParamSpec:
 _MPC_DEFAULTS = {f.name: f.default for f in dataclasses.fields(MpcSettings)}
 # The weights at boot are the product's tuned ones, as every other caller of mpc_settings gets: the parameters
 # override the whole MpcSettings, so Table 1 defaults here silently replaced TUNED_MPC in the process.
-_Q: Any = TUNED_MPC["Q"]
-_S: Any = TUNED_MPC["S"]
-_R: Any = TUNED_MPC["R"]
+_Q: Any = PRODUCT_MPC["Q"]
+_S: Any = PRODUCT_MPC["S"]
+_R: Any = PRODUCT_MPC["R"]
 _DU: Any = _MPC_DEFAULTS["du_max"]
-_N: Any = _MPC_DEFAULTS["horizon"]
+_N: Any = PRODUCT_MPC["horizon"]
+_PREVIEW: Any = PRODUCT_MPC["preview"]
 
 SPECS: tuple[ParamSpec, ...] = (
-    ParamSpec("MPC_N", float(_N), 1, 50, "MPC prediction/control horizon (steps)", integer=True),
+    ParamSpec("MPC_N", float(_N), 1, 100, "MPC prediction/control horizon (steps)", integer=True),
     ParamSpec("MPC_Q_U", _Q[0], 0.0, 1e6, "MPC running weight on speed error (1/(m/s)^2)"),
     ParamSpec("MPC_Q_Q", _Q[1], 0.0, 1e6, "MPC running weight on pitch-rate error (1/(rad/s)^2)"),
     ParamSpec("MPC_Q_R", _Q[2], 0.0, 1e6, "MPC running weight on yaw-rate error (1/(rad/s)^2)"),
@@ -69,6 +70,10 @@ SPECS: tuple[ParamSpec, ...] = (
     ),
     ParamSpec("FS_SPEED", 1.0, 0.6, 2.0, "speed of the hold failsafe (m/s)"),
     ParamSpec("FS_EST_ACTION", 0.0, 0, 1, "estimator failure: 0 resume when back, 1 surface (latched)", integer=True),
+    # Added after the others: a ground station's cached PARAM_VALUE indices stay valid.
+    ParamSpec(
+        "MPC_PREVIEW", float(_PREVIEW), 0, 1, "MPC reference preview: 0 hold, 1 the timed setpoints held", integer=True
+    ),
 )
 
 CONTROLLER_PARAMS = frozenset(s.name for s in SPECS if s.name.startswith(("MPC_", "LIM_", "ENGAGE", "CTRL")))
@@ -151,6 +156,7 @@ def _controller_overrides(v: dict[str, float]) -> dict[str, Any]:
 def _mpc_overrides(v: dict[str, float]) -> dict[str, Any]:
     return {
         "horizon": int(v["MPC_N"]),
+        "preview": bool(v["MPC_PREVIEW"]),
         "Q": (v["MPC_Q_U"], v["MPC_Q_Q"], v["MPC_Q_R"]),
         "S": (v["MPC_S_U"], v["MPC_S_Q"], v["MPC_S_R"]),
         "R": (v["MPC_R_DS"], v["MPC_R_DR"], v["MPC_R_X"]),

@@ -5,7 +5,13 @@ from __future__ import annotations
 
 import math
 from collections import deque
+from collections.abc import Iterable
 from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+
+Array = NDArray[np.float64]
 
 DEFAULT_SPEED_M_S = 1.0
 """Speed reference at boot and for DO_CHANGE_SPEED param2 = -2 (m/s)."""
@@ -123,3 +129,39 @@ class TimedSchedule:
         """The vehicle clock restarted: nothing held, nothing applied."""
         self._held.clear()
         self.applied_usec = None
+
+
+def preview_references(
+    ref: Array,
+    held: Iterable[TimedSetpoint],
+    now_usec: int,
+    step_usec: int,
+    steps: int,
+    last_setpoint_usec: int,
+    timeout_usec: int,
+) -> Array | None:
+    """The references r_{k+1..k+steps} (steps, 3) that will be in force at the next ``steps`` ticks (vehicle times
+    now + i step, i = 1..steps) if nothing arrives but the timed setpoints held (in time order, all later than
+    now): each takes effect at the first tick at or after its time, the last of a tick winning, exactly as
+    ``TimedSchedule.due`` applies them (a zero-order hold in vehicle time); ``ref`` (3,) is the reference in force.
+
+    The setpoint timeout ends the preview: a held setpoint due after the tick at which the timeout would fire
+    (more than ``timeout_usec`` after the last setpoint took effect, ``last_setpoint_usec``) is not previewed,
+    and neither is anything after it (the failsafe's references are not known ahead): the rows from there on hold
+    the reference in force. None when no held setpoint takes effect within the horizon (``ref`` held)."""
+    end_usec = now_usec + steps * step_usec
+    out: Array | None = None
+    last = last_setpoint_usec
+    for sp in held:
+        if sp.time_usec > end_usec:
+            break
+        row = max(1, -(-(sp.time_usec - now_usec) // step_usec))  # first tick i with now + i step >= its time
+        failsafe_row = (last + timeout_usec - now_usec) // step_usec + 1  # first tick i where the timeout fires
+        if failsafe_row < row:
+            break
+        if out is None:
+            out = np.empty((steps, 3))
+            out[:] = ref
+        out[row - 1 :] = (sp.u_m_s, sp.q_rad_s, sp.r_rad_s)
+        last = sp.time_usec
+    return out
