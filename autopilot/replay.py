@@ -2,8 +2,9 @@
 
 `autopilot bench` replays ticks of the paper scenario. The autopilot never imports the simulator, so the
 scenario is stored evaluated (``autopilot/data/paper_scenario.npz``, written by
-``scripts/gen_paper_scenario.py`` from ``sitl/scenarios/paper.toml``): the reference samples every 10 ms, the
-initial state, the current, the ballast and the scenario's controller overrides. The closed loop here is the
+``scripts/gen_paper_scenario.py`` from ``sitl/scenarios/paper.toml``): the reference in force at every 10 ms tick
+(the hold of its timed profile, what sitl's runner gives its controllers), the initial state, the current, the
+ballast and the scenario's controller overrides. The closed loop here is the
 one `sitl run --in-process` runs (true state fed back, the vehicle advanced by autopilot.model.plant.Plant),
 so it reproduces the simulator's trajectory; tests/test_bench.py checks both against sitl.
 
@@ -47,7 +48,7 @@ class ScenarioData:
     dt_s: float
     """Controller period and plant step (s)."""
     refs: Array
-    """(n, 3) references [u m/s, q rad/s, r rad/s] at t = k·dt_s."""
+    """(n, 3) references [u m/s, q rad/s, r rad/s] in force at t = k·dt_s (sitl.setpoints.held_references)."""
     x0: Array
     """(12,) initial plant state (SI, rad)."""
     current_ned_m_s: Array
@@ -123,7 +124,7 @@ def closed_loop(data: ScenarioData, controller: Supervisor, ticks: int | None = 
     disturbance = Disturbance(current_ned_m_s=np.array(data.current_ned_m_s, dtype=np.float64))  # as the runner
     for k in range(n):
         t0 = time.perf_counter_ns()
-        tick = controller.step(state.x, data.refs[k], disturbance)
+        tick = controller.step(state.x, data.refs[k], disturbance, data.refs[k + 1 :])  # the rest as the preview
         out.tick_us[k] = (time.perf_counter_ns() - t0) / 1e3
         out.states[k], out.inputs[k], out.active[k] = state.x, tick.u, tick.active_constraints
         state = plant.step(state, tick.u, dt)

@@ -19,6 +19,7 @@ sys.path.insert(0, str(ROOT))
 from autopilot.replay import DATA_PATH, ScenarioData, save_scenario  # noqa: E402
 from sitl.runner import DT_S  # noqa: E402
 from sitl.scenario import Scenario, load_scenario  # noqa: E402
+from sitl.setpoints import held_references  # noqa: E402
 
 
 def evaluate(scenario: Scenario) -> ScenarioData:
@@ -29,7 +30,7 @@ def evaluate(scenario: Scenario) -> ScenarioData:
     return ScenarioData(
         name=scenario.name,
         dt_s=DT_S,
-        refs=scenario.references(np.arange(n, dtype=np.float64) * DT_S),
+        refs=held_references(scenario, np.arange(n, dtype=np.int64) * round(DT_S * 1e6)),
         x0=np.array(scenario.x0, dtype=np.float64),
         current_ned_m_s=np.array(scenario.current_ned_m_s, dtype=np.float64),
         ballast_n=scenario.ballast_n,

@@ -14,6 +14,7 @@ from autopilot.model.vehicle import Vehicle, load_vehicle
 from sitl.log import RunLog
 from sitl.progress import ProgressBar
 from sitl.scenario import Scenario
+from sitl.setpoints import TIMED_AHEAD_S, held_references
 
 DT_S = 0.01
 
@@ -41,7 +42,8 @@ def run_in_process(
     feedback_noise: tuple[float, float, float] | None = None,
     plant_vehicle: Vehicle | None = None,
 ) -> RunResult:
-    """Simulate the scenario, feeding the true state to the controller.
+    """Simulate the scenario, feeding the true state to the controller, and the references (and their preview) a
+    lockstep process run's autopilot has from the scenario's timed profile.
 
     ``feedback_noise``: optional white-noise sigmas added to the fed-back u (m/s), q and r (rad/s), seeded by
     the scenario seed (used by the PID tuning, so that high gains pay for amplifying sensor noise).
@@ -56,7 +58,12 @@ def run_in_process(
     ctrl = controller if controller is not None else build_controller(kind, model_vehicle, scenario.controller)
     n = round(scenario.duration_s / DT_S)
     t_grid: Array = np.arange(n, dtype=np.float64) * DT_S
-    refs = scenario.references(t_grid)
+    refs = scenario.references(t_grid)  # what the run is judged against (as the process runs' truth log)
+    # What the controller is given: the references a lockstep process run's autopilot has in force at each tick,
+    # from the same timed profile, and as the preview the next TIMED_AHEAD_S of them (what it holds ahead; up to
+    # the run's last tick, as the SITL flies no further).
+    ahead = round(TIMED_AHEAD_S / DT_S)
+    held = held_references(scenario, np.arange(n, dtype=np.int64) * round(DT_S * 1e6))
     plant = Plant(plant_vehicle, np.array(scenario.current_ned_m_s, dtype=float))
     state = plant.initial(np.array(scenario.x0, dtype=float))
     u_prev = state.actuators.copy()  # the command in force at t = 0: fins centred, thrust at trim
@@ -72,9 +79,9 @@ def run_in_process(
         noise[:, [0, 4, 5]] = rng.normal(0.0, 1.0, (n, 3)) * np.asarray(feedback_noise)
     for k in range(n):
         x = state.x
-        measured, ref = x + noise[k], refs[k]  # the sensor model, not the controller: outside the timing
+        measured = x + noise[k]  # the sensor model, not the controller: outside the timing
         t0 = time.perf_counter_ns()
-        tick = ctrl.step(measured, ref, disturbance)
+        tick = ctrl.step(measured, held[k], disturbance, held[k + 1 : k + 1 + ahead])
         tick_us = (time.perf_counter_ns() - t0) / 1e3
         state = plant.step(state, tick.u, DT_S)
         log.record(float(t_grid[k]), x, refs[k], tick, tick_us, state.actuators)

@@ -9,10 +9,14 @@ import math
 from collections.abc import Callable
 
 import numpy as np
+from numpy.typing import NDArray
 
 from messages import mav
 from messages.mav import Message
 from sitl.scenario import Scenario
+
+Array = NDArray[np.float64]
+IntArray = NDArray[np.int64]
 
 GCS_SYSID, GCS_COMPID = 255, 190
 SETPOINT_PERIOD_S = 0.02
@@ -58,17 +62,35 @@ def timed_setpoint(time_usec: int, speed_m_s: float, q_rad_s: float, r_rad_s: fl
     )
 
 
-def timed_profile(scenario: Scenario, first: int, until_s: float) -> tuple[list[Message], int]:
-    """The scenario's references as REMUS_TIMED_SETPOINTs on the SETPOINT_PERIOD_S grid, from grid index `first`
-    up to vehicle time until_s (and the scenario's end); each carries the reference SETPOINT_LEAD_S later (the
-    hold is centred on the profile). Returns the messages and the next grid index."""
+def timed_samples(scenario: Scenario, first: int, until_s: float) -> tuple[IntArray, Array, int]:
+    """The timed profile's samples from grid index `first` up to vehicle time until_s (and the scenario's end):
+    their times on the SETPOINT_PERIOD_S grid (µs), the references each carries (the scenario's SETPOINT_LEAD_S
+    later: the hold is centred on the profile), and the next grid index."""
     period_us = round(SETPOINT_PERIOD_S * 1e6)
     last_us = min(until_s, scenario.duration_s) * 1e6
     stop = max(first, math.floor(last_us / period_us) + 1)
     times = np.arange(first, stop, dtype=np.int64) * period_us
     refs = scenario.references(times.astype(np.float64) * 1e-6 + SETPOINT_LEAD_S)
+    return times, refs, stop
+
+
+def timed_profile(scenario: Scenario, first: int, until_s: float) -> tuple[list[Message], int]:
+    """The scenario's references as REMUS_TIMED_SETPOINTs (``timed_samples``), from grid index `first` up to
+    vehicle time until_s. Returns the messages and the next grid index."""
+    times, refs, stop = timed_samples(scenario, first, until_s)
     msgs = [timed_setpoint(int(t), float(r[0]), float(r[1]), float(r[2])) for t, r in zip(times, refs, strict=True)]
     return msgs, stop
+
+
+def held_references(scenario: Scenario, t_usec: IntArray) -> Array:
+    """The reference in force at each vehicle time of ``t_usec`` (µs, ≥ 0) when the scenario is flown from its
+    timed profile (a lockstep process run): the last sample at or before it, a zero-order hold in vehicle time,
+    the last sample held after the scenario's end. The in-process runner feeds its controllers this, so that
+    both kinds of run see the same references, and the same preview of them."""
+    times, refs, _ = timed_samples(scenario, 0, scenario.duration_s)
+    idx = np.searchsorted(times, t_usec, side="right") - 1
+    out: Array = refs[np.maximum(idx, 0)]
+    return out
 
 
 def command(cmd: int, *params: float, target_component: int = 1) -> Message:

@@ -186,13 +186,15 @@ def test_closed_loop_reproduces_the_sitl_runner() -> None:
 
     data = load_scenario()
     ours = closed_loop(data, scenario_controller(data, Kind.LPV_MPC), ticks=300)
+    # The runner previews the references no further than its scenario's end: cut 1 s (≥ any horizon's preview)
+    # after the 300 ticks compared, as the replay's preview runs on into the stored scenario.
     theirs = run_in_process(
-        dataclasses.replace(load_sitl_scenario("paper"), duration_s=3.0), Kind.LPV_MPC, progress=False
+        dataclasses.replace(load_sitl_scenario("paper"), duration_s=4.0), Kind.LPV_MPC, progress=False
     )
     np.testing.assert_array_equal(ours.u0, theirs.log.u_initial)
-    np.testing.assert_allclose(ours.states, theirs.log.states, rtol=1e-9, atol=1e-12)
-    np.testing.assert_allclose(ours.inputs, theirs.log.inputs, rtol=1e-9, atol=1e-12)
-    np.testing.assert_array_equal(ours.active, theirs.log.active)
+    np.testing.assert_allclose(ours.states, theirs.log.states[:300], rtol=1e-9, atol=1e-12)
+    np.testing.assert_allclose(ours.inputs, theirs.log.inputs[:300], rtol=1e-9, atol=1e-12)
+    np.testing.assert_array_equal(ours.active, theirs.log.active[:300])
 
 
 def test_compare_text_names_the_run_and_the_targets(capsys: pytest.CaptureFixture[str]) -> None:
