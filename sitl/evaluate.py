@@ -12,10 +12,12 @@ their model: the same table under model mismatch.
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import math
 import sys
 import tempfile
+import tomllib
 from collections.abc import Sequence
 from dataclasses import asdict, dataclass
 from pathlib import Path
@@ -58,6 +60,10 @@ class Row:
     """Actual stern-plane plus rudder travel, sum |d delta| (deg)."""
     fallbacks: tuple[int, int]
     failures: tuple[int, int]
+    tick_p50_us: tuple[float, float] = (math.nan, math.nan)
+    """Controller step wall time, p50 (µs): in-process the runner's timing, through the processes the solve_us
+    the autopilot logs."""
+    tick_p99_us: tuple[float, float] = (math.nan, math.nan)
 
     def ratio(self, pair: tuple[float, float]) -> float:
         return pair[0] / pair[1] if pair[1] > 0 else math.inf
@@ -83,7 +89,7 @@ class Row:
         return d
 
 
-def _figures(m: dict[str, Any]) -> tuple[float, float, float, float, int, int]:
+def _figures(m: dict[str, Any]) -> tuple[float, float, float, float, int, int, float, float]:
     ch, travel = m["channels"], m["effort"]["sum_abs_du"]
     return (
         ch["u"]["rmse"],
@@ -92,7 +98,37 @@ def _figures(m: dict[str, Any]) -> tuple[float, float, float, float, int, int]:
         math.degrees(travel[0] + travel[1]),
         m["solver"]["fallbacks"],
         m["solver"]["failures"],
+        m["solver"]["p50_us"],
+        m["solver"]["p99_us"],
     )
+
+
+def with_mpc(scenario: Scenario, mpc: dict[str, Any]) -> Scenario:
+    """The scenario with LPV-MPC settings on top of its own (``--mpc``: a measurement of another horizon or
+    without preview; the evaluation scenarios carry none of their own)."""
+    if not mpc:
+        return scenario
+    ctrl = dict(scenario.controller)
+    ctrl["mpc"] = {**ctrl.get("mpc", {}), **mpc}
+    return dataclasses.replace(scenario, controller=ctrl)
+
+
+def parse_mpc(items: Sequence[str]) -> dict[str, Any]:
+    """``KEY=VALUE`` items (VALUE in TOML: 30, false, [0.1, 2.0, 0.2]) as MPC settings, checked by building them
+    for the built-in vehicle; ValueError in one line naming the item."""
+    from autopilot.control.factory import mpc_settings
+
+    out: dict[str, Any] = {}
+    for item in items:
+        key, sep, value = item.partition("=")
+        if not sep or not key.strip():
+            raise ValueError(f"--mpc {item}: expected KEY=VALUE")
+        try:
+            out[key.strip()] = tomllib.loads(f"v = {value.strip()}")["v"]
+        except tomllib.TOMLDecodeError as exc:
+            raise ValueError(f"--mpc {item}: value is not TOML ({exc})") from exc
+    mpc_settings(load_vehicle(), out)
+    return out
 
 
 def run_one(
@@ -125,8 +161,9 @@ def evaluate(
     noise_scale: float = 1.0,
     progress: bool = True,
     busy_poll: bool = False,
+    mpc: dict[str, Any] | None = None,
 ) -> list[Row]:
-    """The table: one row per (scenario, run kind), LPV-MPC against PID."""
+    """The table: one row per (scenario, run kind), LPV-MPC against PID (``mpc``: LPV-MPC settings on top)."""
     if plant is not None:
         load_vehicle(plant)  # a bad file fails here, before any run
     loaded = [load_scenario(s) for s in scenarios]
@@ -138,19 +175,22 @@ def evaluate(
                 if progress:
                     print(f"evaluate: {sc.name} {how} {kind.value} ...", file=sys.stderr, flush=True)
                 sub = out / sc.name / how / kind.value
-                figs.append(_figures(run_one(sc, kind, how, plant, sub, noise_scale, busy_poll)))
-            mpc, pid = figs
+                flown = with_mpc(sc, mpc or {}) if kind is Kind.LPV_MPC else sc
+                figs.append(_figures(run_one(flown, kind, how, plant, sub, noise_scale, busy_poll)))
+            m, pid = figs
             rows.append(
                 Row(
                     sc.name,
                     how,
                     Path(plant).name if plant is not None else "nominal",
-                    (mpc[0], pid[0]),
-                    (mpc[1], pid[1]),
-                    (mpc[2], pid[2]),
-                    (mpc[3], pid[3]),
-                    (int(mpc[4]), int(pid[4])),
-                    (int(mpc[5]), int(pid[5])),
+                    (m[0], pid[0]),
+                    (m[1], pid[1]),
+                    (m[2], pid[2]),
+                    (m[3], pid[3]),
+                    (int(m[4]), int(pid[4])),
+                    (int(m[5]), int(pid[5])),
+                    (m[6], pid[6]),
+                    (m[7], pid[7]),
                 )
             )
     return rows
@@ -201,6 +241,13 @@ def build_parser() -> argparse.ArgumentParser:
         action="store_true",
         help="process runs busy-poll their link from a CPU each (faster on an idle machine; default: they sleep)",
     )
+    p.add_argument(
+        "--mpc",
+        metavar="KEY=VALUE",
+        action="append",
+        default=[],
+        help="an LPV-MPC setting for its runs only, VALUE in TOML (horizon=30, preview=false); repeatable",
+    )
     p.add_argument("--json", action="store_true", help="print the rows as JSON instead of the table")
     p.add_argument("--quiet", action="store_true", help="no per-run progress lines")
     return p
@@ -211,9 +258,16 @@ def main_evaluate(argv: Sequence[str] | None = None) -> int:
     scenarios = args.scenarios.split(",") if args.scenarios else list(EVALUATION)
     hows = [args.only] if args.only else list(HOWS)
     try:
+        mpc = parse_mpc(args.mpc)
+    except ValueError as exc:
+        print(f"sitl evaluate: error: {' '.join(str(exc).split())}", file=sys.stderr)
+        return 2
+    try:
         with tempfile.TemporaryDirectory(prefix="sitl-evaluate-") as tmp:
             out = args.out if args.out is not None else Path(tmp)
-            rows = evaluate(scenarios, hows, args.plant_file, out, args.noise_scale, not args.quiet, args.busy_poll)
+            rows = evaluate(
+                scenarios, hows, args.plant_file, out, args.noise_scale, not args.quiet, args.busy_poll, mpc
+            )
     except (VehicleFileError, ScenarioError) as exc:
         print(f"sitl evaluate: error: {exc}", file=sys.stderr)
         return 2
