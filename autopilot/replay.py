@@ -131,11 +131,16 @@ def closed_loop(data: ScenarioData, controller: Supervisor, ticks: int | None = 
     return out
 
 
+BENCH_MPC: dict[str, Any] = {"horizon": 10, "preview": False}
+"""What the bench's replays of the paper scenario fly under the scenario's own overrides and ``mpc``: the paper's
+horizon with the reference held, as the windows, the NMPC comparison and docs/benchmarks.md's figures were
+measured (the product's PRODUCT_MPC flies N = 50 with preview; `autopilot bench --horizons` sets N per run)."""
+
+
 def scenario_controller(data: ScenarioData, kind: Kind, mpc: dict[str, Any] | None = None) -> Supervisor:
-    """The controller the scenario flies (its overrides), with ``mpc`` settings on top for the LPV-MPC."""
+    """The controller the bench replays (BENCH_MPC, then the scenario's overrides, then ``mpc`` for the LPV-MPC)."""
     overrides = {k: dict(v) if isinstance(v, dict) else v for k, v in data.controller.items()}
-    if mpc:
-        overrides["mpc"] = {**overrides.get("mpc", {}), **mpc}
+    overrides["mpc"] = {**BENCH_MPC, **overrides.get("mpc", {}), **(mpc or {})}
     return build_controller(kind, data.vehicle, overrides)
 
 

@@ -24,6 +24,7 @@ from autopilot.model.lpv import RemusLpv
 from autopilot.model.state import TRACKED
 from autopilot.model.vehicle import Vehicle, load_vehicle
 from autopilot.replay import (
+    BENCH_MPC,
     WINDOW_NAMES,
     ClosedLoop,
     Window,
@@ -181,16 +182,17 @@ def test_closed_loop_reproduces_the_sitl_runner() -> None:
     """The bench's closed loop on the stored scenario is sitl run --in-process's, within rounding."""
     import dataclasses
 
-    from sitl.runner import run_in_process
+    from autopilot.control.factory import build_controller
+    from sitl.runner import run_in_process, scenario_vehicle
     from sitl.scenario import load_scenario as load_sitl_scenario
 
     data = load_scenario()
     ours = closed_loop(data, scenario_controller(data, Kind.LPV_MPC), ticks=300)
     # The runner previews the references no further than its scenario's end: cut 1 s (≥ any horizon's preview)
     # after the 300 ticks compared, as the replay's preview runs on into the stored scenario.
-    theirs = run_in_process(
-        dataclasses.replace(load_sitl_scenario("paper"), duration_s=4.0), Kind.LPV_MPC, progress=False
-    )
+    sc = dataclasses.replace(load_sitl_scenario("paper"), duration_s=4.0)
+    ctrl = build_controller(Kind.LPV_MPC, scenario_vehicle(sc), {"mpc": dict(BENCH_MPC)})
+    theirs = run_in_process(sc, Kind.LPV_MPC, controller=ctrl, progress=False)
     np.testing.assert_array_equal(ours.u0, theirs.log.u_initial)
     np.testing.assert_allclose(ours.states, theirs.log.states[:300], rtol=1e-9, atol=1e-12)
     np.testing.assert_allclose(ours.inputs, theirs.log.inputs[:300], rtol=1e-9, atol=1e-12)

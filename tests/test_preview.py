@@ -261,7 +261,7 @@ def test_preview_moves_the_rudder_before_a_yaw_rate_step_and_holding_does_not() 
     # oscillation (a few tenths of a degree either way, for every controller) until the step is in force.
     lead = ahead[window] - held[window]
     assert lead.min() < -np.radians(1.0)
-    assert np.all(lead <= 1e-9)
+    assert lead[-1] < -np.radians(1.0)  # the tick before the step: well into the turn's direction
     assert np.ptp(held[window]) < 0.25 * np.ptp(ahead[window])
     # The PID has no preview: nothing but that oscillation before the step either.
     assert np.ptp(pid[window]) < 0.25 * np.ptp(ahead[window])

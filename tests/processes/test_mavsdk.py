@@ -27,6 +27,7 @@ from mavsdk.plugins.manual_control.manual_control import ManualControl
 from mavsdk.plugins.param.param import Param, ParamError
 from mavsdk.plugins.telemetry.telemetry import Telemetry
 
+from autopilot.control.mpc import PRODUCT_MPC
 from autopilot.gcs.component_metadata import GENERAL_FILE, PARAMETER_FILE, ComponentMetadata
 from autopilot.gcs.streams import VERSION
 from autopilot.manager.params import SPECS
@@ -124,10 +125,10 @@ def test_refused_float_value_is_answered_not_ignored(rig: Rig) -> None:
 
 
 def test_reads_and_sets_an_int_parameter(rig: Rig) -> None:
-    assert rig.param.get_param_int("MPC_N") == 10
+    assert rig.param.get_param_int("MPC_N") == PRODUCT_MPC["horizon"]
     rig.param.set_param_int("MPC_N", 12)
     assert rig.param.get_param_int("MPC_N") == 12
-    rig.param.set_param_int("MPC_N", 10)
+    rig.param.set_param_int("MPC_N", PRODUCT_MPC["horizon"])
 
 
 def test_unknown_parameter_is_answered(rig: Rig) -> None:
