@@ -405,7 +405,9 @@ def test_model_error_keeps_the_filter_healthy_ungated_and_below_the_gyro_noise(
     plant = Plant(_mismatched_plant(seed, buoyancy_error), np.array(current))
     state = plant.initial(np.array(sc.x0))
     est = Estimator(nominal, x0=state.x.copy())
-    ctrl = build_controller(Kind.LPV_MPC, nominal)
+    # The closed loop the figures of docs/control.md were measured in (N = 10, reference held): the controller is
+    # this estimator test's driver, and the gate's false-alarm count depends on the trajectory it flies.
+    ctrl = build_controller(Kind.LPV_MPC, nominal, {"mpc": {"horizon": 10, "preview": False}})
     actuators, modelled = ActuatorModel.of(nominal), state.actuators.copy()
     command = modelled.copy()
     ctrl.reset(command)
