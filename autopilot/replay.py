@@ -2,8 +2,9 @@
 
 `autopilot bench` replays ticks of the paper scenario. The autopilot never imports the simulator, so the
 scenario is stored evaluated (``autopilot/data/paper_scenario.npz``, written by
-``scripts/gen_paper_scenario.py`` from ``sitl/scenarios/paper.toml``): the reference samples every 10 ms, the
-initial state, the current, the ballast and the scenario's controller overrides. The closed loop here is the
+``scripts/gen_paper_scenario.py`` from ``sitl/scenarios/paper.toml``): the reference in force at every 10 ms tick
+(the hold of its timed profile, what sitl's runner gives its controllers), the initial state, the current, the
+ballast and the scenario's controller overrides. The closed loop here is the
 one `sitl run --in-process` runs (true state fed back, the vehicle advanced by autopilot.model.plant.Plant),
 so it reproduces the simulator's trajectory; tests/test_bench.py checks both against sitl.
 
@@ -47,7 +48,7 @@ class ScenarioData:
     dt_s: float
     """Controller period and plant step (s)."""
     refs: Array
-    """(n, 3) references [u m/s, q rad/s, r rad/s] at t = k·dt_s."""
+    """(n, 3) references [u m/s, q rad/s, r rad/s] in force at t = k·dt_s (sitl.setpoints.held_references)."""
     x0: Array
     """(12,) initial plant state (SI, rad)."""
     current_ned_m_s: Array
@@ -128,7 +129,7 @@ def closed_loop(data: ScenarioData, controller: Supervisor, ticks: int | None = 
     disturbance = Disturbance(current_ned_m_s=np.array(data.current_ned_m_s, dtype=np.float64))  # as the runner
     for k in range(n):
         c0, t0 = time.thread_time_ns(), time.perf_counter_ns()
-        tick = controller.step(state.x, data.refs[k], disturbance)
+        tick = controller.step(state.x, data.refs[k], disturbance, data.refs[k + 1 :])  # the rest as the preview
         out.tick_us[k] = (time.perf_counter_ns() - t0) / 1e3
         out.tick_cpu_us[k] = (time.thread_time_ns() - c0) / 1e3
         out.states[k], out.inputs[k], out.active[k] = state.x, tick.u, tick.active_constraints
@@ -137,11 +138,16 @@ def closed_loop(data: ScenarioData, controller: Supervisor, ticks: int | None = 
     return out
 
 
+BENCH_MPC: dict[str, Any] = {"horizon": 10, "preview": False}
+"""What the bench's replays of the paper scenario fly under the scenario's own overrides and ``mpc``: the paper's
+horizon with the reference held, as the windows, the NMPC comparison and docs/benchmarks.md's figures were
+measured (the product's PRODUCT_MPC flies N = 50 with preview; `autopilot bench --horizons` sets N per run)."""
+
+
 def scenario_controller(data: ScenarioData, kind: Kind, mpc: dict[str, Any] | None = None) -> Supervisor:
-    """The controller the scenario flies (its overrides), with ``mpc`` settings on top for the LPV-MPC."""
+    """The controller the bench replays (BENCH_MPC, then the scenario's overrides, then ``mpc`` for the LPV-MPC)."""
     overrides = {k: dict(v) if isinstance(v, dict) else v for k, v in data.controller.items()}
-    if mpc:
-        overrides["mpc"] = {**overrides.get("mpc", {}), **mpc}
+    overrides["mpc"] = {**BENCH_MPC, **overrides.get("mpc", {}), **(mpc or {})}
     return build_controller(kind, data.vehicle, overrides)
 
 
