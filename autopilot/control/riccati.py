@@ -60,18 +60,20 @@ from autopilot.control.riccati_recursion import (
 )
 from autopilot.control.riccati_sets import (
     NO_DROP,
+    apply_drift,
     drop_galloping,
     join_violated,
     shift_stages,
+    track_arcs,
 )
 
 Array = NDArray[np.float64]
 IntArray = NDArray[np.int64]
 
 _OK, _ITER_LIMIT, _NOT_PD, _BAD = 0, 1, 2, 3
-_RECURSION_REVISION = 2  # bump on any change to riccati_recursion.py or riccati_sets.py: numba caches riccati.py's
+_RECURSION_REVISION = 3  # bump on any change to riccati_recursion.py or riccati_sets.py: numba caches riccati.py's
 # kernels with theirs compiled in
-_RECURSION_SOURCES = "60530b1caea7f529"  # those files' hash when the revision was bumped (test_numba_cache)
+_RECURSION_SOURCES = "f620a5be87e8c41c"  # those files' hash when the revision was bumped (test_numba_cache)
 _TAU = 0.995  # fraction to the boundary
 _BREAKDOWN_MU = 100.0  # a failed factorisation within this times tol_mu of the end (λ/s ~ 1e17) ends the solve
 _INIT_FRACTION = 1e-3  # initial slack at least this fraction of the bound's width (fewest iterations, measured)
@@ -139,6 +141,8 @@ class RiccatiSolver:
         self._rho = _AS_KAPPA * np.diag(self._R).copy()
         self._drop = np.zeros(2 * N * nu, dtype=np.bool_)
         self._gallop = np.zeros((3, 2 * nu), dtype=np.int64)
+        self._arcs = np.full((4, 2 * nu), -1, dtype=np.int64)
+        self._arcs[2:] = 0
         self._Q, self._S = np.asarray(Q, dtype=np.float64), np.asarray(S, dtype=np.float64)  # for the rescue
         self._rescue: tuple[CondensedQp, GiSolver, Array] | None = None  # built on the first rescue
         self.rescues = 0
@@ -163,7 +167,7 @@ class RiccatiSolver:
             warm if warm is not None else self._out, has_warm, self._tol, self._tol_mu, self._iter_limit,
             self._stage, self._Hx, self._P, self._L, self._W, self._x, self._u, self._vec, self._work, self._vu,
             self._ipm, self._keep, self._out, self._info, self._cost, self._act, self._mult, self._rho,
-            self._drop, self._gallop,
+            self._drop, self._gallop, self._arcs,
         )  # fmt: skip
         flag, iterations = int(self._info[0]), int(self._info[1])
         if flag == _ITER_LIMIT:
@@ -332,7 +336,7 @@ def riccati_ipm(
     ub_box: Array, lb_cum: Array, ub_cum: Array, warm: Array, has_warm: bool, tol: float, tol_mu: float,
     iter_limit: int, stage: Array, Hx: Array, P: Array, L: Array, W: Array, xs: Array, us: Array, vec: Array,
     work: Array, vu: Array, ipm: Array, keep: IntArray, out: Array, info: IntArray, cost: Array, act: IntArray,
-    mult: Array, rho: Array, drop: NDArray[np.bool_], gallop: IntArray,
+    mult: Array, rho: Array, drop: NDArray[np.bool_], gallop: IntArray, arcs: IntArray,
 ) -> None:  # fmt: skip
     """RiccatiSolver's solve: the warm-started active set, then if needed the interior point; out = stacked ΔU,
     info = (flag, factorisations, kept x̃ components, active sets tried, their passes, recursion steps run by
@@ -385,6 +389,7 @@ def riccati_ipm(
     # First the active-set method from the last active set shifted one stage (with no guess: the unconstrained
     # optimum, and a tick with no active constraint costs one recursion).
     shift_stages(act, mult, N, nu)
+    apply_drift(act, mult, m, nu, arcs)
     sets = _active_set(
         stage, ns, nu, Hx, qx, R, x, u, dx, du, gx, gu, w, Du, Dx, P, L, W, PM, G, pv, ipm, act, mult, info, rho,
         drop, gallop,
@@ -396,6 +401,7 @@ def riccati_ipm(
             info[0] = _NOT_PD
             return
         info[0], info[1] = _OK, sets
+        track_arcs(act, m, nu, arcs)
         return
     if sets == 0:  # a factorisation failed: not positive definite
         info[0] = _NOT_PD
@@ -478,6 +484,7 @@ def riccati_ipm(
     _finish(stage, ns, nu, Hx, qx, R, c_ref, x, u, out, cost)
     info[0], info[1] = _OK, it + info[3]
     _guess_from_ipm(ipm, m, act, mult)  # the next solve's guess
+    track_arcs(act, m, nu, arcs)
 
 
 @njit(cache=True)

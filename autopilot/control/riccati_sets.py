@@ -150,3 +150,61 @@ def overshoot(gallop: IntArray, chain: int) -> None:
     sets) leaves the chain free to gallop."""
     if gallop[0, chain] != NO_DROP:
         gallop[2, chain] = NO_GALLOP
+
+
+@njit(cache=True)
+def single_arc(act: IntArray, m: int, nu: int, chain: int) -> tuple[int, int, int]:
+    """(start, end, side) of the chain's one arc of active bounds, (−1, −1, −1) if it has none or several."""
+    N = m // nu
+    g, c = chain // nu, chain % nu
+    start, end, side = -1, -1, -1
+    for i in range(N):
+        a = act[g * m + i * nu + c]
+        if a < 0:
+            continue
+        if start < 0:
+            start, end, side = i, i, a
+        elif end == i - 1 and a == side:
+            end = i
+        else:
+            return -1, -1, -1
+    return start, end, side
+
+
+@njit(cache=True)
+def track_arcs(act: IntArray, m: int, nu: int, arcs: IntArray) -> None:
+    """After a solve: each chain's single arc (rows 0, 1) and how far its ends moved beyond the one-stage shift
+    of the last solve's (rows 2, 3; 0 when either has no single arc)."""
+    N = m // nu
+    for chain in range(2 * nu):
+        s, e, _ = single_arc(act, m, nu, chain)
+        ps, pe = arcs[0, chain], arcs[1, chain]
+        if s >= 0 and ps >= 0:
+            arcs[2, chain] = s - max(ps - 1, 0)
+            arcs[3, chain] = e - (pe - 1 if pe < N - 1 else N - 1)
+        else:
+            arcs[2, chain] = arcs[3, chain] = 0
+        arcs[0, chain], arcs[1, chain] = s, e
+
+
+@njit(cache=True)
+def apply_drift(act: IntArray, mult: Array, m: int, nu: int, arcs: IntArray) -> None:
+    """Move each chain's shifted single arc by its ends' last motion (track_arcs)."""
+    N = m // nu
+    for chain in range(2 * nu):
+        ds, de = arcs[2, chain], arcs[3, chain]
+        if ds == 0 and de == 0:
+            continue
+        s, e, side = single_arc(act, m, nu, chain)
+        if s < 0:
+            continue
+        ns_ = min(max(s + ds, 0), N - 1)
+        ne = min(max(e + de, ns_), N - 1)
+        g, c = chain // nu, chain % nu
+        for i in range(N):
+            v = g * m + i * nu + c
+            inside = ns_ <= i <= ne
+            if inside and act[v] < 0:
+                act[v], mult[v] = side, 0.0
+            elif not inside and act[v] >= 0:
+                act[v], mult[v] = -1, 0.0
