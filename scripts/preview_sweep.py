@@ -24,25 +24,11 @@ from typing import Any
 
 from autopilot.control.factory import Kind
 from autopilot.model.vehicle import load_vehicle
-from sitl.evaluate import EVALUATION, HOWS, Row, _figures, format_table, run_one, with_mpc
+from sitl.evaluate import EVALUATION, HOWS, Row, _figures, format_table, pair_row, run_one, with_mpc
 from sitl.metrics import compute_metrics
 from sitl.scenario import Scenario, load_scenario
 
-
-def row(name: str, how: str, plant: str | None, m: tuple[Any, ...], pid: tuple[Any, ...]) -> Row:
-    return Row(
-        name,
-        how,
-        Path(plant).name if plant is not None else "nominal",
-        (m[0], pid[0]),
-        (m[1], pid[1]),
-        (m[2], pid[2]),
-        (m[3], pid[3]),
-        (int(m[4]), int(pid[4])),
-        (int(m[5]), int(pid[5])),
-        (m[6], pid[6]),
-        (m[7], pid[7]),
-    )
+row = pair_row  # one row from LPV-MPC's and the PID's figures, as sitl evaluate pairs them
 
 
 def one(sc: Scenario, kind: Kind, how: str, plant: str | None, out: Path, timeout_s: float | None) -> dict[str, Any]:

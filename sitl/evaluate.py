@@ -103,6 +103,23 @@ def _figures(m: dict[str, Any]) -> tuple[float, float, float, float, int, int, f
     )
 
 
+def pair_row(name: str, how: str, plant: str | None, m: Sequence[Any], pid: Sequence[Any]) -> Row:
+    """One table row from LPV-MPC's and the PID's figures (``_figures``), paired field by field."""
+    return Row(
+        name,
+        how,
+        Path(plant).name if plant is not None else "nominal",
+        (m[0], pid[0]),
+        (m[1], pid[1]),
+        (m[2], pid[2]),
+        (m[3], pid[3]),
+        (int(m[4]), int(pid[4])),
+        (int(m[5]), int(pid[5])),
+        (m[6], pid[6]),
+        (m[7], pid[7]),
+    )
+
+
 def with_mpc(scenario: Scenario, mpc: dict[str, Any]) -> Scenario:
     """The scenario with LPV-MPC settings on top of its own (``--mpc``: a measurement of another horizon or
     without preview; the evaluation scenarios carry none of their own)."""
@@ -178,21 +195,7 @@ def evaluate(
                 flown = with_mpc(sc, mpc or {}) if kind is Kind.LPV_MPC else sc
                 figs.append(_figures(run_one(flown, kind, how, plant, sub, noise_scale, busy_poll)))
             m, pid = figs
-            rows.append(
-                Row(
-                    sc.name,
-                    how,
-                    Path(plant).name if plant is not None else "nominal",
-                    (m[0], pid[0]),
-                    (m[1], pid[1]),
-                    (m[2], pid[2]),
-                    (m[3], pid[3]),
-                    (int(m[4]), int(pid[4])),
-                    (int(m[5]), int(pid[5])),
-                    (m[6], pid[6]),
-                    (m[7], pid[7]),
-                )
-            )
+            rows.append(pair_row(sc.name, how, plant, m, pid))
     return rows
 
 
