@@ -21,6 +21,7 @@ import json
 import math
 import sys
 from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
 
@@ -34,31 +35,11 @@ from autopilot.model.vehicle import Vehicle, load_vehicle
 from sitl.scenario import Scenario, load_scenario, parse_scenario
 from sitl.sensors import SensorSettings, SensorSuite
 
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # the checkout: the profile lives in tests.support
+from tests.support.scenarios import MODEL_ERROR_MANOEUVRES, mismatched_vehicle
+
 DT = 0.01
 SKIP_S = 1.0
-
-MANOEUVRES = """
-name = "ekf-model-error"
-duration_s = 20.0
-[initial]
-u_m_s = 1.6
-[reference.u_m_s]
-offset = 1.6
-[reference.q_deg_s]
-sines = [{ t0_s = 2.0, t1_s = 8.0, amplitude = 2.0, period_s = 6.0 }]
-[reference.r_deg_s]
-table = [{ t_s = 10.0, value = 0.0 }, { t_s = 12.0, value = 4.0 }]
-"""
-"""The 20 s profile of tests/test_estimator.py's model-error test (1.6 m/s, pitch-rate sine, yaw-rate ramp)."""
-
-
-def mismatched_vehicle(seed: int, buoyancy_error: float) -> Vehicle:
-    """The neutral vehicle with every hydrodynamic coefficient scaled in [0.8, 1.2] and B scaled by 1 + error
-    (the draw of tests/test_estimator.py's model-error test)."""
-    nominal = load_vehicle().with_ballast(0.0)
-    rng = np.random.default_rng(seed)
-    v = nominal.scaled({f.name: float(rng.uniform(0.8, 1.2)) for f in dataclasses.fields(nominal.hydro)})
-    return dataclasses.replace(v, mass=dataclasses.replace(v.mass, buoyancy_n=v.mass.buoyancy_n * (1 + buoyancy_error)))
 
 
 @dataclass(frozen=True)
@@ -123,7 +104,7 @@ def cases(names: list[str], s: EkfSettings) -> list[Floor]:
         paper = load_scenario("paper")
         out.append(fly("nominal (paper)", paper, load_vehicle().with_ballast(0.0), np.zeros(3), paper.seed, s))
     if "model-error" in names:
-        sc = parse_scenario(MANOEUVRES)
+        sc = parse_scenario(MODEL_ERROR_MANOEUVRES)
         for seed, b_err, cur in ((1, 0.05, (0.0, 0.3, 0.0)), (2, -0.05, (0.3, 0.0, 0.0))):
             out.append(fly(f"model error seed {seed}", sc, mismatched_vehicle(seed, b_err), np.array(cur), seed, s))
     return out

@@ -14,8 +14,9 @@ from autopilot.estimation.ekf import EkfSettings, Estimator, Sensor
 from autopilot.estimation.measurements import trace_if_finite
 from autopilot.model.plant_jit import JitPlant
 from autopilot.model.state import NX, PSI, THETA, Q, R, U, W, Z
-from autopilot.model.vehicle import Vehicle, load_vehicle
+from autopilot.model.vehicle import load_vehicle
 from sitl.sensors import SensorSettings, SensorSuite
+from tests.support.scenarios import MODEL_ERROR_MANOEUVRES, mismatched_vehicle
 
 VEH = load_vehicle()
 DT = 0.01
@@ -362,28 +363,6 @@ def test_fin_monitor_reports_a_persistent_gyro_residual_once() -> None:
     assert fins.observe(0.0, 0.05, DT, False) is None
 
 
-def _mismatched_plant(seed: int, buoyancy_error: float) -> Vehicle:
-    """The neutral vehicle with every hydrodynamic coefficient scaled in [0.8, 1.2] and B scaled by 1 + error."""
-    nominal = load_vehicle().with_ballast(0.0)
-    rng = np.random.default_rng(seed)
-    v = nominal.scaled({f.name: float(rng.uniform(0.8, 1.2)) for f in dataclasses.fields(nominal.hydro)})
-    return dataclasses.replace(v, mass=dataclasses.replace(v.mass, buoyancy_n=v.mass.buoyancy_n * (1 + buoyancy_error)))
-
-
-_MANOEUVRES = """
-name = "ekf-model-error"
-duration_s = 20.0
-[initial]
-u_m_s = 1.6
-[reference.u_m_s]
-offset = 1.6
-[reference.q_deg_s]
-sines = [{ t0_s = 2.0, t1_s = 8.0, amplitude = 2.0, period_s = 6.0 }]
-[reference.r_deg_s]
-table = [{ t_s = 10.0, value = 0.0 }, { t_s = 12.0, value = 4.0 }]
-"""
-
-
 @pytest.mark.parametrize(
     ("seed", "buoyancy_error", "current"), [(1, 0.05, (0.0, 0.3, 0.0)), (2, -0.05, (0.3, 0.0, 0.0))]
 )
@@ -401,8 +380,8 @@ def test_model_error_keeps_the_filter_healthy_ungated_and_below_the_gyro_noise(
     from sitl.scenario import parse_scenario
 
     nominal = load_vehicle().with_ballast(0.0)
-    sc = parse_scenario(_MANOEUVRES)
-    plant = Plant(_mismatched_plant(seed, buoyancy_error), np.array(current))
+    sc = parse_scenario(MODEL_ERROR_MANOEUVRES)
+    plant = Plant(mismatched_vehicle(seed, buoyancy_error), np.array(current))
     state = plant.initial(np.array(sc.x0))
     est = Estimator(nominal, x0=state.x.copy())
     # The closed loop the figures of docs/control.md were measured in (N = 10, reference held): the controller is
