@@ -218,7 +218,7 @@ class VehicleCore:
             return None
         return preview_references(
             ref,
-            self.timed.held(),
+            self.timed,
             t_usec,
             self._step_usec,
             int(self.params["MPC_N"]),

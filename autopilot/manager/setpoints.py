@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import math
 from collections import deque
-from collections.abc import Iterable
+from collections.abc import Iterable, Iterator
 from dataclasses import dataclass
 
 import numpy as np
@@ -74,6 +74,10 @@ class TimedSchedule:
 
     def __bool__(self) -> bool:
         return bool(self._held)
+
+    def __iter__(self) -> Iterator[TimedSetpoint]:
+        """The setpoints held, in time order, without a copy (the vehicle core's preview reads them every tick)."""
+        return iter(self._held)
 
     def held(self) -> list[TimedSetpoint]:
         """The setpoints held, in time order (a copy)."""
