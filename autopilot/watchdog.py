@@ -132,7 +132,6 @@ class StallDetector:
 
     def __init__(self, threshold_s: float = STALL_WALL_S) -> None:
         self.threshold_s = threshold_s
-        self.longest_s = 0.0
         self._last: float | None = None
 
     def observe(self, wall_s: float) -> float | None:
@@ -141,6 +140,4 @@ class StallDetector:
         last, self._last = self._last, wall_s
         if last is None or wall_s - last <= self.threshold_s:
             return None
-        gap = wall_s - last
-        self.longest_s = max(self.longest_s, gap)
-        return gap
+        return wall_s - last

@@ -119,7 +119,6 @@ def test_the_stall_detector_reports_a_pause_longer_than_its_threshold_once() -> 
     t = 10.0 + 0.9 * STALL_WALL_S
     assert stall.observe(t + 3.0) == 3.0
     assert stall.observe(t + 3.001) is None
-    assert stall.longest_s == 3.0
 
 
 def test_after_a_stall_the_core_commands_neutral_until_the_new_estimate_converged() -> None:
