@@ -25,11 +25,10 @@ from typing import Any, Protocol
 
 import numpy as np
 from numba import njit
-from numpy.typing import NDArray
 
 from autopilot.control.condense import CondensedQp
 from autopilot.control.gi import GI_INACCURATE, GiSolver, gi_iter_limit
-from autopilot.control.qp import AnalyticSolver, DaqpSolver, OsqpSolver, QpSolver, SolveStatus
+from autopilot.control.qp import AnalyticSolver, Array, DaqpSolver, IntArray, OsqpSolver, QpSolver, SolveStatus
 from autopilot.control.riccati import RiccatiSolver
 from autopilot.control.tick import (
     F_C0,
@@ -47,8 +46,6 @@ from autopilot.control.tick import (
 )
 from autopilot.model.finite import all_finite
 
-Array = NDArray[np.float64]
-IntArray = NDArray[np.int64]
 WeightSpec = Sequence[float] | Sequence[Sequence[float]]
 
 

@@ -48,7 +48,7 @@ from numpy.typing import NDArray
 
 from autopilot.control.condense import CondensedQp
 from autopilot.control.gi import GiSolver
-from autopilot.control.qp import QpResult, SolveStatus, count_active
+from autopilot.control.qp import Array, IntArray, QpResult, SolveStatus, count_active
 from autopilot.control.riccati_recursion import (
     factorise,
     gather,
@@ -66,9 +66,6 @@ from autopilot.control.riccati_sets import (
     shift_stages,
     track_arcs,
 )
-
-Array = NDArray[np.float64]
-IntArray = NDArray[np.int64]
 
 _OK, _ITER_LIMIT, _NOT_PD, _BAD = 0, 1, 2, 3
 _RECURSION_REVISION = 3  # bump on any change to riccati_recursion.py or riccati_sets.py: numba caches riccati.py's
