@@ -25,20 +25,15 @@ from pathlib import Path
 
 import numpy as np
 
-from autopilot.control.base import Disturbance
-from autopilot.control.factory import Kind, build_controller
-from autopilot.estimation.ekf import EkfSettings, Estimator, Sensor
-from autopilot.model.actuators import ActuatorModel
-from autopilot.model.plant import Plant
-from autopilot.model.state import NX, Q, R, U
+from autopilot.estimation.ekf import EkfSettings, Sensor
+from autopilot.model.state import Q, R, U
 from autopilot.model.vehicle import Vehicle, load_vehicle
 from sitl.scenario import Scenario, load_scenario, parse_scenario
-from sitl.sensors import SensorSettings, SensorSuite
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # the checkout: the profile lives in tests.support
+from tests.support.estimator_loop import DT, fly_estimator
 from tests.support.scenarios import MODEL_ERROR_MANOEUVRES, mismatched_vehicle
 
-DT = 0.01
 SKIP_S = 1.0
 
 
@@ -58,32 +53,8 @@ class Floor:
 
 
 def fly(case: str, scenario: Scenario, plant_vehicle: Vehicle, current: np.ndarray, seed: int, s: EkfSettings) -> Floor:
-    nominal = load_vehicle().with_ballast(0.0)
-    plant = Plant(plant_vehicle, current)
-    state = plant.initial(np.array(scenario.x0))
-    est = Estimator(nominal, s, x0=state.x.copy())
-    ctrl = build_controller(Kind.LPV_MPC, nominal)
-    actuators, modelled = ActuatorModel.of(nominal), state.actuators.copy()
-    command = modelled.copy()
-    ctrl.reset(command)
-    sensors = SensorSuite(SensorSettings(), seed)
-    n = round(scenario.duration_s / DT)
-    refs = scenario.references(np.arange(n) * DT)
-    err = np.zeros((n, NX))
-    for k in range(n):
-        f = sensors.sample(k * DT, state.x)
-        if k > 0:
-            modelled = actuators.step(modelled, command, DT)
-            est.predict(modelled, DT)
-        meas: dict[Sensor, float | np.ndarray] = {Sensor.GYRO: f.gyro_rad_s, Sensor.ATTITUDE: f.attitude_rad}
-        if f.dvl_m_s is not None and f.dvl_valid:
-            meas[Sensor.DVL] = f.dvl_m_s
-        if f.depth_m is not None:
-            meas[Sensor.DEPTH] = f.depth_m
-        est.update(meas)
-        err[k] = est.x - state.x
-        command = ctrl.step(est.x, refs[k], Disturbance(est.current_ned, est.bias)).u
-        state = plant.step(state, command, DT)
+    run = fly_estimator(scenario, plant_vehicle, current, seed, s)
+    est, err = run.estimator, run.err
     rms = np.sqrt(np.mean(np.square(err[round(SKIP_S / DT) :]), axis=0))
     gated = sum(est.stats(sensor).outliers for sensor in Sensor)
     c_err = float(np.hypot(*(est.current_ned[:2] - current[:2])))

@@ -15,7 +15,9 @@ from autopilot.estimation.measurements import trace_if_finite
 from autopilot.model.plant_jit import JitPlant
 from autopilot.model.state import NX, PSI, THETA, Q, R, U, W, Z
 from autopilot.model.vehicle import load_vehicle
+from sitl.scenario import parse_scenario
 from sitl.sensors import SensorSettings, SensorSuite
+from tests.support.estimator_loop import fly_estimator
 from tests.support.scenarios import MODEL_ERROR_MANOEUVRES, mismatched_vehicle
 
 VEH = load_vehicle()
@@ -372,49 +374,17 @@ def test_model_error_keeps_the_filter_healthy_ungated_and_below_the_gyro_noise(
     """±20 % coefficients, ±5 % buoyancy and a 0.3 m/s current the filter is not told about, in closed loop
     (LPV-MPC on the estimate, the estimator's current and biases): healthy, no good measurement gated, q and r
     errors well below the raw gyro noise, and no fin-fault alarm from the gyro residual."""
-    from autopilot.control.base import Disturbance
-    from autopilot.control.factory import Kind, build_controller
-    from autopilot.estimation.fins import FinMonitor
-    from autopilot.model.actuators import ActuatorModel
-    from autopilot.model.plant import Plant
-    from sitl.scenario import parse_scenario
-
-    nominal = load_vehicle().with_ballast(0.0)
     sc = parse_scenario(MODEL_ERROR_MANOEUVRES)
-    plant = Plant(mismatched_vehicle(seed, buoyancy_error), np.array(current))
-    state = plant.initial(np.array(sc.x0))
-    est = Estimator(nominal, x0=state.x.copy())
     # The closed loop the figures of docs/control.md were measured in (N = 10, reference held): the controller is
     # this estimator test's driver, and the gate's false-alarm count depends on the trajectory it flies.
-    ctrl = build_controller(Kind.LPV_MPC, nominal, {"mpc": {"horizon": 10, "preview": False}})
-    actuators, modelled = ActuatorModel.of(nominal), state.actuators.copy()
-    command = modelled.copy()
-    ctrl.reset(command)
-    sensors, fins = SensorSuite(SensorSettings(), seed), FinMonitor()
-    n = round(sc.duration_s / DT)
-    refs = sc.references(np.arange(n) * DT)
-    err, faults = np.zeros((n, NX)), []
-    for k in range(n):
-        f = sensors.sample(k * DT, state.x)
-        if k > 0:
-            modelled = actuators.step(modelled, command, DT)  # the EKF predicts with the modelled actual inputs
-            est.predict(modelled, DT)
-            prior = est.x
-            residual = (float(f.gyro_rad_s[1] - prior[Q]), float(f.gyro_rad_s[2] - prior[R]))
-            faults.append(fins.observe(*residual, DT, prior[U] >= 0.5))
-        meas: dict[Sensor, float | np.ndarray] = {Sensor.GYRO: f.gyro_rad_s, Sensor.ATTITUDE: f.attitude_rad}
-        if f.dvl_m_s is not None:
-            meas[Sensor.DVL] = f.dvl_m_s
-        if f.depth_m is not None:
-            meas[Sensor.DEPTH] = f.depth_m
-        est.update(meas)
-        err[k] = est.x - state.x
-        command = ctrl.step(est.x, refs[k], Disturbance(est.current_ned, est.bias)).u
-        state = plant.step(state, command, DT)
+    overrides = {"mpc": {"horizon": 10, "preview": False}}
+    plant_vehicle = mismatched_vehicle(seed, buoyancy_error)
+    run = fly_estimator(sc, plant_vehicle, np.array(current), seed, controller=overrides, watch_fins=True)
+    est = run.estimator
     assert est.healthy, est.reason
     outliers = {s.value: est.stats(s).outliers for s in Sensor}
     assert sum(outliers.values()) <= 2, outliers  # of ~6 100 measurements (the 1e-4 gate's false alarms: ~0.6)
-    rms = _rms(err[100:])
+    rms = _rms(run.err[100:])
     assert rms[Q] < 0.3 * GYRO_SIGMA and rms[R] < 0.3 * GYRO_SIGMA, np.degrees(rms[Q : R + 1])
-    assert not [t for t in faults if t is not None]
+    assert not run.fin_faults
     assert np.allclose(est.current_ned[:2], current[:2], atol=0.05)
