@@ -18,7 +18,7 @@ from autopilot.manager.modes import FlightMode
 from autopilot.watchdog import STALL_WALL_S, StallDetector
 from messages import mav
 from messages.mav import Message
-from tests.support.fakes import make_core, sensor_step
+from tests.support.fakes import feed_step, make_core
 
 HANDLE_S = 100e-6
 """What answering one message costs on the fake clock."""
@@ -124,15 +124,13 @@ def test_the_stall_detector_reports_a_pause_longer_than_its_threshold_once() -> 
 def test_after_a_stall_the_core_commands_neutral_until_the_new_estimate_converged() -> None:
     app, gcs, _link = make_core()
     for k in range(150):
-        for m in sensor_step(k):
-            app.on_vehicle(m)
+        feed_step(app, k)
     core = app.core
     core.stalled(3.0)
     assert core.fs.estimator and core.estimator.needs_init and np.all(core.u_last == 0.0)
     converged_k = None
     for k in range(450, 450 + int(2 * CONVERGE_WINDOW_S / 0.01)):
-        for m in sensor_step(k):
-            app.on_vehicle(m)
+        feed_step(app, k)
         if converged_k is None and not core.fs.estimator:
             converged_k = k
     assert converged_k is not None and (converged_k - 450) * 0.01 >= CONVERGE_WINDOW_S
@@ -145,8 +143,7 @@ def test_a_stall_takes_the_estimator_failsafes_action_surfacing_when_set() -> No
     """A stall enters the same estimator failsafe as an unhealthy filter, so FS_EST_ACTION 1 surfaces it too."""
     app, gcs, _link = make_core()
     for k in range(150):
-        for m in sensor_step(k):
-            app.on_vehicle(m)
+        feed_step(app, k)
     core = app.core
     core.set_param("FS_EST_ACTION", 1.0)
     assert core.arm(True, True, (255, 190)).result == mav.MAV_RESULT_ACCEPTED

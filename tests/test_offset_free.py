@@ -21,24 +21,15 @@ from autopilot.model.actuators import ActuatorModel
 from autopilot.model.vehicle import Vehicle, load_vehicle
 from sitl.runner import run_in_process
 from sitl.scenario import Scenario, parse_scenario
+from tests.support.scenarios import cruise
 
 NOMINAL = load_vehicle().with_ballast(0.0)
 
-# Constant references after a gentle 5 s ramp into a steady turn (or a straight run).
-_TEXT = """
-name = "constant"
-duration_s = 30.0
-[initial]
-u_m_s = 1.5
-[reference.u_m_s]
-offset = 1.5
-[reference.r_deg_s]
-table = [{{ t_s = 0.0, value = 0.0 }}, {{ t_s = 5.0, value = {r_deg_s} }}]
-"""
-
 
 def constant_scenario(r_deg_s: float, current_ned: tuple[float, float, float] = (0.0, 0.0, 0.0)) -> Scenario:
-    sc = parse_scenario(_TEXT.format(r_deg_s=r_deg_s))
+    """Constant references after a gentle 5 s ramp into a steady turn (or a straight run)."""
+    ramp = f"table = [{{ t_s = 0.0, value = 0.0 }}, {{ t_s = 5.0, value = {r_deg_s} }}]"
+    sc = parse_scenario(cruise("constant", 30.0, ramp))
     return dataclasses.replace(sc, current_ned_m_s=current_ned)
 
 

@@ -11,19 +11,11 @@ from autopilot.control.factory import Kind
 from autopilot.model.vehicle import load_vehicle
 from sitl.runner import run_in_process
 from sitl.scenario import parse_scenario
+from tests.support.scenarios import cruise
 
 COEFF20 = Path(__file__).resolve().parents[1] / "sitl" / "plants" / "remus100_coeff20.toml"
 
-SHORT = """
-name = "short"
-duration_s = 4.0
-[initial]
-u_m_s = 1.5
-[reference.u_m_s]
-offset = 1.5
-[reference.r_deg_s]
-steps = [{ t_s = 1.0, amplitude = 3.0 }]
-"""
+SHORT = cruise("short", 4.0, "steps = [{ t_s = 1.0, amplitude = 3.0 }]")
 
 
 def test_coeff20_file_is_every_coefficient_off_by_20_percent() -> None:

@@ -20,7 +20,8 @@ from messages import mav
 from sitl.runner import run_in_process
 from sitl.scenario import parse_scenario
 from sitl.setpoints import command, held_references, timed_profile, timed_setpoint
-from tests.support.fakes import from_gcs, make_core, sensor_step
+from tests.support.fakes import feed_step, from_gcs, make_core
+from tests.support.scenarios import cruise
 
 STEP = 10_000
 GCS = (255, 190)
@@ -128,17 +129,12 @@ class Recorder:
 def app() -> Autopilot:
     """An armed autopilot core on fake links at step 0, its controller recorded."""
     core, _gcs, _link = make_core()
-    step(core, 0)
+    feed_step(core, 0)
     core.on_gcs(from_gcs(timed_setpoint(0, 1.2, 0.0, 0.0)))  # the reference in force before arming
     core.on_gcs(from_gcs(command(mav.MAV_CMD_COMPONENT_ARM_DISARM, 1.0, 21196.0)))
     assert core.core.armed
     core.core.ctrl = Recorder(core.core.ctrl)  # type: ignore[assignment]
     return core
-
-
-def step(core: Autopilot, k: int) -> None:
-    for m in sensor_step(k):
-        core.on_vehicle(m)
 
 
 def recorder(app: Autopilot) -> Recorder:
@@ -151,12 +147,12 @@ def test_the_core_previews_its_timed_setpoints_over_the_horizon_and_applies_them
     n = int(app.core.params["MPC_N"])
     for t, u in ((30_000, 1.25), (70_000, 1.5)):
         app.on_gcs(from_gcs(timed_setpoint(t, u, 0.0, 0.0)))
-    step(app, 1)
+    feed_step(app, 1)
     rec = recorder(app)
     first = rec.previews[-1]
     assert first is not None and first.shape == (n, 3)
     for k in range(2, 2 + n):
-        step(app, k)
+        feed_step(app, k)
     # Row i of tick 1's preview is the reference in force at tick 1 + i + 1 ... as applied.
     applied = np.array(rec.refs[1 : 1 + n])
     np.testing.assert_allclose(first, applied, atol=1e-6)  # float32 on the wire
@@ -165,19 +161,19 @@ def test_the_core_previews_its_timed_setpoints_over_the_horizon_and_applies_them
 
 def test_a_live_setpoint_cancels_the_preview(app: Autopilot) -> None:
     app.on_gcs(from_gcs(timed_setpoint(50_000, 1.5, 0.0, 0.0)))
-    step(app, 1)
+    feed_step(app, 1)
     assert recorder(app).previews[-1] is not None
     assert app.core.live_rates(0.0, 0.01)  # cancels the timed schedule
-    step(app, 2)
+    feed_step(app, 2)
     assert recorder(app).previews[-1] is None
 
 
 def test_no_preview_outside_guided(app: Autopilot) -> None:
     app.on_gcs(from_gcs(timed_setpoint(50_000, 1.5, 0.0, 0.0)))
-    step(app, 1)
+    feed_step(app, 1)
     assert recorder(app).previews[-1] is not None
     app.core.set_mode(FlightMode.DEPTH_HOLD)
-    step(app, 3)
+    feed_step(app, 3)
     assert recorder(app).previews[-1] is None
 
 
@@ -185,13 +181,13 @@ def test_the_previewed_end_is_where_the_core_enters_the_setpoint_failsafe(app: A
     app.core.set_param("FS_SP_TIMEOUT", 0.1)
     app.on_gcs(from_gcs(timed_setpoint(50_000, 1.25, 0.0, 0.0)))
     app.on_gcs(from_gcs(timed_setpoint(300_000, 1.5, 0.0, 0.0)))  # after the timeout: never in force in time
-    step(app, 1)
+    feed_step(app, 1)
     first = recorder(app).previews[-1]
     assert first is not None
     assert not np.any(np.isclose(first[:, 0], 1.5))
     fired_at = None
     for k in range(2, 30):
-        step(app, k)
+        feed_step(app, k)
         if app.core.fs.setpoint and fired_at is None:
             fired_at = k
     # The timeout runs from the 50 ms setpoint: 0.16 s - 0.05 s > 0.1 s at tick 16, as the preview assumed.
@@ -201,16 +197,7 @@ def test_the_previewed_end_is_where_the_core_enters_the_setpoint_failsafe(app: A
 # ------------------------------------------------------------------ the same trajectory in-process
 
 
-_STEP = """
-name = "r_step"
-duration_s = 3.0
-[initial]
-u_m_s = 1.5
-[reference.u_m_s]
-offset = 1.5
-[reference.r_deg_s]
-steps = [{ t_s = 2.0, amplitude = 2.0 }]
-"""
+_STEP = cruise("r_step", 3.0, "steps = [{ t_s = 2.0, amplitude = 2.0 }]")
 
 
 def test_in_process_references_are_the_timed_profiles_hold() -> None:

@@ -14,7 +14,7 @@ from messages import mav
 from messages.mav import Message
 from sitl.scenario import load_scenario
 from sitl.setpoints import command, setpoint, timed_profile, timed_setpoint
-from tests.support.fakes import from_gcs, make_core, sensor_step
+from tests.support.fakes import feed_step, from_gcs, make_core
 
 STEP_US = 10_000
 
@@ -27,15 +27,10 @@ def timed(t_usec: int, u: float = 1.2, q: float = 0.0, r: float = 0.0) -> Messag
 def app() -> Autopilot:
     """A fresh autopilot core on fake links, its clock at step 0, armed by GCS 255/190."""
     core, _gcs, _link = make_core()
-    step(core, 0)
+    feed_step(core, 0)
     core.on_gcs(from_gcs(command(mav.MAV_CMD_COMPONENT_ARM_DISARM, 1.0, 21196.0)))
     assert core.core.armed
     return core
-
-
-def step(core: Autopilot, k: int) -> None:
-    for m in sensor_step(k):
-        core.on_vehicle(m)
 
 
 def texts(core: Autopilot) -> list[str]:
@@ -49,7 +44,7 @@ def test_timed_setpoints_take_effect_at_their_vehicle_time_in_order(app: Autopil
     app.on_gcs(timed(5 * STEP_US, u=1.25, q=0.0625, r=0.1875))  # the same time again: replaces the first
     seen = []
     for k in range(1, 13):
-        step(app, k)
+        feed_step(app, k)
         seen.append(tuple(float(v) for v in app.core.ref))
     assert seen[:4] == [(1.0, 0.0, 0.0)] * 4  # the boot default until 50 ms
     assert seen[4:9] == [(1.25, 0.0625, 0.1875)] * 5
@@ -60,7 +55,7 @@ def test_timed_setpoints_take_effect_at_their_vehicle_time_in_order(app: Autopil
 
 def test_a_late_timed_setpoint_takes_effect_at_once_and_is_counted(app: Autopilot) -> None:
     for k in range(1, 4):
-        step(app, k)
+        feed_step(app, k)
     app.on_gcs(timed(2 * STEP_US, r=0.125))
     assert app.core.count.late_setpoints == 1 and float(app.core.ref[2]) == 0.125
     assert any("late" in t for t in texts(app))
@@ -89,10 +84,10 @@ def test_a_full_schedule_rejects_new_times_and_keeps_what_it_holds(app: Autopilo
     assert len(app.core.timed) == MAX_TIMED_SETPOINTS and app.core.count.rejected_setpoints == 2
     app.on_gcs(timed(4 * STEP_US, r=0.125))  # a time already held: replaced, not rejected
     assert app.core.count.rejected_setpoints == 2
-    step(app, 1)
-    step(app, 2)
+    feed_step(app, 1)
+    feed_step(app, 2)
     assert float(app.core.ref[2]) == 0.25
-    step(app, 4)
+    feed_step(app, 4)
     assert float(app.core.ref[2]) == 0.125
 
 
@@ -100,7 +95,7 @@ def test_a_stale_duplicate_does_not_bring_an_old_reference_back(app: Autopilot) 
     app.on_gcs(timed(2 * STEP_US, r=0.25))
     app.on_gcs(timed(4 * STEP_US, r=0.0))
     for k in range(1, 6):
-        step(app, k)
+        feed_step(app, k)
     app.on_gcs(timed(2 * STEP_US, r=0.25))  # the step-2 frame again, long after
     assert float(app.core.ref[2]) == 0.0 and app.core.count.late_setpoints == 0
     app.on_gcs(timed(5 * STEP_US, r=0.125))  # newer than the last applied but already due: late, applied
@@ -109,7 +104,7 @@ def test_a_stale_duplicate_does_not_bring_an_old_reference_back(app: Autopilot) 
 
 def test_arming_drops_timed_setpoints_queued_by_another_gcs() -> None:
     core, _gcs, _link = make_core()
-    step(core, 0)
+    feed_step(core, 0)
     other = mav.message(
         "REMUS_TIMED_SETPOINT",
         time_usec=5 * STEP_US,
@@ -139,7 +134,7 @@ def test_live_setpoints_and_disarming_cancel_the_schedule(app: Autopilot, how: s
     assert not app.core.timed
     assert any(t.startswith("timed setpoints cancelled") for t in texts(app))
     for k in range(1, 60):
-        step(app, k)
+        feed_step(app, k)
     assert float(app.core.ref[2]) != 0.25
 
 

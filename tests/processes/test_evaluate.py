@@ -7,16 +7,9 @@ import subprocess
 import sys
 from pathlib import Path
 
-SHORT = """
-name = "short"
-duration_s = 3.0
-[initial]
-u_m_s = 1.5
-[reference.u_m_s]
-offset = 1.5
-[reference.r_deg_s]
-ramps = [{ t0_s = 1.0, t1_s = 1.5, amplitude = 2.0 }]
-"""
+from tests.support.scenarios import cruise
+
+SHORT = cruise("short", 3.0, "ramps = [{ t0_s = 1.0, t1_s = 1.5, amplitude = 2.0 }]")
 
 
 def test_evaluate_prints_json_rows_with_ratios(tmp_path: Path) -> None:

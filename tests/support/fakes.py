@@ -68,3 +68,9 @@ def sensor_step(k: int, u_m_s: float = 1.2) -> list[Message]:
         abs_pressure=1013.25 + 5.0, diff_pressure=0.0, pressure_alt=0.0, temperature=0.0, fields_updated=0x238, id=0,
     )  # fmt: skip
     return [att, dvl, hil]
+
+
+def feed_step(app: Autopilot, k: int, u_m_s: float = 1.2) -> None:
+    """Deliver step k's sensor frames (`sensor_step`) to the core, as the vehicle link would."""
+    for m in sensor_step(k, u_m_s):
+        app.on_vehicle(m)

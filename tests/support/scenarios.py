@@ -34,6 +34,21 @@ table = [{ t_s = 10.0, value = 0.0 }, { t_s = 12.0, value = 4.0 }]
 (tests/test_estimator.py, scripts/estimator_floor.py)."""
 
 
+def cruise(name: str, duration_s: float, yaw_rate: str, u_m_s: float = 1.5) -> str:
+    """A short scenario already cruising at ``u_m_s`` (initial state and speed reference alike) with one yaw-rate
+    profile, ``yaw_rate`` being the body of its [reference.r_deg_s] table (one TOML line)."""
+    return f"""
+name = "{name}"
+duration_s = {duration_s}
+[initial]
+u_m_s = {u_m_s}
+[reference.u_m_s]
+offset = {u_m_s}
+[reference.r_deg_s]
+{yaw_rate}
+"""
+
+
 def mismatched_vehicle(seed: int, buoyancy_error: float) -> Vehicle:
     """The neutral vehicle with every hydrodynamic coefficient scaled in [0.8, 1.2] (drawn with ``seed``) and B
     scaled by 1 + buoyancy_error."""
