@@ -30,9 +30,10 @@ IntArray = NDArray[np.int64]
 # numba's on-disk cache of compiled_tick keeps the kernels it was compiled with (schedule_kernel, gi_solve,
 # condense_kernel, ...) and is invalidated only when this file changes: bump this after changing one of them in
 # another file.
-_KERNELS_REVISION = 6  # 2: gi_solve warm-starts; 3: condense_kernel in control/condense.py; 4: gi_solve in
-# control/gi.py; 5: this tick moved here from model/lpv.py; 6: lpv's force terms from model/forces.py
-_KERNELS_SOURCES = "8a169233570d22d0"  # the callee files' hash at the last bump (tests/test_numba_cache.py)
+_KERNELS_REVISION = 7  # 2: gi_solve warm-starts; 3: condense_kernel in control/condense.py; 4: gi_solve in
+# control/gi.py; 5: this tick moved here from model/lpv.py; 6: lpv's force terms from model/forces.py;
+# 7: forces.hydro_coefficients
+_KERNELS_SOURCES = "02749e02d0e2100b"  # the callee files' hash at the last bump (tests/test_numba_cache.py)
 
 # A final clip that moves the command by more than this fraction of du_max counts as a constraint violation;
 # smaller moves are within the QP solver's own tolerance.

@@ -106,14 +106,22 @@ def rigid_body(k: Any, u: Scalar, v: Scalar, w: Scalar, p: Scalar, q: Scalar, r:
 
 
 @register_jitable
+def hydro_coefficients(k: Any) -> tuple[Scalar, ...]:
+    """The 30 coefficients of Prestero eqs. 3.30-3.35 from the packed vector, in PARAM_NAMES' order (X_uu ..
+    N_uv); the hydrodynamic forces and the LPV factorisation unpack them from here."""
+    return (k[13], k[14], k[15], k[16], k[17],  # X_uu X_wq X_qq X_vr X_rr
+            k[18], k[19], k[20], k[21], k[22], k[23],  # Y_vv Y_rr Y_ur Y_wp Y_pq Y_uv
+            k[24], k[25], k[26], k[27], k[28], k[29],  # Z_ww Z_qq Z_uq Z_vp Z_rp Z_uw
+            k[30],  # K_pp
+            k[31], k[32], k[33], k[34], k[35], k[36],  # M_ww M_qq M_uq M_vp M_rp M_uw
+            k[37], k[38], k[39], k[40], k[41], k[42])  # N_vv N_rr N_ur N_wp N_pq N_uv  # fmt: skip
+
+
+@register_jitable
 def hydrodynamic(k: Any, ur: Scalar, vr: Scalar, wr: Scalar, p: Scalar, q: Scalar, r: Scalar) -> Six:
     """Hydrodynamic forces and moments (Prestero eqs. 3.30-3.35) on the velocity relative to the water."""
-    X_uu, X_wq, X_qq, X_vr, X_rr = k[13], k[14], k[15], k[16], k[17]
-    Y_vv, Y_rr, Y_ur, Y_wp, Y_pq, Y_uv = k[18], k[19], k[20], k[21], k[22], k[23]
-    Z_ww, Z_qq, Z_uq, Z_vp, Z_rp, Z_uw = k[24], k[25], k[26], k[27], k[28], k[29]
-    K_pp = k[30]
-    M_ww, M_qq, M_uq, M_vp, M_rp, M_uw = k[31], k[32], k[33], k[34], k[35], k[36]
-    N_vv, N_rr, N_ur, N_wp, N_pq, N_uv = k[37], k[38], k[39], k[40], k[41], k[42]
+    (X_uu, X_wq, X_qq, X_vr, X_rr, Y_vv, Y_rr, Y_ur, Y_wp, Y_pq, Y_uv, Z_ww, Z_qq, Z_uq, Z_vp, Z_rp, Z_uw, K_pp,
+     M_ww, M_qq, M_uq, M_vp, M_rp, M_uw, N_vv, N_rr, N_ur, N_wp, N_pq, N_uv) = hydro_coefficients(k)  # fmt: skip
     return (
         X_uu * ur * abs(ur) + X_wq * wr * q + X_qq * q * q + X_vr * vr * r + X_rr * r * r,
         Y_vv * vr * abs(vr) + Y_rr * r * abs(r) + Y_ur * ur * r + Y_wp * wr * p + Y_pq * p * q + Y_uv * ur * vr,

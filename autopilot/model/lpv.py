@@ -35,7 +35,7 @@ from numba import njit
 from numpy.typing import NDArray
 
 from autopilot.model.dynamics import mass_matrix_inv
-from autopilot.model.forces import current_in_body, pack_params, restoring
+from autopilot.model.forces import current_in_body, hydro_coefficients, pack_params, restoring
 from autopilot.model.vehicle import Vehicle
 
 Array = NDArray[np.float64]
@@ -43,8 +43,8 @@ IntArray = NDArray[np.int64]
 
 # numba's on-disk cache of these kernels holds the force terms of model/forces.py compiled in, and is invalidated
 # only when this file changes: bump the revision after a change there (tests/test_numba_cache.py checks the hash).
-_FORCES_REVISION = 1
-_FORCES_SOURCES = "69b8561ee1b0dd6c"
+_FORCES_REVISION = 2  # 2: hydro_coefficients unpacks the hydrodynamic coefficients once
+_FORCES_SOURCES = "53c00ae201767169"
 
 U_SCHED_MIN = 0.2  # m/s: the factorisation is exact for |u| >= this
 THRUST_STATE = 9  # index of the actual thrust (N) in the prediction state when the model has the thrust lag
@@ -60,12 +60,8 @@ def _a1_b1(x: Array, k: Array, d: Array, A1: Array, B1: Array, e1: Array) -> Non
     v_c = d[0:3] (NED). See the module docstring."""
     u, v, w, p, q, r, phi, theta, psi = x[0], x[1], x[2], x[3], x[4], x[5], x[6], x[7], x[8]
     m, Ixx, Iyy, Izz, xg, yg, zg, kq = k[0], k[1], k[2], k[3], k[4], k[5], k[6], k[12]
-    X_uu, X_wq, X_qq, X_vr, X_rr = k[13], k[14], k[15], k[16], k[17]
-    Y_vv, Y_rr, Y_ur, Y_wp, Y_pq, Y_uv = k[18], k[19], k[20], k[21], k[22], k[23]
-    Z_ww, Z_qq, Z_uq, Z_vp, Z_rp, Z_uw = k[24], k[25], k[26], k[27], k[28], k[29]
-    K_pp = k[30]
-    M_ww, M_qq, M_uq, M_vp, M_rp, M_uw = k[31], k[32], k[33], k[34], k[35], k[36]
-    N_vv, N_rr, N_ur, N_wp, N_pq, N_uv = k[37], k[38], k[39], k[40], k[41], k[42]
+    (X_uu, X_wq, X_qq, X_vr, X_rr, Y_vv, Y_rr, Y_ur, Y_wp, Y_pq, Y_uv, Z_ww, Z_qq, Z_uq, Z_vp, Z_rp, Z_uw, K_pp,
+     M_ww, M_qq, M_uq, M_vp, M_rp, M_uw, N_vv, N_rr, N_ur, N_wp, N_pq, N_uv) = hydro_coefficients(k)  # fmt: skip
     Y_uudr, Z_uuds, M_uuds, N_uudr = k[43], k[44], k[45], k[46]
 
     cf, sf, ct, st = np.cos(phi), np.sin(phi), np.cos(theta), np.sin(theta)

@@ -31,8 +31,8 @@ _FD_STEP = 6e-6  # central-difference step relative to 1 + |x_j|: ~cbrt(machine 
 _N_DYN = 9  # f does not depend on the position x, y, z: those Jacobian columns are zero
 # numba's on-disk cache of these kernels holds the force terms of model/forces.py compiled in, and is invalidated
 # only when this file changes: bump the revision after a change there (tests/test_numba_cache.py checks the hash).
-_FORCES_REVISION = 1
-_FORCES_SOURCES = "69b8561ee1b0dd6c"
+_FORCES_REVISION = 2  # 2: hydro_coefficients unpacks the hydrodynamic coefficients once
+_FORCES_SOURCES = "53c00ae201767169"
 
 
 @njit(cache=True)
