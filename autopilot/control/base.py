@@ -82,6 +82,33 @@ class Tick:
     solve_us: float = 0.0
 
 
+class Solved(Protocol):
+    """What a solver-backed controller's step reports (LpvMpc's MpcOutput, Nmpc's NmpcOutput)."""
+
+    u: Array
+    fallback: bool
+    iterations: int
+    cost: float
+    active_constraints: int
+    build_us: float
+    solve_us: float
+
+
+def solved_tick(out: Solved, mode: Mode, status: Status) -> Tick:
+    """The Tick of a solver-backed controller's step: its output's command and figures under ``mode``/``status``."""
+    return Tick(
+        u=out.u,
+        mode=mode,
+        status=status,
+        fallback=out.fallback,
+        iterations=out.iterations,
+        cost=out.cost,
+        active_constraints=out.active_constraints,
+        build_us=out.build_us,
+        solve_us=out.solve_us,
+    )
+
+
 class Controller(Protocol):
     mode: Mode
 

@@ -20,6 +20,7 @@ from autopilot.control.base import (
     Supervisor,
     Tick,
     horizon_references,
+    solved_tick,
 )
 from autopilot.control.base import Kind as Kind  # re-exported: callers name the kind they build
 from autopilot.control.mpc import PRODUCT_MPC, Backend, LpvMpc, MpcSettings
@@ -94,18 +95,7 @@ class MpcController:
         out = self.mpc.step(xm, refs, disturbance=disturbance_vector(disturbance, self._d))
         if self._actuators is not None:
             self._actual = self._actuators.step(self._actual, out.u, self.mpc.settings.dt_s)
-        status = Status.DEADLINE_OVERRUN if out.overrun else _STATUS[out.status]
-        return Tick(
-            u=out.u,
-            mode=Mode.LPV_MPC,
-            status=status,
-            fallback=out.fallback,
-            iterations=out.iterations,
-            cost=out.cost,
-            active_constraints=out.active_constraints,
-            build_us=out.build_us,
-            solve_us=out.solve_us,
-        )
+        return solved_tick(out, Mode.LPV_MPC, Status.DEADLINE_OVERRUN if out.overrun else _STATUS[out.status])
 
 
 def mpc_settings(

@@ -37,12 +37,13 @@ import casadi as ca
 import numpy as np
 from numpy.typing import NDArray
 
-from autopilot.control.base import Disturbance, Mode, Status, Tick, horizon_references
+from autopilot.control.base import Disturbance, Mode, Status, Tick, horizon_references, solved_tick
+from autopilot.control.factory import disturbance_vector
 from autopilot.control.mpc import MpcSettings
 from autopilot.model.actuators import ActuatorModel
 from autopilot.model.dynamics import mass_matrix_inv
 from autopilot.model.forces import body_forces, current_in_body, param_tuple
-from autopilot.model.lpv import BIAS, BIAS_ROWS, CURRENT, ND
+from autopilot.model.lpv import BIAS, BIAS_ROWS, ND
 from autopilot.model.state import NX_LPV, TRACKED
 from autopilot.model.vehicle import Vehicle
 
@@ -102,6 +103,10 @@ class NmpcOutput:
     iterations: int
     cost: float
     solve_us: float
+    active_constraints: int = 0
+    """Not counted: IPOPT is an interior-point method."""
+    build_us: float = 0.0
+    """Inside solve_us: CasADi builds and solves in one call."""
 
 
 class Nmpc:
@@ -304,19 +309,6 @@ class NmpcController:
         self.nmpc.reset(u_prev)
 
     def step(self, x: Array, ref: Array, disturbance: Disturbance | None = None, preview: Array | None = None) -> Tick:
-        d = None
-        if disturbance is not None:
-            d = np.zeros(ND)
-            d[CURRENT] = disturbance.current_ned_m_s
-            d[BIAS] = 0.0 if disturbance.bias is None else disturbance.bias
         refs = horizon_references(ref, preview if self.nmpc.settings.preview else None, self._refs)
-        out = self.nmpc.step(x, refs, d)
-        return Tick(
-            u=out.u,
-            mode=Mode.NMPC,
-            status=out.status,
-            fallback=out.fallback,
-            iterations=out.iterations,
-            cost=out.cost,
-            solve_us=out.solve_us,
-        )
+        out = self.nmpc.step(x, refs, disturbance_vector(disturbance, np.zeros(ND)))
+        return solved_tick(out, Mode.NMPC, out.status)
