@@ -15,6 +15,9 @@ from autopilot.control.qp import QpResult, SolveStatus
 
 Array = NDArray[np.float64]
 IntArray = NDArray[np.int64]
+Bounds = tuple[Array, Array, Array, Array]
+"""(lb_box, ub_box, lb_cum, ub_cum): the simple bounds and the cumulative rows' bounds, each (n,), travelling
+together through the kernels below."""
 
 _GI_OK, _GI_NOT_PD, _GI_INFEASIBLE, _GI_ITER_LIMIT, _GI_BAD_BOUNDS = 0, 1, 2, 3, 4
 GI_INACCURATE = 5
@@ -71,11 +74,10 @@ class GiSolver:
 
 
 @njit(cache=True)
-def _row_bounds(
-    r: int, n: int, nu: int, lb_box: Array, ub_box: Array, lb_cum: Array, ub_cum: Array
-) -> tuple[float, float]:
+def _row_bounds(r: int, n: int, nu: int, bounds: Bounds) -> tuple[float, float]:
     """(lower, upper) of row r: a simple bound (r < n; merged with the identical first-stage cumulative row)
     or the cumulative row r − n."""
+    lb_box, ub_box, lb_cum, ub_cum = bounds
     if r < n:
         if r < nu:
             return max(lb_box[r], lb_cum[r]), min(ub_box[r], ub_cum[r])
@@ -112,9 +114,7 @@ def _row_value(r: int, n: int, nu: int, x: Array) -> float:
 
 
 @njit(cache=True)
-def _most_violated(
-    x: Array, nu: int, lb_box: Array, ub_box: Array, lb_cum: Array, ub_cum: Array, active: IntArray, q: int
-) -> tuple[int, int]:
+def _most_violated(x: Array, nu: int, bounds: Bounds, active: IntArray, q: int) -> tuple[int, int]:
     """(row, side) of the row most violated per unit ‖a_r‖, side +1 for its lower bound; (−1, 0) if none is
     violated by more than _GI_VIOLATION_TOL. Rows in the active set are skipped."""
     n = x.size
@@ -129,7 +129,7 @@ def _most_violated(
                 break
         if skip:
             continue
-        lo, hi = _row_bounds(r, n, nu, lb_box, ub_box, lb_cum, ub_cum)
+        lo, hi = _row_bounds(r, n, nu, bounds)
         v = _row_value(r, n, nu, x)
         scale = 1.0 if r < n else 1.0 / math.sqrt((r - n) // nu + 1.0)
         if (v - lo) * scale < best:
@@ -140,25 +140,25 @@ def _most_violated(
 
 
 @njit(cache=True)
-def _bounds_ok(n: int, nu: int, lb_box: Array, ub_box: Array, lb_cum: Array, ub_cum: Array) -> bool:
+def _bounds_ok(n: int, nu: int, bounds: Bounds) -> bool:
     """Every row has lower <= upper and no NaN (±inf allowed: a missing bound)."""
     for r in range(2 * n):
         if n <= r < n + nu:
             continue  # merged into the simple bound r − n
-        lo, hi = _row_bounds(r, n, nu, lb_box, ub_box, lb_cum, ub_cum)
+        lo, hi = _row_bounds(r, n, nu, bounds)
         if not lo <= hi:
             return False
     return True
 
 
 @njit(cache=True)
-def _within_bounds(x: Array, nu: int, lb_box: Array, ub_box: Array, lb_cum: Array, ub_cum: Array) -> bool:
+def _within_bounds(x: Array, nu: int, bounds: Bounds) -> bool:
     """Every row, active ones included, within _GI_FINAL_RTOL·(1 + |bound|) per unit ‖a‖ of its bounds."""
     n = x.size
     for r in range(2 * n):
         if n <= r < n + nu:
             continue
-        lo, hi = _row_bounds(r, n, nu, lb_box, ub_box, lb_cum, ub_cum)
+        lo, hi = _row_bounds(r, n, nu, bounds)
         v = _row_value(r, n, nu, x)
         norm = 1.0 if r < n else math.sqrt((r - n) // nu + 1.0)
         if v < lo - _GI_FINAL_RTOL * (1.0 + abs(lo)) * norm or v > hi + _GI_FINAL_RTOL * (1.0 + abs(hi)) * norm:
@@ -236,25 +236,14 @@ def _shift_active_set(active: IntArray, q: int, n: int, nu: int) -> int:
 
 
 @njit(cache=True)
-def _kkt_cost(
-    f: Array,
-    x: Array,
-    lam: Array,
-    active: IntArray,
-    q: int,
-    nu: int,
-    lb_box: Array,
-    ub_box: Array,
-    lb_cum: Array,
-    ub_cum: Array,
-) -> float:
+def _kkt_cost(f: Array, x: Array, lam: Array, active: IntArray, q: int, nu: int, bounds: Bounds) -> float:
     """½xᵀHx + fᵀx at a KKT point: Hx + f = Nλ and N_jᵀx = b_j on the active rows give ½(fᵀx + Σ λ_j b_j)."""
     n = f.size
     c = 0.0
     for i in range(n):
         c += f[i] * x[i]
     for j in range(q):
-        lo, hi = _row_bounds(active[0, j], n, nu, lb_box, ub_box, lb_cum, ub_cum)
+        lo, hi = _row_bounds(active[0, j], n, nu, bounds)
         c += lam[j] * (lo if active[1, j] > 0 else -hi)
     return 0.5 * c
 
@@ -271,10 +260,7 @@ def _in_set(active: IntArray, q: int, r: int) -> bool:
 @njit(cache=True)
 def _solve_on_active_set(
     f: Array,
-    lb_box: Array,
-    ub_box: Array,
-    lb_cum: Array,
-    ub_cum: Array,
+    bounds: Bounds,
     nu: int,
     L: Array,
     W: Array,
@@ -326,7 +312,7 @@ def _solve_on_active_set(
             return False
         S[j, j] = math.sqrt(diag)
     for j in range(q):  # λ = S⁻¹ (b − Nᵀx0)
-        lo, hi = _row_bounds(active[0, j], n, nu, lb_box, ub_box, lb_cum, ub_cum)
+        lo, hi = _row_bounds(active[0, j], n, nu, bounds)
         sign = float(active[1, j])
         t = (lo if sign > 0 else -hi) - sign * _row_value(active[0, j], n, nu, x0)
         for k in range(j):
@@ -350,8 +336,8 @@ def _solve_on_active_set(
             v[k] -= L[i, k] * vi
     for i in range(n):
         xw[i] = x0[i] + v[i]
-    p, _ = _most_violated(xw, nu, lb_box, ub_box, lb_cum, ub_cum, active, q)
-    return p < 0 and _within_bounds(xw, nu, lb_box, ub_box, lb_cum, ub_cum)
+    p, _ = _most_violated(xw, nu, bounds, active, q)
+    return p < 0 and _within_bounds(xw, nu, bounds)
 
 
 @njit(cache=True)
@@ -380,10 +366,11 @@ def gi_solve(
     side·a_r), the active rows hold with equality, their multipliers λ ≥ 0.
     """
     n = f.size
+    bounds = (lb_box, ub_box, lb_cum, ub_cum)
     d, z, rv, lam = work[0], work[1], work[2], work[3]
     guess = _shift_active_set(active, counts[1], n, nu)  # the last solve's active set, one stage on
     counts[0] = counts[1] = 0
-    if not _bounds_ok(n, nu, lb_box, ub_box, lb_cum, ub_cum):
+    if not _bounds_ok(n, nu, bounds):
         return _GI_BAD_BOUNDS
     # H = L Lᵀ (the dot products run along contiguous rows of L); a non-positive (or NaN) pivot means H is
     # not positive definite.
@@ -424,22 +411,20 @@ def gi_solve(
             return GI_INACCURATE
     # Warm start: the last tick's active set shifted often is this tick's (a limit held over the horizon);
     # verified by the KKT conditions, else the method starts from the unconstrained optimum as always.
-    if guess > 0 and _solve_on_active_set(
-        f, lb_box, ub_box, lb_cum, ub_cum, nu, L, J, R, x, z, d, lam, active, guess
-    ):  # fmt: skip
+    if guess > 0 and _solve_on_active_set(f, bounds, nu, L, J, R, x, z, d, lam, active, guess):
         x[:] = z
         counts[1] = guess
-        cost[0] = _kkt_cost(f, x, lam, active, guess, nu, lb_box, ub_box, lb_cum, ub_cum)
+        cost[0] = _kkt_cost(f, x, lam, active, guess, nu, bounds)
         return _GI_OK
     q = 0
     have_J = False
     while True:
-        p, side = _most_violated(x, nu, lb_box, ub_box, lb_cum, ub_cum, active, q)
+        p, side = _most_violated(x, nu, bounds, active, q)
         if p < 0:
             counts[1] = q
-            if not _within_bounds(x, nu, lb_box, ub_box, lb_cum, ub_cum):
+            if not _within_bounds(x, nu, bounds):
                 return GI_INACCURATE
-            cost[0] = _kkt_cost(f, x, lam, active, q, nu, lb_box, ub_box, lb_cum, ub_cum)
+            cost[0] = _kkt_cost(f, x, lam, active, q, nu, bounds)
             return _GI_OK
         if not have_J:  # J = L⁻ᵀ, only once some row is violated
             J[:, :] = 0.0
@@ -451,7 +436,7 @@ def gi_solve(
                         t -= L[i, k] * J[col, k]
                     J[col, i] = t / L[i, i]
             have_J = True
-        lo, hi = _row_bounds(p, n, nu, lb_box, ub_box, lb_cum, ub_cum)
+        lo, hi = _row_bounds(p, n, nu, bounds)
         sign = float(side)
         b_p = lo if side > 0 else -hi  # the row as n_pᵀ x ≥ b_p
         lam_p = 0.0

@@ -32,8 +32,8 @@ IntArray = NDArray[np.int64]
 # another file.
 _KERNELS_REVISION = 7  # 2: gi_solve warm-starts; 3: condense_kernel in control/condense.py; 4: gi_solve in
 # control/gi.py; 5: this tick moved here from model/lpv.py; 6: lpv's force terms from model/forces.py;
-# 7: forces.hydro_coefficients
-_KERNELS_SOURCES = "02749e02d0e2100b"  # the callee files' hash at the last bump (tests/test_numba_cache.py)
+# 7: forces.hydro_coefficients; 8: gi's four bound vectors as one tuple
+_KERNELS_SOURCES = "04ccdef7b2c85f24"  # the callee files' hash at the last bump (tests/test_numba_cache.py)
 
 # A final clip that moves the command by more than this fraction of du_max counts as a constraint violation;
 # smaller moves are within the QP solver's own tolerance.
