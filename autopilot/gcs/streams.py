@@ -17,7 +17,7 @@ from autopilot.gcs.profiles import OFF, StreamProfile
 from autopilot.manager.core import VehicleCore
 from autopilot.manager.modes import FlightMode
 from autopilot.model.kinematics import J1, euler_to_quaternion
-from autopilot.model.state import PHI, PSI, THETA, P, R, U, W, X, Y, Z
+from autopilot.model.state import PHI, PSI, THETA, P, Q, R, U, V, W, X, Y, Z
 from autopilot.model.vehicle import Limits
 from messages import mav, wire
 from messages.mav import Message
@@ -142,7 +142,7 @@ def attitude(ctx: StreamContext) -> Message:
         pitch=float(x[THETA]),
         yaw=float(x[PSI]),
         rollspeed=float(x[P]),
-        pitchspeed=float(x[4]),
+        pitchspeed=float(x[Q]),
         yawspeed=float(x[R]),
     )
 
@@ -166,7 +166,7 @@ def odometry(ctx: StreamContext) -> Message:
     """The EKF's estimate with its covariance: pose in LOCAL_NED, velocities in BODY_FRD (the filter's own)."""
     ekf = ctx.core.ekf
     x, Pm = ekf.x, ekf.P
-    pose_idx, vel_idx = [9, 10, Z, PHI, THETA, PSI], [U, 1, W, P, 4, R]
+    pose_idx, vel_idx = [X, Y, Z, PHI, THETA, PSI], [U, V, W, P, Q, R]
 
     def upper(idx: list[int]) -> list[float]:  # row-major upper-right triangle of the 6x6 block (21)
         return [float(Pm[idx[i], idx[j]]) for i in range(6) for j in range(i, 6)]
@@ -181,10 +181,10 @@ def odometry(ctx: StreamContext) -> Message:
         z=float(x[Z]),
         q=euler_to_quaternion(float(x[PHI]), float(x[THETA]), float(x[PSI])),
         vx=float(x[U]),
-        vy=float(x[1]),
+        vy=float(x[V]),
         vz=float(x[W]),
         rollspeed=float(x[P]),
-        pitchspeed=float(x[4]),
+        pitchspeed=float(x[Q]),
         yawspeed=float(x[R]),
         pose_covariance=upper(pose_idx),
         velocity_covariance=upper(vel_idx),
