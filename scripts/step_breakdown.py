@@ -1,7 +1,7 @@
 """Where the autopilot's real-time step goes (issue 16): an in-process replay of the loop's per-step work, timed
 function by function.
 
-    python scripts/step_breakdown.py [--armed] [--steps 2000] [--json FILE]
+    python scripts/step_breakdown.py [--armed] [--steps 2000] [--gap-ms 9 [--spin]] [--json FILE]
 
 The SITL's own state machine (sitl.lockstep, the paper scenario with sensor noise, real-time hold) and the
 autopilot's loop body run in one process without sockets: each step the vehicle's frames are encoded as one
@@ -12,6 +12,11 @@ Only the autopilot side is timed: the whole pass (p10, p50) and the functions be
 its median call (µs a step; nested: a caller includes its callees). Wall-clock timers: on a loaded machine every
 figure grows, so compare two trees run alternately. What it leaves out: the sockets (select, recvfrom, sendto)
 and the passes without input, which scripts/process_cost.py measures in the real process.
+
+Back to back (the default) the replay runs with warm caches, which the real loop never has: it works ~1 ms of
+every 10 ms and waits the rest. `--gap-ms 9` waits that long between steps (asleep; `--spin`: busy on this core),
+so that the pass costs what it costs in the process (docs/process_cost.md: on this VM a pass grows ~2-3x with the
+gap, asleep or spun, so the cause is what evicts the caches meanwhile, not the core's idle state).
 """
 
 from __future__ import annotations
@@ -105,19 +110,31 @@ def _timed(times: dict[str, list[float]]) -> None:
         setattr(owner, attr, wrapper)
 
 
-def measure(armed: bool, steps: int) -> dict[str, Any]:
+def measure(armed: bool, steps: int, gap_s: float = 0.0, spin: bool = False) -> dict[str, Any]:
     times: dict[str, list[float]] = collections.defaultdict(list)
     _timed(times)
     clock = [1000.0]
     monotonic = time.monotonic
     time.monotonic = lambda: clock[0]  # the loop's wall clock, at 100 Hz of replay
     try:
-        return _replay(armed, steps, times, clock)
+        return _replay(armed, steps, times, clock, gap_s, spin)
     finally:
         time.monotonic = monotonic
 
 
-def _replay(armed: bool, steps: int, times: dict[str, list[float]], clock: list[float]) -> dict[str, Any]:
+def _idle(seconds: float, spin: bool) -> None:
+    """The real-time loop's wait between steps: asleep (select) or, with `spin`, busy on this core."""
+    if not spin:
+        time.sleep(seconds)
+        return
+    end = time.perf_counter() + seconds
+    while time.perf_counter() < end:
+        pass
+
+
+def _replay(
+    armed: bool, steps: int, times: dict[str, list[float]], clock: list[float], gap_s: float, spin: bool
+) -> dict[str, Any]:
     sc = load_scenario("paper")
     vehicle = load_vehicle(sc.vehicle_file).with_ballast(0.0)
     cfg = SimConfig(
@@ -164,6 +181,8 @@ def _replay(armed: bool, steps: int, times: dict[str, list[float]], clock: list[
         gcs.out.clear()
         sim.advance(sim.realtime_command(), True, 0.0)
         sim.prepare()
+        if gap_s > 0.0:
+            _idle(gap_s, spin)
 
     def live(k: int) -> list[mav.Message]:
         return from_gcs(setpoint(0.0, 0.02 if (k // 500) % 2 else -0.02)) if armed and k % 2 == 0 else []
@@ -192,6 +211,9 @@ def _replay(armed: bool, steps: int, times: dict[str, list[float]], clock: list[
         "steps": steps,
         "pass_p10_us": 1e6 * s[steps // 10],
         "pass_p50_us": 1e6 * s[steps // 2],
+        "pass_mean_us": 1e6 * statistics.fmean(s),
+        "gap_ms": 1e3 * gap_s,
+        "gap_spin": spin,
         "parts": dict(sorted(parts.items(), key=lambda kv: -kv[1]["us_per_step"])),
     }
 
@@ -200,12 +222,20 @@ def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0] if __doc__ else None)
     p.add_argument("--armed", action="store_true", help="armed, with live setpoints at 50 Hz")
     p.add_argument("--steps", type=int, default=2000, help="steps timed (after 5 s of replay; default 2000)")
+    p.add_argument(
+        "--gap-ms",
+        type=float,
+        default=0.0,
+        help="wait this long between steps, as the real-time loop idles (default 0: back to back, warm caches)",
+    )
+    p.add_argument("--spin", action="store_true", help="busy-wait the --gap-ms instead of sleeping")
     p.add_argument("--json", type=Path, default=None, metavar="FILE", help="also write the figures to FILE")
     args = p.parse_args(argv)
-    r = measure(args.armed, args.steps)
+    r = measure(args.armed, args.steps, args.gap_ms / 1e3, args.spin)
     load = " ".join(f"{v:.2f}" for v in os.getloadavg())
-    print(f"{'armed' if r['armed'] else 'disarmed'}, {r['steps']} steps (load {load}): the whole pass p10 "
-          f"{r['pass_p10_us']:.0f} us, p50 {r['pass_p50_us']:.0f} us")  # fmt: skip
+    gap = f"{args.gap_ms:g} ms{' spun' if args.spin else ''}"
+    print(f"{'armed' if r['armed'] else 'disarmed'}, {r['steps']} steps (load {load}, gap {gap}): the whole pass "
+          f"p10 {r['pass_p10_us']:.0f} us, p50 {r['pass_p50_us']:.0f} us, mean {r['pass_mean_us']:.0f} us")  # fmt: skip
     for q, v in r["parts"].items():
         print(f"  {q:38s} {v['calls_per_step']:5.2f} calls/step  {v['us_per_step']:7.1f} us/step")
     if args.json is not None:
