@@ -39,6 +39,7 @@ from autopilot.control.mpc import Backend, LpvMpc
 from autopilot.model.state import TRACKED, TRACKED_NAMES
 from autopilot.model.vehicle import Vehicle
 from autopilot.replay import (
+    BENCH_MPC,
     WINDOW_NAMES,
     ClosedLoop,
     ScenarioData,
@@ -304,8 +305,9 @@ def compare_one(
 
 
 def _horizon(data: ScenarioData, case: CompareCase) -> int:
-    """The horizon the case's MPC flies: the product's defaults (TUNED_MPC) under the scenario's overrides."""
-    mpc = {**data.controller.get("mpc", {}), **({"backend": case.backend} if case.backend is not None else {})}
+    """The horizon the case's MPC flies: BENCH_MPC under the scenario's overrides (as scenario_controller builds it)."""
+    backend = {"backend": case.backend} if case.backend is not None else {}
+    mpc = {**BENCH_MPC, **data.controller.get("mpc", {}), **backend}
     return mpc_settings(data.vehicle, mpc).horizon
 
 

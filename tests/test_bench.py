@@ -300,14 +300,14 @@ def test_the_replay_predicts_the_thrust_lag_when_the_settings_do(vehicle: Vehicl
     which the replay rebuilds from zero), and bench_one solves every tick."""
     from autopilot.bench import bench_one
     from autopilot.control.factory import lpv_model
-    from autopilot.replay import replay_windows
+    from autopilot.replay import BENCH_MPC, replay_windows
 
     data = load_scenario()
     lag = {"thrust_lag": True}
     run = closed_loop(data, scenario_controller(data, Kind.LPV_MPC, lag))
     np.testing.assert_array_equal(run.actual[0], run.u0)
     for w in replay_windows(data, run):
-        s = mpc_settings(data.vehicle, lag)
+        s = mpc_settings(data.vehicle, {**BENCH_MPC, **lag})
         mpc = LpvMpc(lpv_model(data.vehicle, s), s, TRACKED)
         assert mpc.nx == 10
         states = w.model_states(mpc.nx)

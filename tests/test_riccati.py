@@ -229,7 +229,7 @@ def test_auto_picks_gi_for_short_and_riccati_for_long_horizons() -> None:
     assert resolve_backend(Backend.AUTO, RICCATI_MIN_HORIZON) is Backend.RICCATI
     assert resolve_backend(Backend.DAQP, 100) is Backend.DAQP
     vehicle = load_vehicle()
-    short = LpvMpc(RemusLpv(vehicle), mpc_settings(vehicle), TRACKED)
+    short = LpvMpc(RemusLpv(vehicle), mpc_settings(vehicle, {"horizon": RICCATI_MIN_HORIZON - 1}), TRACKED)
     long = LpvMpc(RemusLpv(vehicle), mpc_settings(vehicle, {"horizon": RICCATI_MIN_HORIZON}), TRACKED)
     assert short.backend is Backend.GI and short._compiled is not None
     assert long.backend is Backend.RICCATI and long._stagewise is not None and long._compiled is None
@@ -291,3 +291,30 @@ def test_riccati_controller_falls_back_on_a_non_finite_state_and_can_be_wrapped(
     x[0] = 1.5
     out = mpc.step(x, np.array([1.5, 0.0, 0.0]))
     assert seen == [1] and out.status is SolveStatus.OK and not out.fallback
+
+
+def test_wrap_stagewise_keeps_the_stage_wise_solve_and_its_faults_fall_back() -> None:
+    """Fault injection on a RICCATI controller (the product's N = 50) wraps the stage-wise solver itself: the
+    tick does not turn into a condensed GI solve (milliseconds at N = 50), and a FAILED solve is a fallback."""
+    from tests.support.solver_faults import FailingSolver
+
+    vehicle = load_vehicle()
+    gi = LpvMpc(RemusLpv(vehicle), mpc_settings(vehicle, {"horizon": 10}), TRACKED)
+    assert gi.backend is Backend.GI and not gi.wrap_stagewise(lambda inner: FailingSolver(inner, 2))
+    mpc = LpvMpc(RemusLpv(vehicle), mpc_settings(vehicle, {"horizon": 30}), TRACKED)
+    assert mpc.backend is Backend.RICCATI
+    wrapped: list[FailingSolver] = []
+
+    def wrap(inner: Any) -> Any:
+        wrapped.append(FailingSolver(inner, 2))
+        return wrapped[-1]
+
+    assert mpc.wrap_stagewise(wrap)
+    assert isinstance(wrapped[0].inner, RiccatiSolver)
+    mpc.reset(np.array([0.0, 0.0, 3.0]))
+    x = np.zeros(9)
+    x[0] = 1.5
+    outs = [mpc.step(x, np.array([1.5, 0.02, -0.02])) for _ in range(4)]
+    assert [o.fallback for o in outs] == [False, True, False, True]
+    assert wrapped[0].calls == 4 and wrapped[0].failed == 2 and mpc.fallbacks == 2
+    assert mpc.stagewise_rescues == 0

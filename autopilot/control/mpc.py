@@ -28,7 +28,16 @@ from numba import njit
 
 from autopilot.control.condense import CondensedQp
 from autopilot.control.gi import GI_INACCURATE, GiSolver, gi_iter_limit
-from autopilot.control.qp import AnalyticSolver, Array, DaqpSolver, IntArray, OsqpSolver, QpSolver, SolveStatus
+from autopilot.control.qp import (
+    AnalyticSolver,
+    Array,
+    DaqpSolver,
+    IntArray,
+    OsqpSolver,
+    QpResult,
+    QpSolver,
+    SolveStatus,
+)
 from autopilot.control.riccati import RiccatiSolver
 from autopilot.control.tick import (
     F_C0,
@@ -95,6 +104,17 @@ class Backend(enum.Enum):
 RICCATI_MIN_HORIZON = 20
 """Backend.AUTO picks RICCATI from this horizon on (docs/benchmarks.md: GI's condensed tick grows like N², and
 with its warm-started active set RICCATI was faster from N = 20 on in both bench windows; 50 before it)."""
+
+
+class StagewiseSolver(Protocol):
+    """The stage-wise QP backend (RiccatiSolver): the problem as the schedule leaves it, no condensing."""
+
+    rescues: int
+
+    def solve(
+        self, Ad: Array, Bd: Array, x_aug: Array, r: Array, lb_box: Array, ub_box: Array, lb_cum: Array,
+        ub_cum: Array, warm: Array | None,
+    ) -> QpResult: ...  # fmt: skip
 
 
 def resolve_backend(backend: Backend, horizon: int) -> Backend:
@@ -221,7 +241,7 @@ TUNED_MPC: dict[str, tuple[float, float, float]] = {
 budget as the PID's gains (docs/evaluation.md); the paper's Table 1 values are MpcSettings' own defaults and the
 scenario paper_table1."""
 
-PRODUCT_MPC: dict[str, Any] = {**TUNED_MPC, "horizon": 10, "preview": True}
+PRODUCT_MPC: dict[str, Any] = {**TUNED_MPC, "horizon": 50, "preview": True}
 """What the product flies besides the vehicle's limits (autopilot.control.factory.mpc_settings, the parameter
 table's defaults): the tuned weights, the horizon and reference preview (docs/evaluation.md, the measurements
 they were chosen by)."""
@@ -304,7 +324,7 @@ class LpvMpc:
         self.backend = backend = resolve_backend(settings.backend, N)
         """The backend this controller runs (settings.backend with AUTO resolved by the horizon)."""
         stagewise = solver is None and backend is Backend.RICCATI
-        self._stagewise = RiccatiSolver(nx, nu, N, tracked, Q, S, R) if stagewise else None
+        self._stagewise: StagewiseSolver | None = RiccatiSolver(nx, nu, N, tracked, Q, S, R) if stagewise else None
         self._gi_iter_limit = gi_iter_limit(N * nu)
         self._qp = CondensedQp(N, nx, nu, tracked, Q, S, R)
         nd, bias_rows = model.nd, tuple(model.bias_rows)
@@ -341,6 +361,15 @@ class LpvMpc:
         self._solver = wrap(self._solver)
         self._compiled = None
         self._stagewise = None
+
+    def wrap_stagewise(self, wrap: Callable[[StagewiseSolver], StagewiseSolver]) -> bool:
+        """Replace a RICCATI controller's stage-wise solver by ``wrap(solver)`` (fault injection): unlike
+        wrap_solver the tick keeps solving the stage-wise problem, at its own cost. False (nothing wrapped) for
+        the other backends."""
+        if self._stagewise is None:
+            return False
+        self._stagewise = wrap(self._stagewise)
+        return True
 
     @property
     def nx(self) -> int:

@@ -10,31 +10,37 @@ import argparse
 import math
 import sys
 import time
+from collections.abc import Callable
 from dataclasses import replace
+from typing import Any
 
 import numpy as np
 
 from autopilot.cli import main as autopilot_main
-from autopilot.control.base import Array, Supervisor
+from autopilot.control.base import Supervisor
 from autopilot.control.factory import MpcController
-from autopilot.control.qp import QpResult, QpSolver, SolveStatus
+from autopilot.control.qp import QpResult, SolveStatus
 from autopilot.shutdown import exit_code
 
 
 class FailingSolver:
-    """A QpSolver whose every `every`-th solve reports FAILED (fault injection; the MPC must fall back)."""
+    """A QP solver (condensed or stage-wise: the arguments pass through) whose every `every`-th solve reports
+    FAILED (fault injection; the MPC must fall back)."""
 
-    def __init__(self, inner: QpSolver, every: int) -> None:
+    def __init__(self, inner: Any, every: int) -> None:
         self.inner, self.every, self.calls, self.failed = inner, every, 0, 0
 
-    def solve(
-        self, H: Array, f: Array, lb_box: Array, ub_box: Array, lb_cum: Array, ub_cum: Array, warm: Array | None
-    ) -> QpResult:
+    @property
+    def rescues(self) -> int:
+        return int(getattr(self.inner, "rescues", 0))
+
+    def solve(self, *args: Any) -> QpResult:
         self.calls += 1
         if self.calls % self.every == 0:
             self.failed += 1
-            return QpResult(np.full_like(f, np.nan), SolveStatus.FAILED, 0, math.nan, 0)
-        return self.inner.solve(H, f, lb_box, ub_box, lb_cum, ub_cum, warm)
+            return QpResult(np.full(1, np.nan), SolveStatus.FAILED, 0, math.nan, 0)
+        result: QpResult = self.inner.solve(*args)
+        return result
 
 
 INJECTED_DEADLINE_US = 2000.0
@@ -42,17 +48,20 @@ INJECTED_DEADLINE_US = 2000.0
 
 
 class SlowSolver:
-    """A QpSolver whose every `every`-th solve takes longer than `deadline_us` (fault injection: the MPC must
-    see a deadline overrun and fall back). The solution itself is the inner solver's."""
+    """A QP solver (condensed or stage-wise) whose every `every`-th solve takes longer than `deadline_us`
+    (fault injection: the MPC must see a deadline overrun and fall back). The solution itself is the inner
+    solver's."""
 
-    def __init__(self, inner: QpSolver, every: int, deadline_us: float) -> None:
+    def __init__(self, inner: Any, every: int, deadline_us: float) -> None:
         self.inner, self.every, self.deadline_us, self.calls, self.slowed = inner, every, deadline_us, 0, 0
 
-    def solve(
-        self, H: Array, f: Array, lb_box: Array, ub_box: Array, lb_cum: Array, ub_cum: Array, warm: Array | None
-    ) -> QpResult:
+    @property
+    def rescues(self) -> int:
+        return int(getattr(self.inner, "rescues", 0))
+
+    def solve(self, *args: Any) -> QpResult:
         self.calls += 1
-        result = self.inner.solve(H, f, lb_box, ub_box, lb_cum, ub_cum, warm)
+        result: QpResult = self.inner.solve(*args)
         if self.calls % self.every == 0:
             self.slowed += 1
             time.sleep(1.5e-6 * self.deadline_us)  # 1.5 x the budget
@@ -65,14 +74,20 @@ def inject(ctrl: Supervisor, failure_every: int, overrun_every: int) -> None:
     if not isinstance(ctrl.main, MpcController):
         return
     mpc = ctrl.main.mpc
+
+    # The solver the tick runs: a RICCATI controller keeps its stage-wise solve (wrap_solver would condense).
+    def wrap(make: Callable[[Any], Any]) -> None:
+        if not mpc.wrap_stagewise(make):
+            mpc.wrap_solver(make)
+
     if failure_every > 0:
-        mpc.wrap_solver(lambda inner: FailingSolver(inner, failure_every))
+        wrap(lambda inner: FailingSolver(inner, failure_every))
     if overrun_every > 0:
         if mpc.settings.deadline_us is None:
             mpc.settings = replace(mpc.settings, deadline_us=INJECTED_DEADLINE_US)
         budget = mpc.settings.deadline_us
         assert budget is not None
-        mpc.wrap_solver(lambda inner: SlowSolver(inner, overrun_every, budget))
+        wrap(lambda inner: SlowSolver(inner, overrun_every, budget))
 
 
 def main(argv: list[str] | None = None) -> int:
