@@ -187,6 +187,32 @@ def test_persistent_gate_rejections_are_unhealthy() -> None:
     assert est.healthy and est.stats(Sensor.GYRO).outliers == 0
 
 
+def test_a_run_of_rejected_dvl_pings_resets_the_velocity_once() -> None:
+    """Model error can carry the predicted velocity out of a good DVL's gate (a ±20 % plant in a cross current did,
+    through the processes): after reset_streak rejections in a row the velocity is reset to the ping, the
+    following consistent pings are accepted again and the filter stays healthy."""
+    est = _converged()
+    ping = est.x[U : U + 3] + np.array([0.0, -0.5, 0.0])  # far outside the gate of a converged filter
+    for k in range(est.settings.reset_streak):
+        assert not est.update_dvl(ping)
+        assert est.stats(Sensor.DVL).resets == (1 if k == est.settings.reset_streak - 1 else 0)
+    np.testing.assert_array_equal(est.x[U : U + 3], ping)
+    P = est.P
+    np.testing.assert_array_equal(P[U : U + 3, U + 3 :], 0.0)  # uncorrelated with the rest
+    assert est.update_dvl(ping) and est.stats(Sensor.DVL).streak == 0
+    assert est.healthy
+
+
+def test_a_dvl_that_keeps_disagreeing_after_the_reset_is_unhealthy() -> None:
+    est = _converged()
+    base = est.x[U : U + 3]
+    for k in range(est.settings.reject_streak_max):
+        assert est.healthy
+        est.update_dvl(base + np.array([0.0, (-1.0) ** k * (0.5 + 0.1 * k), 0.0]))  # garbage: never twice alike
+    assert est.stats(Sensor.DVL).resets == 1
+    assert not est.healthy and est.reason is not None and est.reason.startswith("dvl")
+
+
 def test_gimbal_lock_is_unhealthy_not_an_exception() -> None:
     x0 = X0.copy()
     x0[THETA] = math.pi / 2

@@ -273,6 +273,7 @@ class Estimator:
         nis = model.nis
         block_nis(ekf.S, np.asarray(ekf.y, dtype=np.float64), model.bounds, nis)
         kept = key
+        reset: Channel | None = None
         for i, ch in enumerate(model.channels):
             stats = self._slot_stats[ch.slot]
             stats.last_nis = v = float(nis[i])
@@ -284,14 +285,30 @@ class Estimator:
                 stats.outliers += 1
                 stats.streak += 1
                 kept &= ~(1 << ch.slot)
+                if ch.sensor is Sensor.DVL and stats.streak == self.settings.reset_streak:
+                    reset = ch
         if kept != key:
             ekf.x, ekf.P = x_prior, P_prior
-            if not kept:
-                return result
-            model = self._fill(kept, given)
-            ekf.update(model.z, model.H, model.hx, R=model.R, residual=model.residual)
+            if kept:
+                model = self._fill(kept, given)
+                ekf.update(model.z, model.H, model.hx, R=model.R, residual=model.residual)
+        if reset is not None:
+            self._reset_to(reset, next(za for ch, za in given if ch is reset))
         ekf.x[PSI] = wrap_pi(float(ekf.x[PSI]))
         return result
+
+    def _reset_to(self, ch: Channel, z: Array) -> None:
+        """The channel's states set to its measurement z, their covariance to its R and uncorrelated with the
+        rest (the streak goes on: only an accepted measurement ends it)."""
+        ekf = self._ekf
+        sl = slice(ch.first, ch.first + ch.dim)
+        x, Pm = np.array(ekf.x, dtype=np.float64), np.array(ekf.P, dtype=np.float64)  # filterpy's may be the prior
+        x[sl] = z
+        Pm[sl, :] = 0.0
+        Pm[:, sl] = 0.0
+        Pm[sl, sl] = ch.R
+        ekf.x, ekf.P = x, Pm
+        self._slot_stats[ch.slot].resets += 1
 
     def _fill(self, key: int, given: list[tuple[Channel, Array]]) -> Stacked:
         """The stacked model of the channels in `key` (a bit mask of slots), its z filled from `given`."""
@@ -321,7 +338,7 @@ class Estimator:
     @property
     def bias(self) -> Array:
         """Estimated lumped biases (6,) on [du/dt dv/dt dw/dt dp/dt dq/dt dr/dt] (m/s^2, rad/s^2), a copy: the model
-        error the filter has absorbed, for the controller to predict with (``autopilot.control.base.Disturbance``)."""
+        error the filter has absorbed (its own; the controllers estimate theirs, see VehicleCore.on_sensor_step)."""
         return np.array(self._ekf.x[NB:NA], dtype=np.float64)
 
     def std(self) -> Array:

@@ -112,6 +112,12 @@ class EkfSettings:
     """Chi-square probability of the NIS gate: a consistent filter rejects 1 in 10^4 good measurements."""
     reject_streak_max: int = 25
     """Consecutive gated-out measurements of one sensor after which the filter is declared diverged."""
+    reset_streak: int = 10
+    """Consecutive gated-out DVL pings (2 s at 5 Hz) after which the velocity states are reset to the ping (and
+    their covariance to its R, uncorrelated), as PX4's ekf2 resets its velocity after a fusion timeout: model error
+    (a ±20 % plant in a cross current) can carry the predicted velocity out of the gate of a good DVL. Once per run
+    of rejections: a DVL that still disagrees afterwards reaches reject_streak_max and the filter is unhealthy as
+    before. At reject_streak_max or above it never resets."""
     max_cov_trace: float = 100.0
     """Bound on the trace of P without the unobserved x, y (mixed SI units); above it the filter has diverged."""
     max_speed_m_s: float = 10.0

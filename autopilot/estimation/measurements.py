@@ -44,6 +44,8 @@ class UpdateStats:
     """Measurements rejected for NaN or infinite values."""
     streak: int = 0
     """Current run of consecutive gate rejections."""
+    resets: int = 0
+    """Times the channel's states were reset to its measurement after a run of rejections (EkfSettings.reset_streak)."""
     last_nis: float = math.nan
     """NIS of the last finite measurement, accepted or not (dimensionless)."""
 
