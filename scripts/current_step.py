@@ -3,13 +3,15 @@
 In-process closed loop on the actuator-model plant (``autopilot.model.plant``): the vehicle holds u = 1.5 m/s,
 q = 0 and a constant yaw rate; at t = 20 s a 0.3 m/s current switches on across the track. Each controller runs
 twice: on the true state with the true current (``truth``: a perfect estimator, what ``sitl run --in-process``
-does) and through the EKF on sensor noise (``ekf``: the estimator's state, current and biases, as in the
-autopilot process). Printed per run: the settling time after the step of the true yaw-rate error (raw, and as a
-trailing 1 s mean) into ±0.1 deg/s, the peak, and, because through the EKF the 1 s mean already wanders beyond
-±0.1 deg/s in still water (the estimate's noise passed into the fins), the time the 1 s mean takes to come back
-within the band it kept over the 10 s before the step (at least ±0.1 deg/s).
+does) and through the EKF on sensor noise (``ekf``: the estimator's state and current, as the autopilot process
+hands them over; the biases are the controller's own, ``--pass-bias`` hands the EKF's over too). Printed per run:
+the settling time after the step of the true yaw-rate error (raw, and as a trailing 1 s mean) into ±0.1 deg/s,
+the peak, and, because through the EKF the 1 s mean already wanders beyond ±0.1 deg/s in still water (the
+estimate's noise passed into the fins), the time the 1 s mean takes to come back within the band it kept over the
+10 s before the step (at least ±0.1 deg/s).
 
-    python scripts/current_step.py [--json] [--r-deg-s 3] [--current 0.3] [--direction-deg 90]
+    python scripts/current_step.py [--json] [--r-deg-s 3] [--current 0.3] [--direction-deg 90] [--mpc horizon=10]
+        [--pass-bias]
 """
 
 from __future__ import annotations
@@ -18,6 +20,7 @@ import argparse
 import json
 import math
 import sys
+from typing import Any
 
 import numpy as np
 
@@ -28,6 +31,7 @@ from autopilot.model.actuators import ActuatorModel
 from autopilot.model.plant import Plant
 from autopilot.model.state import R
 from autopilot.model.vehicle import load_vehicle
+from sitl.evaluate import parse_mpc
 from sitl.sensors import SensorSettings, SensorSuite
 
 DT = 0.01
@@ -36,14 +40,23 @@ DURATION_S = 40.0
 BAND_DEG_S = 0.1
 
 
-def fly(kind: Kind, through_ekf: bool, r_deg_s: float, current_ned: np.ndarray, seed: int = 1) -> np.ndarray:
-    """The true yaw-rate error (deg/s) at each tick of one run."""
+def fly(
+    kind: Kind,
+    through_ekf: bool,
+    r_deg_s: float,
+    current_ned: np.ndarray,
+    seed: int = 1,
+    mpc: dict[str, Any] | None = None,
+    pass_bias: bool = False,
+) -> np.ndarray:
+    """The true yaw-rate error (deg/s) at each tick of one run (``mpc``: LPV-MPC settings over the product's;
+    ``pass_bias``: hand the EKF's bias states to the controller too, as the autopilot did before round 4)."""
     vehicle = load_vehicle().with_ballast(0.0)
     still, stepped = Plant(vehicle), Plant(vehicle, current_ned)
     x0 = np.zeros(12)
     x0[0] = 1.5
     state = still.initial(x0)
-    ctrl = build_controller(kind, vehicle)
+    ctrl = build_controller(kind, vehicle, {"mpc": mpc} if mpc else None)
     command = state.actuators.copy()
     ctrl.reset(command)
     est = Estimator(vehicle, x0=x0.copy())
@@ -68,7 +81,7 @@ def fly(kind: Kind, through_ekf: bool, r_deg_s: float, current_ned: np.ndarray, 
             if f.depth_m is not None:
                 meas[Sensor.DEPTH] = f.depth_m
             est.update(meas)
-            x, dist = est.x, Disturbance(est.current_ned, est.bias)
+            x, dist = est.x, Disturbance(est.current_ned, est.bias if pass_bias else None)  # as VehicleCore
         else:
             x, dist = state.x, Disturbance(current_ned if t >= STEP_S else np.zeros(3))
         command = ctrl.step(x, ref, dist).u
@@ -93,12 +106,18 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--r-deg-s", type=float, default=3.0, help="constant yaw-rate reference (deg/s)")
     p.add_argument("--current", type=float, default=0.3, help="current speed after the step (m/s)")
     p.add_argument("--direction-deg", type=float, default=90.0, help="direction the current flows to (deg from N)")
+    p.add_argument("--mpc", action="append", default=[], metavar="KEY=VALUE", help="an LPV-MPC setting (horizon=10)")
+    p.add_argument("--pass-bias", action="store_true", help="hand the EKF's biases to the controller (before round 4)")
     a = p.parse_args(argv)
+    try:
+        mpc = parse_mpc(a.mpc)
+    except ValueError as exc:
+        p.error(str(exc))
     c = a.current * np.array([math.cos(math.radians(a.direction_deg)), math.sin(math.radians(a.direction_deg)), 0.0])
     rows = []
     for kind in (Kind.LPV_MPC, Kind.PID):
         for through_ekf in (False, True):
-            err = fly(kind, through_ekf, a.r_deg_s, c)
+            err = fly(kind, through_ekf, a.r_deg_s, c, mpc=mpc, pass_bias=a.pass_bias)
             smooth = np.convolve(err, np.ones(100) / 100, mode="full")[: err.size]  # trailing 1 s mean
             k0 = round(STEP_S / DT)
             before = max(BAND_DEG_S, float(np.max(np.abs(smooth[k0 - 1000 : k0]))))
