@@ -3,15 +3,15 @@
 In-process closed loop on the actuator-model plant (``autopilot.model.plant``): the vehicle holds u = 1.5 m/s,
 q = 0 and a constant yaw rate; at t = 20 s a 0.3 m/s current switches on across the track. Each controller runs
 twice: on the true state with the true current (``truth``: a perfect estimator, what ``sitl run --in-process``
-does) and through the EKF on sensor noise (``ekf``: the estimator's state and current, as the autopilot process
-hands them over; the biases are the controller's own, ``--pass-bias`` hands the EKF's over too). Printed per run:
+does) and through the EKF on sensor noise (``ekf``: the estimator's state, current and biases, as the autopilot
+process hands them over; ``--no-bias``: the current only, the biases left to the controller). Printed per run:
 the settling time after the step of the true yaw-rate error (raw, and as a trailing 1 s mean) into ±0.1 deg/s,
 the peak, and, because through the EKF the 1 s mean already wanders beyond ±0.1 deg/s in still water (the
 estimate's noise passed into the fins), the time the 1 s mean takes to come back within the band it kept over the
 10 s before the step (at least ±0.1 deg/s).
 
-    python scripts/current_step.py [--json] [--r-deg-s 3] [--current 0.3] [--direction-deg 90] [--mpc horizon=10]
-        [--pass-bias]
+    python scripts/current_step.py [--json] [--r-deg-s 3] [--current 0.3] [--direction-deg 90] [--mpc horizon=50]
+        [--no-bias]
 """
 
 from __future__ import annotations
@@ -47,10 +47,10 @@ def fly(
     current_ned: np.ndarray,
     seed: int = 1,
     mpc: dict[str, Any] | None = None,
-    pass_bias: bool = False,
+    pass_bias: bool = True,
 ) -> np.ndarray:
     """The true yaw-rate error (deg/s) at each tick of one run (``mpc``: LPV-MPC settings over the product's;
-    ``pass_bias``: hand the EKF's bias states to the controller too, as the autopilot did before round 4)."""
+    ``pass_bias``: hand the EKF's bias states to the controller with the current, as the autopilot does)."""
     vehicle = load_vehicle().with_ballast(0.0)
     still, stepped = Plant(vehicle), Plant(vehicle, current_ned)
     x0 = np.zeros(12)
@@ -107,7 +107,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--current", type=float, default=0.3, help="current speed after the step (m/s)")
     p.add_argument("--direction-deg", type=float, default=90.0, help="direction the current flows to (deg from N)")
     p.add_argument("--mpc", action="append", default=[], metavar="KEY=VALUE", help="an LPV-MPC setting (horizon=10)")
-    p.add_argument("--pass-bias", action="store_true", help="hand the EKF's biases to the controller (before round 4)")
+    p.add_argument("--no-bias", action="store_true", help="hand the controller the EKF's current only, not its biases")
     a = p.parse_args(argv)
     try:
         mpc = parse_mpc(a.mpc)
@@ -117,7 +117,7 @@ def main(argv: list[str] | None = None) -> int:
     rows = []
     for kind in (Kind.LPV_MPC, Kind.PID):
         for through_ekf in (False, True):
-            err = fly(kind, through_ekf, a.r_deg_s, c, mpc=mpc, pass_bias=a.pass_bias)
+            err = fly(kind, through_ekf, a.r_deg_s, c, mpc=mpc, pass_bias=not a.no_bias)
             smooth = np.convolve(err, np.ones(100) / 100, mode="full")[: err.size]  # trailing 1 s mean
             k0 = round(STEP_S / DT)
             before = max(BAND_DEG_S, float(np.max(np.abs(smooth[k0 - 1000 : k0]))))

@@ -241,7 +241,7 @@ TUNED_MPC: dict[str, tuple[float, float, float]] = {
 budget as the PID's gains (docs/evaluation.md); the paper's Table 1 values are MpcSettings' own defaults and the
 scenario paper_table1."""
 
-PRODUCT_MPC: dict[str, Any] = {**TUNED_MPC, "horizon": 50, "preview": True}
+PRODUCT_MPC: dict[str, Any] = {**TUNED_MPC, "horizon": 10, "preview": True}
 """What the product flies besides the vehicle's limits (autopilot.control.factory.mpc_settings, the parameter
 table's defaults): the tuned weights, the horizon and reference preview (docs/evaluation.md, the measurements
 they were chosen by)."""

@@ -338,7 +338,7 @@ class Estimator:
     @property
     def bias(self) -> Array:
         """Estimated lumped biases (6,) on [du/dt dv/dt dw/dt dp/dt dq/dt dr/dt] (m/s^2, rad/s^2), a copy: the model
-        error the filter has absorbed (its own; the controllers estimate theirs, see VehicleCore.on_sensor_step)."""
+        error the filter has absorbed, for the controller to predict with (``autopilot.control.base.Disturbance``)."""
         return np.array(self._ekf.x[NB:NA], dtype=np.float64)
 
     def std(self) -> Array:

@@ -183,11 +183,7 @@ class VehicleCore:
             ref = self.pilot.references(self.ekf.x, self.ref, self._step_usec * 1e-6)
             ekf = self.ekf
             preview = self._preview(ref, t_usec)
-            # The estimated current enters the prediction; the lumped biases are the controller's own (LPV-MPC's
-            # observer, the PID's integrators), as in the in-process runner. The EKF's bias states, handed over
-            # as well, fed its noise through the N = 50 prediction: through the processes on the ±20 % plant in
-            # the cross current RMSE u 0.13-0.20 m/s against 0.009 without (docs/evaluation.md, round 4).
-            tick = self.ctrl.step(ekf.x, ref, Disturbance(ekf.current_ned), preview)  # offset-free MPC
+            tick = self.ctrl.step(ekf.x, ref, Disturbance(ekf.current_ned, ekf.bias), preview)  # offset-free MPC
             self.tick = tick
             if tick.fallback:
                 self.count.fallbacks += 1

@@ -1,7 +1,7 @@
 """MAVProxy (the `gcs` extra), unmodified, against the real autopilot + `sitl vehicle` pair: the README's session
 (`mavproxy.py --master=udpin:127.0.0.1:PORT`) connects, names the mode from the heartbeat, and downloads every
 parameter (its FTP attempt is NAKed at once, so it falls back to the parameter protocol). What it shows for an
-integer parameter is pinned too: MAVProxy decodes INT32 bytewise only from a PX4 autopilot, so MPC_N (50) shows
+integer parameter is pinned too: MAVProxy decodes INT32 bytewise only from a PX4 autopilot, so MPC_N (10) shows
 as the float with those bytes, 1.4e-45 * 10, printed 0.000000 (docs/ground-stations.md)."""
 
 from __future__ import annotations
@@ -67,7 +67,7 @@ def test_mavproxy_session_connects_and_downloads_every_parameter(tmp_path: Path)
             saved = next(tmp_path.rglob("mav.parm")).read_text().splitlines()  # what MAVProxy holds
             values = {name: float(v) for name, v in (line.split()[:2] for line in saved if line.strip())}
             assert values["FS_SPEED"] == 1.0
-            assert values["MPC_N"] == 0.0  # 50 bytewise read as a float: MAVProxy's known limit for non-PX4
+            assert values["MPC_N"] == 0.0  # 10 bytewise read as a float: MAVProxy's known limit for non-PX4
         finally:
             stop_process(proc)  # type: ignore[arg-type]
             console.close(proc)
