@@ -141,7 +141,7 @@ def closed_loop(data: ScenarioData, controller: Supervisor, ticks: int | None = 
 BENCH_MPC: dict[str, Any] = {"horizon": 10, "preview": False}
 """What the bench's replays of the paper scenario fly under the scenario's own overrides and ``mpc``: the paper's
 horizon with the reference held, as the windows, the NMPC comparison and docs/benchmarks.md's figures were
-measured (the product's PRODUCT_MPC flies N = 50 with preview; `autopilot bench --horizons` sets N per run)."""
+measured (the product's PRODUCT_MPC adds preview; `autopilot bench --horizons` sets N per run)."""
 
 
 def scenario_controller(data: ScenarioData, kind: Kind, mpc: dict[str, Any] | None = None) -> Supervisor:
