@@ -117,7 +117,7 @@ def bench_one(
     active = np.zeros((repeats, n), dtype=bool)
     iterations = np.zeros(n, dtype=np.int64)  # the first replay's (the later ones solve the same problems)
     failures = 0
-    rescues = _rescues(mpc)
+    rescues = mpc.stagewise_rescues
     gc_was = gc.isenabled()
     gc.disable()  # measured separately by the hot-loop discipline work; keep the tick figures about the tick
     try:
@@ -152,7 +152,7 @@ def bench_one(
         "solve_p99_active_us": _percentile(solve_min[active[0]], 99),
         "failures": failures,
         "iterations": iteration_histogram(iterations),
-        "rescues": _rescues(mpc) - rescues,
+        "rescues": mpc.stagewise_rescues - rescues,
     }
 
 
@@ -160,11 +160,6 @@ def iteration_histogram(iterations: NDArray[np.int64]) -> dict[str, int]:
     """{"k": ticks whose solve took k QP iterations} (riccati: factorisations), ascending k (JSON keys)."""
     values, counts = np.unique(iterations, return_counts=True)
     return {str(int(v)): int(c) for v, c in zip(values, counts, strict=True)}
-
-
-def _rescues(mpc: LpvMpc) -> int:
-    """The riccati backend's rescued solves so far (0 for the other backends)."""
-    return mpc.stagewise_rescues
 
 
 def bench(
@@ -461,8 +456,10 @@ def _schema_row(r: dict[str, Any]) -> dict[str, Any]:
     """The --json object: controller, backend (None but for the LPV-MPC), N (0 for the PID), wall-clock tick
     figures, "cpu": the thread CPU time's (cpu_stats), RMSE, and the tick figures over each replay window inside
     the run ("windows": {name: window_stats + t0_s})."""
-    keys = ["controller", "backend", "N", "p50_us", "p99_us", "p999_us", "max_us", "deadline_misses", "cpu", "rmse"]
-    keys.append("windows")
+    keys = (
+        *("controller", "backend", "N", "p50_us", "p99_us", "p999_us", "max_us", "deadline_misses"),
+        *("cpu", "rmse", "windows"),
+    )
     return {k: r[k] for k in keys}
 
 

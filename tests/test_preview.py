@@ -49,6 +49,17 @@ def applied_tick_by_tick(ref: Array, held: list[TimedSetpoint], now: int, steps:
 # ------------------------------------------------------------------ assembly from the held setpoints (pure)
 
 
+def test_the_preview_fills_a_given_buffer_in_place_with_the_same_references() -> None:
+    """The vehicle core hands its own (MPC_N, 3) buffer, so that its tick allocates nothing: same rows, same
+    object back, and a buffer left over from an earlier tick is overwritten whole."""
+    held = [sp(25_000, 1.2), sp(50_000, 1.4, q=0.01)]
+    buf = np.full((10, 3), 99.0)
+    got = preview_references(REF, held, 0, STEP, 10, 0, NEVER, buf)
+    assert got is buf
+    np.testing.assert_array_equal(got, preview_references(REF, held, 0, STEP, 10, 0, NEVER))
+    assert preview_references(REF, [sp(500_000, 1.5)], 0, STEP, 10, 0, NEVER, buf) is None
+
+
 def test_held_setpoints_are_previewed_as_the_zero_order_hold_of_what_takes_effect_at_each_tick() -> None:
     held = [sp(25_000, 1.2), sp(50_000, 1.4, q=0.01), sp(200_000, 2.0)]  # the last beyond a 10-tick horizon
     out = preview_references(REF, held, 0, STEP, 10, 0, NEVER)

@@ -127,6 +127,8 @@ class VehicleCore:
         self._last: StepAnswer | None = None
         self._step_usec = wire.STEP_USEC
         """Vehicle time between the last two sensor steps (µs): the dt the next predict is prepared for."""
+        self._preview_buf = np.empty((0, 3))
+        """The horizon's previewed references (MPC_N, 3), filled in place each tick (_preview)."""
 
     @property
     def ekf(self) -> Estimator:
@@ -214,16 +216,20 @@ class VehicleCore:
         """The references of the controller's horizon (MPC_N ticks) from the timed setpoints held, in GUIDED only:
         a live setpoint cancels the schedule, and the other modes' references come from outer loops on the
         state, not known ahead (None: the reference in force held)."""
-        if not (self.pilot.takes_setpoints and self.timed):
-            return None
+        if not (self.params["MPC_PREVIEW"] and self.pilot.takes_setpoints and self.timed):
+            return None  # (MPC_PREVIEW 0: the controller would hold the reference anyway)
+        steps = int(self.params["MPC_N"])
+        if self._preview_buf.shape[0] != steps:  # MPC_N changed: the buffer follows
+            self._preview_buf = np.empty((steps, 3))
         return preview_references(
             ref,
             self.timed,
             t_usec,
             self._step_usec,
-            int(self.params["MPC_N"]),
+            steps,
             round(self.last_setpoint_s * 1e6),
             round(self.params["FS_SP_TIMEOUT"] * 1e6),
+            self._preview_buf,
         )
 
     def prepare_next_step(self) -> None:

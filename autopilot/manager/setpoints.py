@@ -143,6 +143,7 @@ def preview_references(
     steps: int,
     last_setpoint_usec: int,
     timeout_usec: int,
+    out: Array | None = None,
 ) -> Array | None:
     """The references r_{k+1..k+steps} (steps, 3) that will be in force at the next ``steps`` ticks (vehicle times
     now + i step, i = 1..steps) if nothing arrives but the timed setpoints held (in time order, all later than
@@ -152,9 +153,12 @@ def preview_references(
     The setpoint timeout ends the preview: a held setpoint due after the tick at which the timeout would fire
     (more than ``timeout_usec`` after the last setpoint took effect, ``last_setpoint_usec``) is not previewed,
     and neither is anything after it (the failsafe's references are not known ahead): the rows from there on hold
-    the reference in force. None when no held setpoint takes effect within the horizon (``ref`` held)."""
+    the reference in force. None when no held setpoint takes effect within the horizon (``ref`` held).
+
+    ``out``: a (steps, 3) buffer to fill and return instead of a new array (the vehicle core's, so that its
+    10 ms tick allocates nothing)."""
     end_usec = now_usec + steps * step_usec
-    out: Array | None = None
+    filled = False
     last = last_setpoint_usec
     for sp in held:
         if sp.time_usec > end_usec:
@@ -163,9 +167,11 @@ def preview_references(
         failsafe_row = (last + timeout_usec - now_usec) // step_usec + 1  # first tick i where the timeout fires
         if failsafe_row < row:
             break
-        if out is None:
-            out = np.empty((steps, 3))
+        if not filled:
+            out = np.empty((steps, 3)) if out is None else out
             out[:] = ref
+            filled = True
+        assert out is not None
         out[row - 1 :] = (sp.u_m_s, sp.q_rad_s, sp.r_rad_s)
         last = sp.time_usec
-    return out
+    return out if filled else None
